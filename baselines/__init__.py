@@ -1,0 +1,1 @@
+"""ResBench baselines: ProMP, gates, residual composition and RL glue, one file per idea."""

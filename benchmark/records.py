@@ -88,9 +88,19 @@ class Cell:
     @staticmethod
     def from_dict(d: dict) -> "Cell":
         known = {"task", "method", "backend", "seed", "episodes", "overrides"}
+        if not isinstance(d, dict):
+            raise RecordError(f"a cell is a JSON object, got {type(d).__name__}")
         extra = set(d) - known - {"config_hash"}
         if extra:
             raise RecordError(f"unknown cell fields {sorted(extra)}; expected {sorted(known)}")
+        missing = known - {"overrides"} - set(d)
+        if missing:
+            raise RecordError(f"cell lacks fields {sorted(missing)}")
+        types = {"task": str, "method": str, "backend": str, "seed": int, "episodes": int,
+                 "overrides": dict}
+        for k, t in types.items():
+            if k in d and (not isinstance(d[k], t) or isinstance(d[k], bool)):
+                raise RecordError(f"cell field {k!r} must be {t.__name__}, got {d[k]!r}")
         cell = Cell(**{k: d[k] for k in known if k in d})
         if "config_hash" in d and d["config_hash"] != cell.config_hash:
             raise RecordError(
@@ -164,9 +174,16 @@ def validate_record(rec: Any) -> dict:
     expected = sum(bool(e["success"]) for e in eps) / len(eps)
     if abs(expected - sr) > 1e-9:
         raise RecordError(f"success_rate {sr} does not match its episodes ({expected})")
+    if not isinstance(rec["curve"], list):
+        raise RecordError("curve must be a list of points")
     for c in rec["curve"]:
-        if not {"train_episodes", "success_rate", "eval_episodes"} <= set(c):
+        if not isinstance(c, dict) or not {"train_episodes", "success_rate",
+                                           "eval_episodes"} <= set(c):
             raise RecordError(f"curve point {c} lacks train_episodes/success_rate/eval_episodes")
+        if not isinstance(c["train_episodes"], int) or not (
+                isinstance(c["success_rate"], (int, float)) and 0 <= c["success_rate"] <= 1):
+            raise RecordError(f"curve point {c}: train_episodes must be an integer and "
+                              f"success_rate in [0, 1]")
     return rec
 
 

@@ -1,0 +1,69 @@
+"""Method registry: named, documented configurations of the baselines.
+
+Like the task registry, entry points are ``"module:attr"`` strings imported only when a method is
+built, so ``benchmark list`` imports neither torch nor an engine. A spec's ``config`` holds the
+overrides that make the named method out of its class's defaults (e.g. which gate).
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass, field
+
+from resbench.tasks.config import apply_overrides
+from resbench.tasks.registry import load_entry_point
+
+
+class UnknownMethodError(KeyError):
+    """No method of that name is registered."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """A registered method."""
+
+    name: str
+    """Name used on the command line, e.g. ``residual-variance-gate``."""
+    entry_point: str
+    """``"module:attr"`` of the ``Method`` subclass."""
+    summary: str
+    """One line: what the method does."""
+    learns: bool
+    """Whether the method trains (then ``episodes`` counts training episodes)."""
+    config: dict = field(default_factory=dict)
+    """Overrides of the class's default config that define this method."""
+
+    def build(self, overrides: dict | None = None):
+        cls = load_entry_point(self.entry_point)
+        cfg = apply_overrides(cls.config_class(), self.config, f"method {self.name}")
+        cfg = apply_overrides(cfg, overrides, f"method {self.name} config")
+        return cls(cfg)
+
+
+methods: dict[str, MethodSpec] = {}
+
+
+def register_method(spec: MethodSpec) -> None:
+    if spec.name in methods:
+        raise ValueError(f"method {spec.name!r} is already registered")
+    methods[spec.name] = spec
+
+
+def resolve_method(name: str) -> MethodSpec:
+    if name in methods:
+        return methods[name]
+    close = difflib.get_close_matches(name, sorted(methods), n=3, cutoff=0.5)
+    hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+    raise UnknownMethodError(f"unknown method {name!r}.{hint} Registered methods: "
+                             f"{', '.join(sorted(methods))} (`benchmark list` shows them).")
+
+
+register_method(MethodSpec(
+    name="promp",
+    entry_point="resbench.baselines.nominal:PrompMethod",
+    summary="ProMP only: the object-centric ProMP's mean, conditioned on the start pose",
+    learns=False,
+))

@@ -1,0 +1,130 @@
+"""Learning-curve plots from result records (matplotlib, Agg backend: no display needed).
+
+``curve_summary`` does the maths (pure: records in, numbers out); ``plot_curves`` draws them.
+One panel per task, one line per (method, backend): the IQM across seeds at each curve point,
+with its stratified-bootstrap 95 % CI as a band. A method without a curve (non-learning, e.g.
+``promp``) is drawn as a dashed horizontal line at the IQM of its final success rate.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from . import stats
+from .tables import group_records, seed_scores
+
+__all__ = ["Curve", "curve_summary", "plot_curves"]
+
+
+@dataclass(frozen=True)
+class Curve:
+    """IQM learning curve of one (task, method, backend) across seeds."""
+
+    task: str
+    method: str
+    backend: str
+    x: np.ndarray
+    """Training episodes of the points, increasing; empty for a method without a curve."""
+    iqm: np.ndarray
+    """IQM across seeds at each point (one value for a method without a curve)."""
+    ci_low: np.ndarray
+    """Lower end of the bootstrap percentile CI at each point."""
+    ci_high: np.ndarray
+    """Upper end of that CI."""
+    n_seeds: np.ndarray
+    """Seeds that have a value at each point."""
+
+    @property
+    def flat(self) -> bool:
+        """True for a non-learning method: one value for all training budgets."""
+        return self.x.size == 0
+
+
+def curve_summary(records: Iterable[dict], metric: str = "success_rate", rng_seed: int = 0,
+                  reps: int = 2000, confidence: float = 0.95) -> list[Curve]:
+    """IQM and CI across seeds at every curve point of each (task, method, backend).
+
+    Points are the union of the seeds' ``train_episodes``; each point uses the seeds that have
+    it. Records of a non-learning method (empty curves) give one point: their ``metric``.
+    """
+    out = []
+    for (task, method, backend), recs in sorted(group_records(records).items()):
+        learners = [r for r in recs if r["curve"]]
+        flat = not learners
+        xs = [None] if flat else sorted({c["train_episodes"] for r in learners
+                                         for c in r["curve"]})
+        vals = []
+        for x in xs:
+            s = seed_scores(recs if flat else learners, x, metric=metric)
+            a = np.array(list(s.values()))[:, None]
+            rng = np.random.default_rng(stats.derive_seed(rng_seed, "curve", task, method, backend, x))
+            lo, hi = stats.stratified_bootstrap_ci(a, stats.iqm, rng, reps=reps,
+                                                   confidence=confidence)
+            vals.append((stats.iqm(a), lo, hi, len(s)))
+        v = np.array(vals, dtype=float)
+        out.append(Curve(task, method, backend,
+                         x=np.array([] if flat else xs, dtype=float),
+                         iqm=v[:, 0], ci_low=v[:, 1], ci_high=v[:, 2],
+                         n_seeds=v[:, 3].astype(int)))
+    return out
+
+
+def plot_curves(records: Iterable[dict], path: Path | str, metric: str = "success_rate",
+                rng_seed: int = 0, reps: int = 2000, confidence: float = 0.95) -> Path:
+    """Plot ``metric`` vs training episodes to a PNG at ``path``; return the path.
+
+    Raises ``ValueError`` when ``records`` is empty (there would be nothing to draw).
+    """
+    records = list(records)
+    if not records:
+        raise ValueError("no records to plot: check the results directory (load_cells reports "
+                         "the files it skipped)")
+    curves = curve_summary(records, metric=metric, rng_seed=rng_seed, reps=reps,
+                           confidence=confidence)
+
+    # A bare Figure (no pyplot) renders through the Agg canvas: no display, no global state.
+    from matplotlib.figure import Figure
+
+    tasks = sorted({c.task for c in curves})
+    fig = Figure(figsize=(5.0 * len(tasks), 3.8), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(tasks), squeeze=False)[0])
+    for ax, task in zip(axes, tasks):
+        mine = [c for c in curves if c.task == task]
+        xmax = max([c.x.max() for c in mine if not c.flat] or [1.0])
+        for i, c in enumerate(mine):
+            color = f"C{i % 10}"
+            label = f"{c.method} ({c.backend})"
+            if c.flat:
+                ax.axhline(c.iqm[0], color=color, ls="--", label=label)
+                ax.axhspan(c.ci_low[0], c.ci_high[0], color=color, alpha=0.15, lw=0)
+            else:
+                ax.plot(c.x, c.iqm, color=color, marker="o", ms=3, label=label)
+                ax.fill_between(c.x, c.ci_low, c.ci_high, color=color, alpha=0.2, lw=0)
+        ax.set_xlim(0, xmax)
+        ax.set_title(task)
+        ax.set_xlabel("training episodes")
+        ax.set_ylabel(f"{metric} (IQM, {100 * confidence:.0f}% CI)")
+        if metric == "success_rate":
+            ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            fig.savefig(f, format="png", dpi=120)
+        os.replace(tmp, path)           # readers see the old plot or the new one, never half
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path

@@ -1,0 +1,92 @@
+"""The task hooks (like ManiSkill3's tasks): the generic env owns the step order, a task fills in
+``build``, ``initialize_episode``, ``apply_action``, ``control``, ``observe``, ``evaluate`` and
+``reward``. Tasks talk to physics only through ``resbench.tasks.sim.Engine``.
+
+Step order of ``resbench.tasks.env.TaskEnv`` (one policy step)::
+
+    apply_action(engine, action)            # 10 Hz: set-point for the controller
+    repeat substeps times:                  # 1 kHz
+        control(engine)                     #   read joints, compute and write torques
+        engine.step()
+    info = evaluate(engine)                 # success / fail / metrics
+    reward(engine, info), observe(engine)
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+from resbench.tasks.sim.base import Camera, Engine
+
+
+class Task(ABC):
+    """One task: a scene, its randomisation, observations, reward and success conditions."""
+
+    config_class: ClassVar[type]
+    """Dataclass of the task's configuration (defaults = the benchmark's settings)."""
+
+    def __init__(self, config: Any):
+        if not isinstance(config, self.config_class):
+            raise TypeError(f"{type(self).__name__} needs a {self.config_class.__name__}, "
+                            f"got {type(config).__name__}")
+        self.config = config
+
+    # -- description --------------------------------------------------------------------------
+    @property
+    @abstractmethod
+    def observation_space(self) -> gym.spaces.Box: ...
+
+    @property
+    @abstractmethod
+    def action_space(self) -> gym.spaces.Box: ...
+
+    @property
+    @abstractmethod
+    def control_substeps(self) -> int:
+        """Physics steps per policy step (100 at 1 kHz physics and 10 Hz actions)."""
+
+    @property
+    @abstractmethod
+    def physics_dt(self) -> float:
+        """Physics (and low-level control) time step, seconds."""
+
+    @property
+    @abstractmethod
+    def max_episode_steps(self) -> int: ...
+
+    def cameras(self) -> dict[str, Camera]:
+        """Named cameras for ``render``."""
+        return {}
+
+    # -- hooks --------------------------------------------------------------------------------
+    @abstractmethod
+    def build(self, engine: Engine) -> None:
+        """Load the scene's robots and objects into a fresh engine (once per env)."""
+
+    @abstractmethod
+    def initialize_episode(self, engine: Engine, rng: np.random.Generator) -> None:
+        """Place everything for a new episode; every random draw comes from ``rng``."""
+
+    @abstractmethod
+    def apply_action(self, engine: Engine, action: np.ndarray) -> None:
+        """Turn a policy action into the low-level controller's set-point (policy rate)."""
+
+    @abstractmethod
+    def control(self, engine: Engine) -> None:
+        """One low-level control update before a physics step (1 kHz): the hot path."""
+
+    @abstractmethod
+    def observe(self, engine: Engine, step: int) -> np.ndarray:
+        """Observation after ``step`` policy steps of the episode."""
+
+    @abstractmethod
+    def evaluate(self, engine: Engine, step: int) -> dict:
+        """``{"success": bool, "fail": bool, ...metrics}`` after ``step`` policy steps."""
+
+    @abstractmethod
+    def reward(self, engine: Engine, info: dict) -> float:
+        """Dense reward from the state just evaluated."""

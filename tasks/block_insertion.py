@@ -1,0 +1,306 @@
+"""Block insertion with a 7-DoF Franka Panda under low-gain Cartesian impedance control.
+
+**Task description.** The Panda holds a square block (rigidly grasped: the block is a link of the
+robot, fixed to the hand) and must insert it into the square hole of a target block that stands
+on the table. Actions are Cartesian pose set-points at 10 Hz, expressed in the target block's
+frame; between two actions the env runs 100 steps of 1 kHz torque control (Cartesian impedance,
+``resbench.tasks.control.impedance``) and physics. The controller's model does not know the
+block's 0.5 kg nor the joints' friction, so with the benchmark's low gains a nominal trajectory
+tracks with millimetre-to-centimetre error — the error a residual policy has to learn to correct.
+
+Frames. The *target frame* has its origin at the centre of the hole's mouth (top face of the
+target block), z up, x and y along the block's edges. The *tip frame* is the robot link
+``held_block``: origin at the centre of the held block's bottom face, z pointing from the tip back
+towards the hand (up when the block hangs straight down), x and y along the block's faces.
+Inserted pose: tip at (0, 0, −depth), orientation ``q_goal = [1, 0, 0, 0]`` (wxyz: tip axes =
+target axes).
+
+**Randomizations** (every draw from the env's seeded generator):
+- target block on the table: x ∈ ``target_x``, y ∈ ``target_y`` (m, robot base frame), yaw ∈
+  ``target_yaw_deg`` about z;
+- start pose of the arm: the tip position x ∈ ``start_x``, y ∈ ``start_y``, z ∈ ``start_z``,
+  pointing down with yaw ∈ ``start_yaw_deg`` and tilt about a random horizontal axis up to
+  ``start_tilt_deg``; the joint configuration is the model's IK solution from the ready posture.
+
+**Observations** (14,), object-centric, all in the target frame: tip position (3, m), tip
+orientation (4, wxyz), tip linear velocity (3, m/s), tip angular velocity (3, rad/s), episode
+phase t / T (1).
+
+**Actions** (7,): desired tip pose in the target frame, ``[x, y, z, qw, qx, qy, qz]`` (the
+quaternion is normalised; a zero quaternion is an error).
+
+**Reward** (dense, staged; d = ‖p − p_goal‖ in m, θ = geodesic angle to q_goal in rad)::
+
+    r = (1 − tanh(d / 0.02))          # stage 1: reach and insert (sensitive at the cm scale)
+      + 0.5 (1 − tanh(θ / 0.1))       # stage 2: align (sensitive at a few degrees)
+      + 1.0 · success                 # stage 3: inserted
+
+**Success conditions**: tip depth below the mouth ≥ ``success_depth_fraction`` × hole depth
+(default 90 %) and lateral (xy) error ≤ ``success_lateral_tol`` (3 mm), at the episode's last
+step. ``fail`` is raised only for a diverged simulation (non-finite state).
+
+**Episode length**: ``episode_seconds`` = 12 s of robot time = 120 policy steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+
+from resbench.tasks.base import Task
+from resbench.tasks.control.impedance import (
+    CartesianImpedanceController, ImpedanceGains, JointFriction)
+from resbench.tasks.geometry import (
+    Pose, quat_angle, quat_conj, quat_exp, quat_mul, quat_normalize, quat_rotate, yaw_quat)
+from resbench.tasks.robots.model import RobotModel
+from resbench.tasks.robots.panda import HeldBlock, build_panda_urdf
+from resbench.tasks.sim.base import Camera, Engine
+
+ROBOT = "panda"
+TARGET = "target_block"
+TIP = "held_block"
+Q_GOAL = np.array([1.0, 0.0, 0.0, 0.0])
+"""Tip orientation in the target frame when inserted (tip axes = target axes)."""
+PANDA_READY = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
+"""The Panda's usual 'ready' posture, the start of the reset IK."""
+
+
+@dataclass(frozen=True)
+class BlockInsertionConfig:
+    """Configuration of ``block-insertion``; the defaults are the benchmark's."""
+
+    peg_half_size: tuple[float, float, float] = (0.015, 0.015, 0.04)
+    """Half extents of the held block (m): 30 × 30 mm section, 80 mm long."""
+    peg_mass: float = 0.5
+    """Mass of the held block in the simulated plant (kg)."""
+    peg_modelled_mass: float = 0.0
+    """Mass of the held block in the controller's model (kg); 0 = the controller ignores it."""
+    grasp_depth: float = 0.015
+    """Length of the block held between the finger pads (m), see ``HeldBlock``."""
+    clearance: float = 0.002
+    """Total clearance of the hole: hole side − block side (m). Tight by default (2 mm)."""
+    hole_depth: float = 0.04
+    """Depth of the hole (m)."""
+    target_half_width: float = 0.05
+    """Half side of the target block's square footprint (m)."""
+    floor_thickness: float = 0.01
+    """Material under the hole (m)."""
+    friction: float = 0.5
+    """Friction coefficient of the blocks and the ground."""
+    episode_seconds: float = 12.0
+    """Robot time of one episode (s)."""
+    policy_hz: float = 10.0
+    """Rate of policy actions (Hz)."""
+    physics_hz: float = 1000.0
+    """Rate of the torque loop and of physics (Hz)."""
+    gains: ImpedanceGains = field(default_factory=ImpedanceGains)
+    """Impedance gains (default: the benchmark's low gains)."""
+    joint_friction: JointFriction = field(default_factory=JointFriction)
+    """Joint friction of the plant (not in the controller's model)."""
+    target_x: tuple[float, float] = (0.50, 0.62)
+    """Range of the target block's x (m)."""
+    target_y: tuple[float, float] = (-0.12, 0.12)
+    """Range of the target block's y (m)."""
+    target_yaw_deg: tuple[float, float] = (-30.0, 30.0)
+    """Range of the target block's yaw (deg)."""
+    start_x: tuple[float, float] = (0.32, 0.45)
+    """Range of the tip's start x (m)."""
+    start_y: tuple[float, float] = (-0.20, 0.20)
+    """Range of the tip's start y (m)."""
+    start_z: tuple[float, float] = (0.22, 0.32)
+    """Range of the tip's start height (m)."""
+    start_yaw_deg: tuple[float, float] = (-25.0, 25.0)
+    """Range of the tip's start yaw about the vertical, relative to pointing straight down (deg)."""
+    start_tilt_deg: float = 10.0
+    """Largest start tilt away from vertical (deg)."""
+    success_depth_fraction: float = 0.9
+    """Fraction of the hole depth the tip must reach."""
+    success_lateral_tol: float = 0.003
+    """Largest lateral (xy) tip error at success (m)."""
+
+    def __post_init__(self):
+        if not 0 < self.clearance < 0.02:
+            raise ValueError(f"clearance {self.clearance} m must be in (0, 0.02)")
+        if self.hole_depth <= 0 or self.hole_depth >= 2 * self.peg_half_size[2] - self.grasp_depth:
+            raise ValueError(f"hole_depth {self.hole_depth} m must be positive and shorter than "
+                             f"the block's free length")
+        ratio = self.physics_hz / self.policy_hz
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError("physics_hz must be a multiple of policy_hz")
+
+    @property
+    def hole_half_side(self) -> float:
+        return self.peg_half_size[0] + 0.5 * self.clearance
+
+    @property
+    def episode_steps(self) -> int:
+        return int(round(self.episode_seconds * self.policy_hz))
+
+
+@dataclass(frozen=True)
+class EpisodeLayout:
+    """The random draws of one episode."""
+
+    target: Pose
+    """Target frame in the world (robot base) frame."""
+    tip_start: Pose
+    """Start pose of the tip in the world frame."""
+
+    @property
+    def tip_start_in_target(self) -> Pose:
+        return self.target.inv() * self.tip_start
+
+
+def sample_layout(cfg: BlockInsertionConfig, rng: np.random.Generator) -> EpisodeLayout:
+    """Draw the target block's pose and the tip's start pose (see Randomizations)."""
+    u = rng.uniform
+    target_height = cfg.floor_thickness + cfg.hole_depth
+    target = Pose(np.array([u(*cfg.target_x), u(*cfg.target_y), target_height]),
+                  yaw_quat(np.deg2rad(u(*cfg.target_yaw_deg))))
+    down = np.array([1.0, 0.0, 0.0, 0.0])  # block hanging straight down (tip z up, x along x)
+    yaw = yaw_quat(np.deg2rad(u(*cfg.start_yaw_deg)))
+    axis_angle = rng.uniform(0, 2 * np.pi)
+    tilt = quat_exp(np.deg2rad(u(0, cfg.start_tilt_deg))
+                    * np.array([np.cos(axis_angle), np.sin(axis_angle), 0.0]))
+    q_start = quat_normalize(quat_mul(tilt, quat_mul(yaw, down)))
+    p_start = np.array([u(*cfg.start_x), u(*cfg.start_y), u(*cfg.start_z)])
+    return EpisodeLayout(target, Pose(p_start, q_start))
+
+
+class BlockInsertionTask(Task):
+    __doc__ = __doc__
+    config_class = BlockInsertionConfig
+
+    def __init__(self, config: BlockInsertionConfig):
+        super().__init__(config)
+        c = config
+        self._n_steps = c.episode_steps
+        self._substeps = int(round(c.physics_hz / c.policy_hz))
+        self.p_goal = np.array([0.0, 0.0, -c.hole_depth])
+        self._fric_b = np.asarray(c.joint_friction.viscous, dtype=float)
+        self._fric_c = np.asarray(c.joint_friction.coulomb, dtype=float)
+        self._fric_vs = c.joint_friction.stribeck_velocity
+        self.layout: EpisodeLayout | None = None
+
+    # -- description ---------------------------------------------------------------------------
+    @property
+    def observation_space(self):
+        low = np.full(14, -np.inf, dtype=np.float32)
+        high = np.full(14, np.inf, dtype=np.float32)
+        low[13], high[13] = 0.0, 1.0
+        return gym.spaces.Box(low, high, dtype=np.float32)
+
+    @property
+    def action_space(self):
+        low = np.array([-1.0, -1.0, -0.5, -1, -1, -1, -1], dtype=np.float32)
+        high = np.array([1.0, 1.0, 1.0, 1, 1, 1, 1], dtype=np.float32)
+        return gym.spaces.Box(low, high, dtype=np.float32)
+
+    @property
+    def control_substeps(self) -> int:
+        return self._substeps
+
+    @property
+    def physics_dt(self) -> float:
+        return 1.0 / self.config.physics_hz
+
+    @property
+    def max_episode_steps(self) -> int:
+        return self._n_steps
+
+    def cameras(self):
+        return {"front": Camera("front", eye=(1.25, 0.55, 0.55), target=(0.45, 0.0, 0.1),
+                                up=(0, 0, 1), width=320, height=240, fov_deg=45.0)}
+
+    # -- hooks -----------------------------------------------------------------------------------
+    def _held_block(self, mass: float) -> HeldBlock:
+        return HeldBlock(half_size=self.config.peg_half_size, mass=mass,
+                         grasp_depth=self.config.grasp_depth)
+
+    def build(self, engine: Engine) -> None:
+        c = self.config
+        engine.add_ground(friction=c.friction)
+        urdf = build_panda_urdf(self._held_block(c.peg_mass))
+        engine.load_urdf(ROBOT, urdf, Pose.identity(), fixed_base=True)
+        joints = engine.joint_names(ROBOT)
+        # The controller's model: the same URDF, with the block's mass as the controller knows it.
+        model_urdf = build_panda_urdf(self._held_block(c.peg_modelled_mass))
+        self.model = RobotModel(model_urdf, TIP, joints)
+        self.controller = CartesianImpedanceController(self.model, c.gains)
+        engine.add_compound_boxes(TARGET, self._target_boxes(), Pose.identity(), mass=0.0,
+                                  friction=c.friction, color=(0.2, 0.45, 0.8, 1.0))
+
+    def _target_boxes(self) -> list[tuple[tuple[float, float, float], Pose]]:
+        """Floor + 4 walls around a square hole; local frame = the hole's mouth centre."""
+        c = self.config
+        W, h, d, f = c.target_half_width, c.hole_half_side, c.hole_depth, c.floor_thickness
+        t = 0.5 * (W - h)  # half thickness of a wall
+        wz = -0.5 * d
+        I = np.array([1.0, 0, 0, 0])
+        return [
+            ((W, W, 0.5 * f), Pose(np.array([0, 0, -d - 0.5 * f]), I)),
+            ((t, W, 0.5 * d), Pose(np.array([h + t, 0, wz]), I)),
+            ((t, W, 0.5 * d), Pose(np.array([-h - t, 0, wz]), I)),
+            ((h, t, 0.5 * d), Pose(np.array([0, h + t, wz]), I)),
+            ((h, t, 0.5 * d), Pose(np.array([0, -h - t, wz]), I)),
+        ]
+
+    def initialize_episode(self, engine: Engine, rng: np.random.Generator) -> None:
+        self.layout = layout = sample_layout(self.config, rng)
+        engine.set_body_pose(TARGET, Pose(layout.target.p, layout.target.q))
+        q0 = self.model.inverse_kinematics(layout.tip_start, PANDA_READY)
+        engine.set_joint_state(ROBOT, q0, np.zeros_like(q0))
+        self.controller.posture = q0.copy()
+        self.controller.set_target(self.model.frame_pose(q0), q0)
+        self.T_world_target = layout.target
+        self.T_target_world = layout.target.inv()
+
+    def apply_action(self, engine: Engine, action: np.ndarray) -> None:
+        n = np.linalg.norm(action[3:7])
+        if not n > 1e-6:
+            raise ValueError(f"action quaternion {action[3:7]} has norm {n}; it must be non-zero")
+        target_world = self.T_world_target * Pose(action[:3].copy(), action[3:7] / n)
+        q, _ = engine.get_joint_state(ROBOT)
+        self.controller.set_target(target_world, q)
+
+    def control(self, engine: Engine) -> None:
+        q, qd = engine.get_joint_state(ROBOT)
+        tau = self.controller.torque(q, qd)
+        # Plant friction τ_f = −b q̇ − f_c tanh(q̇ / v_s): physics, not known to the controller.
+        tau -= self._fric_b * qd + self._fric_c * np.tanh(qd / self._fric_vs)
+        engine.set_joint_torques(ROBOT, tau)
+
+    def tip_in_target(self, engine: Engine) -> Pose:
+        return self.T_target_world * engine.get_link_pose(ROBOT, TIP)
+
+    def observe(self, engine: Engine, step: int) -> np.ndarray:
+        tip = self.tip_in_target(engine)
+        v, w = engine.get_link_velocity(ROBOT, TIP)
+        qi = quat_conj(self.T_world_target.q)
+        obs = np.concatenate([tip.p, tip.q, quat_rotate(qi, v), quat_rotate(qi, w),
+                              [step / self._n_steps]])
+        return obs.astype(np.float32)
+
+    def evaluate(self, engine: Engine, step: int) -> dict:
+        c = self.config
+        tip = self.tip_in_target(engine)
+        finite = bool(np.all(np.isfinite(tip.p)) and np.all(np.isfinite(tip.q)))
+        pos_err = float(np.linalg.norm(tip.p - self.p_goal))
+        ori_err = quat_angle(tip.q, Q_GOAL)
+        depth = float(-tip.p[2])
+        lateral = float(np.linalg.norm(tip.p[:2]))
+        success = depth >= c.success_depth_fraction * c.hole_depth and \
+            lateral <= c.success_lateral_tol
+        return {"success": bool(success and finite), "fail": not finite,
+                "pos_error_mm": 1e3 * pos_err, "ori_error_deg": float(np.rad2deg(ori_err)),
+                "depth_mm": 1e3 * depth, "lateral_mm": 1e3 * lateral}
+
+    def reward(self, engine: Engine, info: dict) -> float:
+        d = info["pos_error_mm"] * 1e-3
+        theta = np.deg2rad(info["ori_error_deg"])
+        r = 1.0 - np.tanh(d / 0.02)                  # stage 1: reach and insert
+        r += 0.5 * (1.0 - np.tanh(theta / 0.1))      # stage 2: align
+        r += 1.0 * float(info["success"])            # stage 3: inserted
+        return float(r)

@@ -1,0 +1,131 @@
+"""Cartesian impedance control of a torque-controlled arm (the Panda), run at 1 kHz.
+
+Control law (Ott, "Cartesian Impedance Control of Redundant and Flexible-Joint Robots", 2008,
+eq. 3.14 with the null-space term of eq. 3.22; the form used by franka_ros's
+``cartesian_impedance_example_controller``):
+
+    e   = [p_des − p ;  log(R_des Rᵀ)]                       (6,)  position / rotation-vector error
+    ẋ   = J(q) q̇                                             (6,)  [v; ω], world-aligned
+    τ   = Jᵀ (K e − D ẋ)  +  N(q) (k_n (q_n − q) − d_n q̇)  +  g(q)
+    N   = I − Jᵀ J⁺ᵀ,   J⁺ = Jᵀ (J Jᵀ + λ I)⁻¹               null-space projector (damped pinv)
+
+K = diag(k_p I₃, k_o I₃). Damping by the "factorization design" (Albu-Schäffer et al. 2003):
+D = ζ (Λ^½ K^½ + K^½ Λ^½), Λ = (J M⁻¹ Jᵀ)⁻¹ the model's task-space inertia, so ζ = 1 is critical
+damping along every task direction. Λ is refreshed each time a new set-point arrives (10 Hz): it
+changes little over 100 ms and costs a mass-matrix factorisation.
+
+J, g, M come from the controller's own model (``RobotModel``, pinocchio), never from the
+simulator. The model does not know the held object's mass (unless declared) nor the joints'
+friction, so a low-gain controller leaves the real, load-dependent tracking error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg import sqrtm
+
+from resbench.tasks.geometry import Pose, quat_to_matrix
+from resbench.tasks.robots.model import RobotModel
+
+# Franka Emika Panda joint torque limits (N·m), from the robot's datasheet.
+PANDA_TORQUE_LIMITS = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+
+
+@dataclass(frozen=True)
+class ImpedanceGains:
+    """Gains of the Cartesian impedance controller. The defaults are the benchmark's *low gain*.
+
+    Low gain means compliant: franka_ros's interactive impedance example lets users set
+    0–400 N/m and 0–30 N·m/rad, and compliant insertion/teaching setups sit in the low hundreds.
+    With the held block's 0.5 kg unmodelled, 300 N/m leaves ≈ 16 mm of static sag, i.e. the
+    millimetre-to-centimetre tracking error the residual has to correct.
+    """
+
+    translational_stiffness: float = 300.0
+    """k_p, N/m, the same along x, y, z."""
+    rotational_stiffness: float = 20.0
+    """k_o, N·m/rad, the same about x, y, z."""
+    damping_ratio: float = 1.0
+    """ζ of the task-space damping; 1 = critically damped."""
+    nullspace_stiffness: float = 2.0
+    """k_n, N·m/rad, pull towards the posture q_n inside the null space."""
+    nullspace_damping: float = 0.5
+    """d_n, N·m·s/rad, joint damping inside the null space."""
+    pinv_damping: float = 1e-4
+    """λ of the damped pseudo-inverse in the null-space projector."""
+
+
+class CartesianImpedanceController:
+    """τ = Jᵀ(K e − D ẋ) + N (k_n (q_n − q) − d_n q̇) + g(q), see the module docstring.
+
+    Usage: ``set_target(pose, q)`` at the policy rate (10 Hz), ``torque(q, qd)`` at 1 kHz.
+    """
+
+    def __init__(self, model: RobotModel, gains: ImpedanceGains = ImpedanceGains(),
+                 torque_limits=PANDA_TORQUE_LIMITS, posture: np.ndarray | None = None):
+        self.model = model
+        self.gains = gains
+        self.tau_max = np.asarray(torque_limits, dtype=float)
+        if self.tau_max.shape != (model.n,):
+            raise ValueError(f"torque_limits has shape {self.tau_max.shape}, expected ({model.n},)")
+        self.K = np.diag([gains.translational_stiffness] * 3 + [gains.rotational_stiffness] * 3)
+        self._k_sqrt = np.sqrt(np.diag(self.K))
+        self.D = np.zeros((6, 6))
+        self.posture = None if posture is None else np.asarray(posture, dtype=float)
+        self.p_des = np.zeros(3)
+        self.R_des = np.eye(3)
+        self._eye_n = np.eye(model.n)
+        self._lam = gains.pinv_damping * np.eye(6)
+
+    def set_target(self, target: Pose, q: np.ndarray) -> None:
+        """New set-point (world frame); refreshes the critical damping D at the current ``q``."""
+        self.p_des = np.asarray(target.p, dtype=float).copy()
+        self.R_des = quat_to_matrix(target.q)
+        if self.posture is None:
+            self.posture = np.array(q, dtype=float)
+        _, _, J = self.model.kinematics(q)
+        M = self.model.mass_matrix(q)
+        # Λ = (J M⁻¹ Jᵀ)⁻¹, D = ζ (Λ^½ K^½ + K^½ Λ^½)  (factorization design)
+        lam = np.linalg.inv(J @ np.linalg.solve(M, J.T))
+        lam_sqrt = np.real(sqrtm(0.5 * (lam + lam.T)))
+        ks = np.diag(self._k_sqrt)
+        self.D = self.gains.damping_ratio * (lam_sqrt @ ks + ks @ lam_sqrt)
+
+    def torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Joint torques (n,) N·m for the measured state ``q``, ``qd`` (n,); clipped to limits."""
+        p, R, J = self.model.kinematics(q)
+        e = np.empty(6)
+        e[:3] = self.p_des - p
+        e[3:] = pin.log3(self.R_des @ R.T)
+        F = self.K @ e - self.D @ (J @ qd)
+        tau = J.T @ F + self.model.gravity(q)
+        g = self.gains
+        if g.nullspace_stiffness or g.nullspace_damping:
+            tau_n = g.nullspace_stiffness * (self.posture - q) - g.nullspace_damping * qd
+            # N τ_n = τ_n − Jᵀ (J⁺ᵀ τ_n),  J⁺ᵀ = (J Jᵀ + λI)⁻¹ J
+            tau += tau_n - J.T @ np.linalg.solve(J @ J.T + self._lam, J @ tau_n)
+        return np.clip(tau, -self.tau_max, self.tau_max)
+
+
+@dataclass(frozen=True)
+class JointFriction:
+    """Friction of the plant's joints, applied by the env on every engine alike, never modelled
+    by the controller: τ_f = −b q̇ − f_c tanh(q̇ / v_s).
+
+    Values are of the order identified for the Panda (Gaz et al., "Dynamic Identification of the
+    Franka Emika Panda Robot", RA-L 2019, report Coulomb terms of ≈ 0.2–0.7 N·m per joint).
+    """
+
+    viscous: tuple[float, ...] = (0.1, 0.1, 0.1, 0.1, 0.05, 0.05, 0.05)
+    """b, N·m·s/rad, per joint."""
+    coulomb: tuple[float, ...] = (0.5, 0.5, 0.5, 0.5, 0.2, 0.2, 0.2)
+    """f_c, N·m, per joint."""
+    stribeck_velocity: float = 0.01
+    """v_s, rad/s: smoothing of the Coulomb term around zero velocity."""
+
+    def torque(self, qd: np.ndarray) -> np.ndarray:
+        return -np.asarray(self.viscous) * qd - np.asarray(self.coulomb) * np.tanh(
+            qd / self.stribeck_velocity)

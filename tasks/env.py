@@ -1,0 +1,109 @@
+"""The generic gymnasium env that runs every task the same way (see ``resbench.tasks.base``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from resbench.tasks import registry
+from resbench.tasks.base import Task
+from resbench.tasks.config import apply_overrides
+from resbench.tasks.sim import ENGINES, make_engine
+
+
+def make_task(task_id: str, overrides: dict | None = None) -> tuple[registry.TaskSpec, Task]:
+    """Resolve ``task_id`` (id or alias) and build its task with the spec's config + overrides."""
+    spec = registry.resolve(task_id)
+    cls = spec.load_class()
+    cfg = apply_overrides(cls.config_class(), spec.config, f"{spec.id} spec config")
+    cfg = apply_overrides(cfg, overrides, f"{spec.id} config")
+    return spec, cls(cfg)
+
+
+class TaskEnv(gym.Env):
+    """A registered task on a named physics engine, as a gymnasium env.
+
+    Args:
+        task: task id or alias (``block-insertion``) — or a ready ``Task`` instance.
+        backend: engine name, ``pybullet`` or ``sapien``.
+        overrides: task-config overrides (unknown keys are an error).
+        render_mode: ``None`` or ``"rgb_array"``.
+
+    The engine is built once; ``reset`` restores the post-build snapshot and then draws the
+    episode from the seeded generator, so the same seed gives the same episode whatever ran
+    before.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, task: str | Task = "block-insertion", backend: str = "pybullet",
+                 overrides: dict | None = None, render_mode: str | None = None):
+        if isinstance(task, Task):
+            if overrides:
+                raise ValueError("overrides apply to a task id, not to a ready Task instance")
+            self.spec, self.task = None, task
+        else:
+            self.spec, self.task = make_task(task, overrides)
+            if backend not in self.spec.engines and backend in ENGINES:
+                raise ValueError(f"task {self.spec.id} does not support engine {backend!r}; "
+                                 f"it supports {', '.join(self.spec.engines)}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode {render_mode!r} is not supported; use 'rgb_array'")
+        self.render_mode = render_mode
+        self.backend = backend
+        self.engine = make_engine(backend, dt=self.task.physics_dt, render=render_mode is not None)
+        self.task.build(self.engine)
+        self._snapshot = self.engine.snapshot()
+        self.observation_space = self.task.observation_space
+        self.action_space = self.task.action_space
+        self._step = 0
+        self._substeps = self.task.control_substeps
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.engine.restore(self._snapshot)
+        self.task.initialize_episode(self.engine, self.np_random)
+        self._step = 0
+        info = self.task.evaluate(self.engine, 0)
+        return self.task.observe(self.engine, 0), info
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"action has shape {action.shape}, expected {self.action_space.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action contains NaN or inf: {action}")
+        task, engine = self.task, self.engine
+        task.apply_action(engine, action)
+        control, step = task.control, engine.step
+        for _ in range(self._substeps):
+            control(engine)
+            step(1)
+        self._step += 1
+        info = task.evaluate(engine, self._step)
+        reward = float(task.reward(engine, info))
+        obs = task.observe(engine, self._step)
+        terminated = bool(info["fail"])
+        truncated = self._step >= task.max_episode_steps
+        return obs, reward, terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            return None
+        cams = self.task.cameras()
+        if not cams:
+            raise RuntimeError(f"{type(self.task).__name__} defines no camera")
+        return self.engine.render(next(iter(cams.values())))
+
+    def close(self) -> None:
+        self.engine.close()
+
+    @property
+    def episode_step(self) -> int:
+        return self._step
+
+    def describe(self) -> dict[str, Any]:
+        """Engine name/version for result records."""
+        return {"name": self.backend, "version": self.engine.version}

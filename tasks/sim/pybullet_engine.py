@@ -1,0 +1,479 @@
+"""PyBullet (``DIRECT``, CPU) implementation of :class:`~resbench.tasks.sim.base.Engine`.
+
+This is the only module, besides ``sapien_engine.py``, that imports an engine. PyBullet
+quaternions are xyzw; they are converted to/from wxyz here (``_xyzw``/``_wxyz``) and nowhere else.
+
+Modelling choices (see ``base.py`` for the ones shared by all engines):
+
+- ``numSolverIterations = 50`` (PyBullet's default, written out), ``numSubSteps = 0``, one
+  ``stepSimulation`` per ``dt``; deterministic overlapping pairs on.
+- URDFs load with ``URDF_USE_INERTIA_FROM_FILE`` (otherwise PyBullet recomputes inertias from
+  the collision shapes) and without ``URDF_USE_SELF_COLLISION``.
+- Joint motors are disabled once at load (``VELOCITY_CONTROL`` with force 0); actuation is then
+  ``TORQUE_CONTROL``, re-sent before every ``stepSimulation`` (PyBullet clears it after each).
+- Link damping 0 (PyBullet's default is 0.04), joint damping 0, restitution 0.
+- Friction: PyBullet combines two surfaces' coefficients by **product**, PhysX by **average**.
+  Each surface is given ``sqrt(mu)`` so that PyBullet's combined coefficient is the geometric
+  mean ``sqrt(mu_a mu_b)``: equal to PhysX's average when both surfaces have the same ``mu``,
+  and within a few percent for nearby values.
+- PyBullet reports base poses of its *inertial* frame; every pose here is the URDF/body frame
+  (converted with the local inertial frame from ``getDynamicsInfo``).
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+import pybullet as p
+
+from resbench.tasks.geometry import Pose
+from resbench.tasks.sim.base import (
+    DEFAULT_COLOR,
+    DEFAULT_FRICTION,
+    ArticulationActuation,
+    Camera,
+    Contact,
+    DuplicateNameError,
+    Engine,
+    RenderUnavailable,
+    box_inertia,
+    compound_box_inertia,
+    make_pd_command,
+    principal_axes,
+    split_link_address,
+    unknown_name,
+    urdf_movable_joints,
+)
+
+#: Constraint-solver iterations per step (PyBullet's default, set explicitly).
+SOLVER_ITERATIONS = 50
+
+
+def _xyzw(q_wxyz) -> list[float]:
+    return [float(q_wxyz[1]), float(q_wxyz[2]), float(q_wxyz[3]), float(q_wxyz[0])]
+
+
+def _wxyz(q_xyzw) -> np.ndarray:
+    return np.array([q_xyzw[3], q_xyzw[0], q_xyzw[1], q_xyzw[2]])
+
+
+def _surface_friction(mu: float) -> float:
+    if mu < 0:
+        raise ValueError(f"friction must be >= 0, got {mu}")
+    return math.sqrt(mu)
+
+
+@dataclass
+class _Body:
+    uid: int
+    inertial: Pose | None
+    """Local inertial frame in the body frame, or None when it is the identity."""
+    static: bool
+
+
+@dataclass
+class _Articulation:
+    uid: int
+    joint_names: list[str]
+    joint_indices: list[int]
+    link_index: dict[str, int]
+    base_inertial: Pose
+    act: ArticulationActuation
+    tau_list: list[float] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class _Snapshot:
+    state_id: int
+    actuation: dict[str, tuple[np.ndarray, object]]
+
+
+class PyBulletEngine(Engine):
+    """PyBullet in ``DIRECT`` mode; see the module docstring for the modelling."""
+
+    name: ClassVar[str] = "pybullet"
+
+    def __init__(self, dt: float = 1e-3, gravity=(0.0, 0.0, -9.81), render: bool = False) -> None:
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0 s, got {dt}")
+        self.dt = float(dt)
+        self._render = bool(render)
+        self._cid = p.connect(p.DIRECT)
+        if self._cid < 0:
+            raise RuntimeError("pybullet.connect(DIRECT) failed")
+        cid = self._cid
+        p.setGravity(*[float(g) for g in gravity], physicsClientId=cid)
+        p.setTimeStep(self.dt, physicsClientId=cid)
+        p.setPhysicsEngineParameter(numSolverIterations=SOLVER_ITERATIONS, numSubSteps=0,
+                                    deterministicOverlappingPairs=1, physicsClientId=cid)
+        self._bodies: dict[str, _Body] = {}
+        self._arts: dict[str, _Articulation] = {}
+        self._actuated: list[_Articulation] = []
+        self._snapshot_finalizers: list[weakref.finalize] = []
+
+    # ----------------------------------------------------------------------------------- info
+    @property
+    def version(self) -> str:
+        import importlib.metadata
+
+        return importlib.metadata.version("pybullet")
+
+    @property
+    def can_render(self) -> bool:
+        return self._render
+
+    # ---------------------------------------------------------------------------------- names
+    def _check_new(self, name: str) -> None:
+        if name in self._bodies or name in self._arts:
+            raise DuplicateNameError(f"name {name!r} is already used by a body or articulation")
+
+    def _body(self, name: str) -> _Body:
+        try:
+            return self._bodies[name]
+        except KeyError:
+            raise unknown_name("body", name, list(self._bodies)) from None
+
+    def _art(self, name: str) -> _Articulation:
+        try:
+            return self._arts[name]
+        except KeyError:
+            raise unknown_name("articulation", name, list(self._arts)) from None
+
+    def _link(self, art: _Articulation, name: str, link: str) -> int:
+        try:
+            return art.link_index[link]
+        except KeyError:
+            raise unknown_name(f"link of {name!r}", link, list(art.link_index)) from None
+
+    # ---------------------------------------------------------------------------------- build
+    def add_ground(self, height: float = 0.0, friction: float = DEFAULT_FRICTION) -> None:
+        self._check_new("ground")
+        cid = self._cid
+        col = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
+        vis = (p.createVisualShape(p.GEOM_PLANE, rgbaColor=[0.9, 0.9, 0.9, 1], physicsClientId=cid)
+               if self._render else -1)
+        uid = p.createMultiBody(0.0, col, vis, basePosition=[0, 0, float(height)], physicsClientId=cid)
+        p.changeDynamics(uid, -1, lateralFriction=_surface_friction(friction), restitution=0.0,
+                         physicsClientId=cid)
+        self._bodies["ground"] = _Body(uid, None, True)
+
+    def _create_rigid(self, name: str, col: int, vis: int, pose: Pose, mass: float,
+                      com: np.ndarray, inertia: np.ndarray, friction: float) -> None:
+        """Create a multibody with an explicit inertial frame (COM + principal axes)."""
+        if mass < 0:
+            raise ValueError(f"body {name!r}: mass must be >= 0 kg (0 = static), got {mass}")
+        static = mass == 0
+        if static:
+            inertial = Pose(np.zeros(3), np.array([1.0, 0, 0, 0]))
+            diag = np.zeros(3)
+        else:
+            diag, q_axes = principal_axes(inertia)
+            inertial = Pose(np.asarray(com, dtype=float), q_axes)
+        cid = self._cid
+        uid = p.createMultiBody(
+            float(mass), col, vis, basePosition=[float(x) for x in pose.p],
+            baseOrientation=_xyzw(pose.q),
+            baseInertialFramePosition=[float(x) for x in inertial.p],
+            baseInertialFrameOrientation=_xyzw(inertial.q), physicsClientId=cid)
+        kw = dict(lateralFriction=_surface_friction(friction), restitution=0.0, linearDamping=0.0,
+                  angularDamping=0.0, physicsClientId=cid)
+        if not static:
+            kw["localInertiaDiagonal"] = [float(x) for x in diag]
+        p.changeDynamics(uid, -1, **kw)
+        identity = np.allclose(inertial.p, 0) and np.allclose(inertial.q, [1, 0, 0, 0])
+        self._bodies[name] = _Body(uid, None if identity else inertial, static)
+
+    def add_box(self, name: str, half_size, pose: Pose, mass: float,
+                friction: float = DEFAULT_FRICTION, color=DEFAULT_COLOR) -> None:
+        self._check_new(name)
+        h = [float(x) for x in half_size]
+        cid = self._cid
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=h, physicsClientId=cid)
+        vis = (p.createVisualShape(p.GEOM_BOX, halfExtents=h, rgbaColor=list(color), physicsClientId=cid)
+               if self._render else -1)
+        self._create_rigid(name, col, vis, pose, mass, np.zeros(3), np.diag(box_inertia(mass, h)), friction)
+
+    def add_compound_boxes(self, name: str, boxes, pose: Pose, mass: float,
+                           friction: float = DEFAULT_FRICTION, color=DEFAULT_COLOR) -> None:
+        self._check_new(name)
+        if not boxes:
+            raise ValueError(f"body {name!r}: add_compound_boxes needs at least one box")
+        cid = self._cid
+        halfs = [[float(x) for x in h] for h, _ in boxes]
+        pos = [[float(x) for x in lp.p] for _, lp in boxes]
+        orn = [_xyzw(lp.q) for _, lp in boxes]
+        col = p.createCollisionShapeArray([p.GEOM_BOX] * len(boxes), halfExtents=halfs,
+                                          collisionFramePositions=pos,
+                                          collisionFrameOrientations=orn, physicsClientId=cid)
+        vis = -1
+        if self._render:
+            vis = p.createVisualShapeArray([p.GEOM_BOX] * len(boxes), halfExtents=halfs,
+                                           visualFramePositions=pos, visualFrameOrientations=orn,
+                                           rgbaColors=[list(color)] * len(boxes), physicsClientId=cid)
+        com, inertia = compound_box_inertia(mass, boxes) if mass > 0 else (np.zeros(3), np.zeros((3, 3)))
+        self._create_rigid(name, col, vis, pose, mass, com, inertia, friction)
+
+    def add_mesh(self, name: str, path, pose: Pose, mass: float, scale: float = 1.0,
+                 friction: float = DEFAULT_FRICTION, color=DEFAULT_COLOR) -> None:
+        import trimesh
+
+        from resbench.tasks.robots.assets import pybullet_readable_mesh
+
+        self._check_new(name)
+        obj = pybullet_readable_mesh(path)
+        cid = self._cid
+        s = [float(scale)] * 3
+        col = p.createCollisionShape(p.GEOM_MESH, fileName=str(obj), meshScale=s, physicsClientId=cid)
+        vis = (p.createVisualShape(p.GEOM_MESH, fileName=str(obj), meshScale=s, rgbaColor=list(color),
+                                   physicsClientId=cid) if self._render else -1)
+        com, inertia = np.zeros(3), np.zeros((3, 3))
+        if mass > 0:
+            hull = trimesh.load(str(obj), force="mesh").convex_hull
+            hull.apply_scale(scale)
+            hull.density = mass / hull.volume
+            com, inertia = hull.center_mass, hull.moment_inertia
+        self._create_rigid(name, col, vis, pose, mass, com, inertia, friction)
+
+    def load_urdf(self, name: str, path, base_pose: Pose, fixed_base: bool = True) -> None:
+        self._check_new(name)
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"URDF not found: {path}")
+        cid = self._cid
+        uid = p.loadURDF(str(path), [float(x) for x in base_pose.p], _xyzw(base_pose.q),
+                         useFixedBase=bool(fixed_base), flags=p.URDF_USE_INERTIA_FROM_FILE,
+                         physicsClientId=cid)
+        by_name: dict[str, int] = {}
+        link_index: dict[str, int] = {p.getBodyInfo(uid, physicsClientId=cid)[0].decode(): -1}
+        for j in range(p.getNumJoints(uid, physicsClientId=cid)):
+            info = p.getJointInfo(uid, j, physicsClientId=cid)
+            link_index[info[12].decode()] = j
+            if info[2] in (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC):
+                by_name[info[1].decode()] = j
+        names = [n for n in urdf_movable_joints(path) if n in by_name]
+        if sorted(names) != sorted(by_name):
+            raise RuntimeError(f"{path}: PyBullet's movable joints {sorted(by_name)} differ from the "
+                               f"URDF's {sorted(names)}")
+        indices = [by_name[n] for n in names]
+        mu = _surface_friction(DEFAULT_FRICTION)
+        for link in link_index.values():
+            p.changeDynamics(uid, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
+                             lateralFriction=mu, restitution=0.0, physicsClientId=cid)
+        # disable the default velocity motors once, so TORQUE_CONTROL acts alone
+        p.setJointMotorControlArray(uid, indices, p.VELOCITY_CONTROL, forces=[0.0] * len(indices),
+                                    physicsClientId=cid)
+        info = p.getDynamicsInfo(uid, -1, physicsClientId=cid)
+        base_inertial = Pose(np.array(info[3]), _wxyz(info[4]))
+        self._arts[name] = _Articulation(uid, names, indices, link_index, base_inertial,
+                                         ArticulationActuation(len(indices)))
+
+    # ------------------------------------------------------------------------------ queries
+    def joint_names(self, name: str) -> list[str]:
+        return list(self._art(name).joint_names)
+
+    def link_names(self, name: str) -> list[str]:
+        return list(self._art(name).link_index)
+
+    def get_joint_state(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        return self._joint_state(self._arts.get(name) or self._art(name))
+
+    def set_joint_state(self, name: str, q, qd=None) -> None:
+        art = self._art(name)
+        n = len(art.joint_indices)
+        q = np.asarray(q, dtype=float).reshape(-1)
+        qd = np.zeros(n) if qd is None else np.asarray(qd, dtype=float).reshape(-1)
+        if q.shape != (n,) or qd.shape != (n,):
+            raise ValueError(f"{name!r}: q and qd must have shape ({n},), got {q.shape}, {qd.shape}")
+        cid = self._cid
+        for j, qi, qdi in zip(art.joint_indices, q.tolist(), qd.tolist()):
+            p.resetJointState(art.uid, j, qi, qdi, physicsClientId=cid)
+
+    def set_joint_torques(self, name: str, tau) -> None:
+        art = self._arts.get(name) or self._art(name)
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (art.act.n,):
+            raise ValueError(f"{name!r}: tau must have shape ({art.act.n},), got {tau.shape}")
+        art.act.tau_ff = tau
+        art.tau_list = tau.tolist()
+        if art not in self._actuated:
+            self._actuated.append(art)
+
+    def set_joint_pd_targets(self, name: str, q_target, kp, kd, force_limit=None) -> None:
+        art = self._art(name)
+        art.act.pd = make_pd_command(art.act.n, q_target, kp, kd, force_limit)
+        if art not in self._actuated:
+            self._actuated.append(art)
+
+    def clear_joint_pd_targets(self, name: str) -> None:
+        self._art(name).act.pd = None
+
+    def _link_frame(self, art: _Articulation, index: int) -> tuple[Pose, tuple, tuple]:
+        """(link-frame pose, COM linear velocity, angular velocity) of link ``index``."""
+        cid = self._cid
+        if index == -1:
+            pos, orn = p.getBasePositionAndOrientation(art.uid, physicsClientId=cid)
+            v, w = p.getBaseVelocity(art.uid, physicsClientId=cid)
+            com = Pose(np.array(pos), _wxyz(orn))
+            return com * art.base_inertial.inv(), v, w
+        s = p.getLinkState(art.uid, index, computeLinkVelocity=1, computeForwardKinematics=1,
+                           physicsClientId=cid)
+        return Pose(np.array(s[4]), _wxyz(s[5])), s[6], s[7]
+
+    def get_link_pose(self, name: str, link: str) -> Pose:
+        art = self._art(name)
+        index = self._link(art, name, link)
+        if index == -1:
+            return self._link_frame(art, -1)[0]
+        s = p.getLinkState(art.uid, index, computeForwardKinematics=1, physicsClientId=self._cid)
+        return Pose(np.array(s[4]), _wxyz(s[5]))
+
+    def get_link_velocity(self, name: str, link: str) -> tuple[np.ndarray, np.ndarray]:
+        art = self._art(name)
+        index = self._link(art, name, link)
+        cid = self._cid
+        if index == -1:
+            pose, v, w = self._link_frame(art, -1)
+            com = p.getBasePositionAndOrientation(art.uid, physicsClientId=cid)[0]
+        else:
+            s = p.getLinkState(art.uid, index, computeLinkVelocity=1, computeForwardKinematics=1,
+                               physicsClientId=cid)
+            pose, v, w, com = Pose(np.array(s[4]), _wxyz(s[5])), s[6], s[7], s[0]
+        w = np.array(w)
+        # PyBullet reports the COM velocity; move it to the link origin: v_o = v_c + w x (o - c)
+        return np.array(v) + np.cross(w, pose.p - np.array(com)), w
+
+    def get_body_pose(self, name: str) -> Pose:
+        body = self._bodies.get(name) or self._body(name)
+        pos, orn = p.getBasePositionAndOrientation(body.uid, physicsClientId=self._cid)
+        pose = Pose(np.array(pos), _wxyz(orn))
+        return pose if body.inertial is None else pose * body.inertial.inv()
+
+    def set_body_pose(self, name: str, pose: Pose) -> None:
+        body = self._body(name)
+        com = pose if body.inertial is None else pose * body.inertial
+        cid = self._cid
+        p.resetBasePositionAndOrientation(body.uid, [float(x) for x in com.p], _xyzw(com.q),
+                                          physicsClientId=cid)
+        if not body.static:
+            p.resetBaseVelocity(body.uid, [0, 0, 0], [0, 0, 0], physicsClientId=cid)
+
+    def get_body_velocity(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        body = self._body(name)
+        v, w = p.getBaseVelocity(body.uid, physicsClientId=self._cid)
+        v, w = np.array(v), np.array(w)
+        if body.inertial is not None:
+            pose = self.get_body_pose(name)
+            com = pose.transform_point(body.inertial.p)
+            v = v + np.cross(w, pose.p - com)
+        return v, w
+
+    def set_root_pose(self, name: str, pose: Pose) -> None:
+        art = self._art(name)
+        com = pose * art.base_inertial
+        p.resetBasePositionAndOrientation(art.uid, [float(x) for x in com.p], _xyzw(com.q),
+                                          physicsClientId=self._cid)
+
+    # ------------------------------------------------------------------------------ stepping
+    def step(self, n: int = 1) -> None:
+        cid = self._cid
+        actuated = self._actuated
+        for _ in range(n):
+            for art in actuated:
+                pd = art.act.pd
+                if pd is None:
+                    tau = art.tau_list
+                else:
+                    q, qd = self._joint_state(art)
+                    tau = (art.act.tau_ff + pd.torque(q, qd)).tolist()
+                p.setJointMotorControlArray(art.uid, art.joint_indices, p.TORQUE_CONTROL,
+                                            forces=tau, physicsClientId=cid)
+            p.stepSimulation(physicsClientId=cid)
+
+    def _joint_state(self, art: _Articulation) -> tuple[np.ndarray, np.ndarray]:
+        states = p.getJointStates(art.uid, art.joint_indices, physicsClientId=self._cid)
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def _resolve_contact(self, address: str) -> tuple[int, int | None]:
+        if address in self._bodies:
+            return self._bodies[address].uid, None
+        art_name, link = split_link_address(address)
+        if art_name in self._arts:
+            art = self._arts[art_name]
+            return art.uid, (None if link is None else self._link(art, art_name, link))
+        raise unknown_name("body or articulation", address, [*self._bodies, *self._arts])
+
+    def contacts(self, a: str, b: str) -> list[Contact]:
+        ua, la = self._resolve_contact(a)
+        ub, lb = self._resolve_contact(b)
+        kw = {}
+        if la is not None:
+            kw["linkIndexA"] = la
+        if lb is not None:
+            kw["linkIndexB"] = lb
+        points = p.getContactPoints(ua, ub, physicsClientId=self._cid, **kw)
+        # (flag, A, B, linkA, linkB, posOnA, posOnB, normalOnB (B -> A), distance, normalForce, ...)
+        return [Contact(np.array(c[6]), np.array(c[7]), float(c[9]), float(c[8])) for c in points]
+
+    def snapshot(self) -> object:
+        state_id = p.saveState(physicsClientId=self._cid)
+        actuation = {n: (a.act.tau_ff.copy(), a.act.pd) for n, a in self._arts.items()}
+        snap = _Snapshot(state_id, actuation)
+        cid = self._cid
+        # free the in-memory state when the snapshot is garbage-collected
+        self._snapshot_finalizers = [f for f in self._snapshot_finalizers if f.alive]
+        self._snapshot_finalizers.append(
+            weakref.finalize(snap, _remove_state, cid, state_id))
+        return snap
+
+    def restore(self, snap: object) -> None:
+        if not isinstance(snap, _Snapshot):
+            raise TypeError(f"restore() needs a snapshot from PyBulletEngine.snapshot(), got {type(snap)}")
+        p.restoreState(stateId=snap.state_id, physicsClientId=self._cid)
+        self._actuated = []
+        for name, (tau, pd) in snap.actuation.items():
+            art = self._arts[name]
+            art.act.tau_ff, art.act.pd = tau.copy(), pd
+            art.tau_list = tau.tolist()
+            if np.any(tau != 0) or pd is not None:
+                self._actuated.append(art)
+
+    def render(self, camera: Camera) -> np.ndarray:
+        if not self._render:
+            raise RenderUnavailable("this PyBulletEngine was created with render=False; create it "
+                                    "with render=True to get images (TinyRenderer, CPU)")
+        cid = self._cid
+        view = p.computeViewMatrix(list(camera.eye), list(camera.target), list(camera.up),
+                                   physicsClientId=cid)
+        proj = p.computeProjectionMatrixFOV(camera.fov_deg, camera.width / camera.height,
+                                            camera.near, camera.far, physicsClientId=cid)
+        _, _, rgba, _, _ = p.getCameraImage(camera.width, camera.height, view, proj,
+                                            renderer=p.ER_TINY_RENDERER, physicsClientId=cid)
+        img = np.asarray(rgba, dtype=np.uint8).reshape(camera.height, camera.width, 4)
+        return np.ascontiguousarray(img[..., :3])
+
+    def close(self) -> None:
+        if self._cid is not None and self._cid >= 0:
+            for f in self._snapshot_finalizers:
+                f.detach()
+            self._snapshot_finalizers.clear()
+            p.disconnect(physicsClientId=self._cid)
+            self._cid = -1
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+def _remove_state(cid: int, state_id: int) -> None:
+    try:
+        if p.isConnected(physicsClientId=cid):
+            p.removeState(state_id, physicsClientId=cid)
+    except Exception:
+        pass
