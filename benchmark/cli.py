@@ -187,22 +187,52 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--set", action="append", metavar="task.FIELD=VALUE")
     s.set_defaults(func=cmd_demos)
 
-    for name, module in (("table", "resbench.tables"), ("plot", "resbench.plot"),
-                         ("sweep", "resbench.sweep")):
-        _add_optional(sub, name, module)
+    s = sub.add_parser("table", help="scored table (IQM, 95% CI, PoI) from result records")
+    s.add_argument("root", nargs="?", default="runs", help="directory of result records")
+    s.add_argument("--budgets", type=int, nargs="+", default=[10, 20, 30, 40, 50],
+                   help="training-episode budgets (columns)")
+    s.add_argument("--baseline", default="promp", help="method the PoI compares against")
+    s.add_argument("--csv", metavar="PATH", help="also write the table as CSV")
+    s.add_argument("--json", metavar="PATH", help="also write the table as JSON")
+    s.add_argument("--seed", type=int, default=0, help="root seed of the bootstrap")
+    s.set_defaults(func=cmd_table)
+
+    s = sub.add_parser("plot", help="learning curves (PNG) from result records")
+    s.add_argument("root", nargs="?", default="runs")
+    s.add_argument("--out", default="runs/curves.png")
+    s.set_defaults(func=cmd_plot)
+
+    from resbench.sweep import add_sweep_parser
+    add_sweep_parser(sub)
     return p
 
 
-def _add_optional(sub, name: str, module: str) -> None:
-    """Subcommands whose parser lives next to their code (``add_<name>_parser``)."""
-    import importlib
-    try:
-        mod = importlib.import_module(module)
-    except ImportError:
-        return
-    adder = getattr(mod, f"add_{name}_parser", None)
-    if adder is not None:
-        adder(sub)
+def _records(root: str) -> list[dict]:
+    from resbench.tables import load_cells
+    records, skipped = load_cells(root)
+    for path, reason in skipped:
+        print(f"skipped {path}: {reason}", file=sys.stderr)
+    if not records:
+        raise UsageError(f"no valid result records under {root}; run `benchmark run` first")
+    return records
+
+
+def cmd_table(args) -> int:
+    from resbench.tables import score_table, to_markdown, write_csv, write_json
+    rows = score_table(_records(args.root), budgets=tuple(args.budgets),
+                       baseline=args.baseline, rng_seed=args.seed)
+    print(to_markdown(rows))
+    if args.csv:
+        print(f"csv -> {write_csv(rows, args.csv)}", file=sys.stderr)
+    if args.json:
+        print(f"json -> {write_json(rows, args.json)}", file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_plot(args) -> int:
+    from resbench.plot import plot_curves
+    print(f"plot -> {plot_curves(_records(args.root), args.out)}")
+    return EXIT_OK
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -174,6 +174,32 @@ class _Running:
                 _kill_group(proc)
 
 
+_SCRATCH_PREFIX = "resbench-cell-"
+_scratch_checked = False
+
+
+def _remove_orphaned_scratch() -> None:
+    """Once per process: delete scratch dirs of cell parents that are gone (SIGKILLed sweeps).
+
+    A scratch dir is named ``resbench-cell-<parent pid>-*``; the child also removes its own
+    when it sees its parent die, but a parent killed right after its child exited leaves one.
+    """
+    global _scratch_checked
+    if _scratch_checked:
+        return
+    _scratch_checked = True
+    for d in Path(tempfile.gettempdir()).glob(f"{_SCRATCH_PREFIX}*-*"):
+        try:
+            pid = int(d.name[len(_SCRATCH_PREFIX):].split("-")[0])
+            os.kill(pid, 0)
+        except ValueError:
+            continue
+        except ProcessLookupError:
+            shutil.rmtree(d, ignore_errors=True)
+        except PermissionError:  # alive, another user's
+            continue
+
+
 def _tail(path: Path) -> str:
     try:
         with open(path, "rb") as f:
@@ -203,7 +229,8 @@ def run_isolated(cell: Cell, cell_fn: str, timeout_s: float | None,
             running cell when the sweep is interrupted.
     """
     host = os.uname().nodename
-    scratch = Path(tempfile.mkdtemp(prefix="resbench-cell-"))
+    _remove_orphaned_scratch()
+    scratch = Path(tempfile.mkdtemp(prefix=f"{_SCRATCH_PREFIX}{os.getpid()}-"))
     log_path, result_path = scratch / "log.txt", scratch / "result.json"
     request = {"cell": cell.to_dict(), "cell_fn": cell_fn, "sys_path": list(sys_path),
                "result": str(result_path), "scratch": str(scratch)}
@@ -419,7 +446,8 @@ def _worker_main() -> None:
     faulthandler.enable()
     faulthandler.register(signal.SIGUSR1, all_threads=True)
     request = json.loads(sys.stdin.read())
-    threading.Thread(target=_watch_parent, args=(os.getppid(), request["scratch"]),
+    parent = os.getppid()
+    threading.Thread(target=_watch_parent, args=(parent, request["scratch"]),
                      daemon=True).start()
     for p in request["sys_path"]:
         if p not in sys.path:
@@ -439,6 +467,8 @@ def _worker_main() -> None:
     tmp = out.with_suffix(".tmp")
     tmp.write_text(json.dumps(result))
     os.replace(tmp, out)
+    if os.getppid() != parent:  # nobody will read it
+        shutil.rmtree(request["scratch"], ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -8,51 +8,19 @@ the CLI, the local process pool and Ray executors all write records the same way
 from __future__ import annotations
 
 import datetime as _dt
-import importlib.metadata
-import os
-import platform
-import subprocess
 import time
 from pathlib import Path
 from typing import Callable
 
-from resbench import __version__
 from resbench.baselines.base import MethodResult, RunContext
 from resbench.baselines.methods import resolve_method
 from resbench.datasets import demos_for
+from resbench.provenance import git_commit, package_versions
 from resbench.records import SCHEMA, Cell, short_hash, validate_record
 from resbench.tasks.config import ConfigError, to_dict
 from resbench.tasks.env import TaskEnv, make_task
 from resbench.tasks.registry import resolve
 from resbench.tasks.sim import ENGINES, UnknownEngineError, engine_version
-
-_VERSIONED = ("numpy", "scipy", "gymnasium", "pybullet", "sapien", "pin", "torch",
-              "stable-baselines3", "rsl-rl-lib", "mani-skill")
-
-
-def package_versions() -> dict[str, str]:
-    """Versions of the packages that shape a result (read from metadata, nothing imported)."""
-    out = {"python": platform.python_version(), "resbench": __version__}
-    for name in _VERSIONED:
-        try:
-            out[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            out[name] = None
-    return out
-
-
-def git_commit() -> str | None:
-    """Commit of the source tree (``RESBENCH_GIT_COMMIT`` wins, e.g. inside the Docker image)."""
-    if os.environ.get("RESBENCH_GIT_COMMIT"):
-        return os.environ["RESBENCH_GIT_COMMIT"]
-    here = Path(__file__).resolve().parent
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
-                             text=True, timeout=5)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None if out.returncode == 0 else None
-
 
 def check_cell(cell: Cell) -> Cell:
     """Validate names and overrides before any work; returns the cell with the task id resolved.

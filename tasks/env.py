@@ -7,15 +7,15 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from resbench.tasks import registry
+from resbench.tasks.registry import TaskSpec, resolve
 from resbench.tasks.base import Task
 from resbench.tasks.config import apply_overrides
 from resbench.tasks.sim import ENGINES, make_engine
 
 
-def make_task(task_id: str, overrides: dict | None = None) -> tuple[registry.TaskSpec, Task]:
+def make_task(task_id: str, overrides: dict | None = None) -> tuple[TaskSpec, Task]:
     """Resolve ``task_id`` (id or alias) and build its task with the spec's config + overrides."""
-    spec = registry.resolve(task_id)
+    spec = resolve(task_id)
     cls = spec.load_class()
     cfg = apply_overrides(cls.config_class(), spec.config, f"{spec.id} spec config")
     cfg = apply_overrides(cfg, overrides, f"{spec.id} config")
@@ -43,12 +43,12 @@ class TaskEnv(gym.Env):
         if isinstance(task, Task):
             if overrides:
                 raise ValueError("overrides apply to a task id, not to a ready Task instance")
-            self.spec, self.task = None, task
+            self.task_spec, self.task = None, task
         else:
-            self.spec, self.task = make_task(task, overrides)
-            if backend not in self.spec.engines and backend in ENGINES:
-                raise ValueError(f"task {self.spec.id} does not support engine {backend!r}; "
-                                 f"it supports {', '.join(self.spec.engines)}")
+            self.task_spec, self.task = make_task(task, overrides)
+            if backend not in self.task_spec.engines and backend in ENGINES:
+                raise ValueError(f"task {self.task_spec.id} does not support engine {backend!r}; "
+                                 f"it supports {', '.join(self.task_spec.engines)}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r} is not supported; use 'rgb_array'")
         self.render_mode = render_mode

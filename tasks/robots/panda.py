@@ -69,7 +69,8 @@ class HeldBlock:
     """Half extents (3,) along the ``held_block`` frame axes, m. ``half_size[1]`` is the half
     width between the fingers (<= 0.04 m, the finger stroke)."""
     mass: float
-    """Mass, kg (> 0). The inertia is the solid box's."""
+    """Mass, kg (>= 0; 0 for a controller model that ignores the load). The inertia is the
+    solid box's."""
     grasp_depth: float = 0.01
     """How far the block sits inside the fingers, m: the length of block, measured from its top
     face (the face towards the palm) down to the distal end of the finger pads, that is held
@@ -83,8 +84,9 @@ class HeldBlock:
         if h[1] > FINGER_MAX_OPENING:
             raise ValueError(f"HeldBlock.half_size[1] = {h[1]} m exceeds the finger stroke "
                              f"({FINGER_MAX_OPENING} m per finger); the gripper cannot hold it")
-        if not self.mass > 0:
-            raise ValueError(f"HeldBlock.mass must be > 0 kg, got {self.mass}")
+        if not self.mass >= 0:
+            raise ValueError(f"HeldBlock.mass must be >= 0 kg (0: a massless block, as in a "
+                             f"controller model that ignores the load), got {self.mass}")
         if not 0 < self.grasp_depth <= min(FINGER_PAD_LENGTH, 2 * h[2]):
             raise ValueError(
                 f"HeldBlock.grasp_depth must be in (0, {min(FINGER_PAD_LENGTH, 2 * h[2]):.4g}] m "

@@ -280,6 +280,10 @@ class Engine(ABC):
             q_target: (n,) targets, rad | m.
             kp, kd: scalars or (n,) gains (N·m/rad, N·m·s/rad).
             force_limit: scalar or (n,) absolute torque limit, or None for unlimited.
+
+        The law is evaluated explicitly from the state at the start of each physics step (on
+        every engine alike), so it is stable only while ``dt kd / m < 2`` and
+        ``dt sqrt(kp / m) < 2`` for the joint's effective inertia ``m`` (kg·m² or kg).
         """
 
     @abstractmethod

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import weakref
+from operator import itemgetter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
@@ -49,6 +50,8 @@ from resbench.tasks.sim.base import (
     unknown_name,
     urdf_movable_joints,
 )
+
+_FIRST, _SECOND = itemgetter(0), itemgetter(1)
 
 #: Constraint-solver iterations per step (PyBullet's default, set explicitly).
 SOLVER_ITERATIONS = 50
@@ -396,7 +399,7 @@ class PyBulletEngine(Engine):
 
     def _joint_state(self, art: _Articulation) -> tuple[np.ndarray, np.ndarray]:
         states = p.getJointStates(art.uid, art.joint_indices, physicsClientId=self._cid)
-        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+        return np.array(list(map(_FIRST, states))), np.array(list(map(_SECOND, states)))
 
     def _resolve_contact(self, address: str) -> tuple[int, int | None]:
         if address in self._bodies:

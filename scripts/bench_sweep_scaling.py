@@ -1,0 +1,56 @@
+"""Sweep scaling: the same sweep of CPU-bound cells with 1 worker and with 2 workers.
+
+Prints both wall times and their ratio (target >= 1.7x on 2 cores). The default cells are fake
+ones that each burn one CPU for ``--cpu-s`` seconds (``fake_cells:cpu_cell``), so the ratio
+measures the executor's overhead and parallelism, not a task's.
+
+    python scripts/bench_sweep_scaling.py [--cells 12] [--cpu-s 1.0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "tests" / "benchmark"))  # fake_cells, forwarded to the workers
+
+from resbench.executors import LocalExecutor  # noqa: E402
+from resbench.sweep import SweepSpec, run_sweep  # noqa: E402
+
+
+def timed_sweep(spec: SweepSpec, workers: int, cell_fn: str) -> float:
+    with tempfile.TemporaryDirectory(prefix="resbench-scaling-") as out:
+        t0 = time.perf_counter()
+        res = run_sweep(spec, out, LocalExecutor(workers), cell_fn=cell_fn)
+        wall = time.perf_counter() - t0
+    if res.n_failed:
+        raise SystemExit(f"{res.n_failed} cells failed; the timing is meaningless")
+    return wall
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cells", type=int, default=12)
+    ap.add_argument("--cpu-s", type=float, default=1.0, help="CPU seconds per fake cell")
+    ap.add_argument("--cell-fn", default="fake_cells:cpu_cell")
+    args = ap.parse_args()
+    os.environ["FAKE_CPU_S"] = str(args.cpu_s)
+    spec = SweepSpec(tasks=("fake-v1",), methods=("cpu",), backends=("none",),
+                     seeds=tuple(range(args.cells)), episodes=5)
+    print(f"{args.cells} cells of {args.cpu_s:g} CPU-s each on {os.cpu_count()} cores")
+    t1 = timed_sweep(spec, 1, args.cell_fn)
+    print(f"  1 worker : {t1:6.2f} s")
+    t2 = timed_sweep(spec, 2, args.cell_fn)
+    print(f"  2 workers: {t2:6.2f} s")
+    ratio = t1 / t2
+    print(f"  speed-up : {ratio:.2f}x (target >= 1.7x) -> {'PASS' if ratio >= 1.7 else 'FAIL'}")
+    return 0 if ratio >= 1.7 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,50 @@
+"""``check_task``: gymnasium's ``check_env`` plus seeded determinism, for any registered task.
+
+Run it on a new task and every engine before registering it (the tests run it over the whole
+registry × engines). It fails loudly (``AssertionError`` naming what differed).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium.utils.env_checker import check_env
+
+from resbench.tasks.env import TaskEnv
+
+
+def _rollout(env: TaskEnv, seed: int, n_steps: int, action_seed: int):
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(action_seed)
+    # Actions near the start pose (random ones far away would only test the joint limits).
+    base = np.asarray(obs[:7], dtype=np.float64)
+    out = [obs]
+    for _ in range(n_steps):
+        a = base + np.concatenate([rng.uniform(-0.02, 0.02, 3), rng.uniform(-0.05, 0.05, 4)])
+        obs, r, term, trunc, info = env.step(a.astype(np.float32))
+        out.append(np.concatenate([obs, [r]]))
+    return out
+
+
+def check_task(task: str, backend: str, overrides: dict | None = None, n_steps: int = 3,
+               seed: int = 123) -> None:
+    """Raise ``AssertionError`` unless the task on ``backend`` is a valid, deterministic env.
+
+    Checks: gymnasium's ``check_env`` (spaces, reset/step signatures and dtypes, seeding);
+    the same seed gives bit-identical observations and rewards, also after another episode ran
+    in between (the reset restores the whole engine state); a different seed gives a different
+    start.
+    """
+    env = TaskEnv(task, backend, overrides)
+    try:
+        check_env(env, skip_render_check=True)
+        a = _rollout(env, seed, n_steps, 0)
+        _rollout(env, seed + 1, n_steps, 1)  # something else in between
+        b = _rollout(env, seed, n_steps, 0)
+        for k, (x, y) in enumerate(zip(a, b)):
+            assert np.array_equal(x, y), (
+                f"{task} on {backend}: step {k} differs between two runs from seed {seed}: "
+                f"max |diff| {np.max(np.abs(x - y)):.3g}")
+        other, _ = env.reset(seed=seed + 7)
+        assert not np.array_equal(other, a[0]), f"{task} on {backend}: seed does not change reset"
+    finally:
+        env.close()

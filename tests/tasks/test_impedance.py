@@ -1,0 +1,61 @@
+"""Closed-loop checks of the Cartesian impedance controller on both engines.
+
+The tip is commanded in free space (well above the target block), so there is no contact.
+"""
+
+import numpy as np
+import pytest
+
+from resbench.tasks.env import TaskEnv
+from resbench.tasks.geometry import quat_angle
+
+NO_FRICTION = {"viscous": [0.0] * 7, "coulomb": [0.0] * 7}
+ENGINES = ["pybullet", "sapien"]
+
+
+def _hold(env, pose, seconds):
+    for _ in range(int(round(seconds * 10))):
+        obs, *_ = env.step(pose)
+    return obs
+
+
+@pytest.mark.parametrize("backend", ENGINES)
+def test_exact_model_reaches_and_holds_a_set_point(backend):
+    # Exact model: the controller knows the block's mass, and the plant has no joint friction.
+    env = TaskEnv("block-insertion", backend,
+                  {"peg_modelled_mass": 0.5, "joint_friction": NO_FRICTION})
+    try:
+        obs, _ = env.reset(seed=5)
+        goal = np.asarray(obs[:7], dtype=np.float64).copy()
+        goal[:3] += [0.04, -0.03, -0.05]  # a 7 cm move
+        obs = _hold(env, goal, 3.0)
+        errs = []
+        for _ in range(10):  # one more second, sampled at 10 Hz
+            obs, *_ = env.step(goal)
+            errs.append(np.linalg.norm(obs[:3] - goal[:3]))
+        assert max(errs) < 1e-3, f"position error {max(errs) * 1e3:.2f} mm after settling"
+        assert np.degrees(quat_angle(obs[3:7], goal[3:])) < 0.5
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("backend", ENGINES)
+def test_closed_loop_static_stiffness_matches_k(backend):
+    """The unmodelled weight of the block is a known external force: k = Δ(m g) / Δz."""
+    k = 300.0
+    sags = {}
+    for mass in (0.5, 1.0):
+        env = TaskEnv("block-insertion", backend,
+                      {"peg_mass": mass, "peg_modelled_mass": 0.0, "joint_friction": NO_FRICTION,
+                       "gains": {"translational_stiffness": k}})
+        try:
+            obs, _ = env.reset(seed=2)
+            goal = np.asarray(obs[:7], dtype=np.float64).copy()
+            obs = _hold(env, goal, 3.0)
+            sags[mass] = goal[2] - float(obs[2])
+        finally:
+            env.close()
+    for mass, sag in sags.items():
+        assert sag == pytest.approx(mass * 9.81 / k, rel=0.10), f"{mass} kg sags {sag * 1e3:.2f} mm"
+    k_measured = (1.0 - 0.5) * 9.81 / (sags[1.0] - sags[0.5])
+    assert k_measured == pytest.approx(k, rel=0.10)
