@@ -184,7 +184,8 @@ class SweepSpec:
 def expand(spec: SweepSpec, resolve: Callable[[str], str] = identity) -> list[Cell]:
     """The cells of ``spec`` (tasks, then methods, backends, seeds); ``resolve`` maps aliases.
 
-    Two names resolving to one task give its cells once.
+    Two names resolving to one task give its cells once. An empty overrides section is
+    dropped, so ``[overrides.task]`` with no keys hashes like no section at all.
     """
     tasks = list(dict.fromkeys(resolve(t) for t in spec.tasks))
     overrides = {k: v for k, v in spec.overrides.items() if v}

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import os
 import random
 import signal
@@ -80,7 +79,7 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--max-delay", type=float, default=None,
                     help="kill after a uniform random delay in [0.3, this] s "
-                         "(default: a third of the sweep's expected time)")
+                         "(default: half of the sweep's expected time)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the random kill moments")
     ap.add_argument("--out", type=Path, default=None, help="records dir (default: a temp dir)")
     args = ap.parse_args()
@@ -101,7 +100,7 @@ def main() -> int:
                                                             os.environ.get("PYTHONPATH")])))
         cmd = [sys.executable, "-m", "resbench.sweep", "run", str(spec_path), "--out", str(out),
                "--workers", str(args.workers), "--cell-fn", args.cell_fn]
-        max_delay = args.max_delay or max(1.0, n * args.cpu_s / args.workers / 3)
+        max_delay = args.max_delay or max(1.0, n * args.cpu_s / args.workers / 2)
         print(f"kill test: {n} cells, {args.workers} workers, {args.kills} SIGKILLs at random "
               f"moments in [0.3, {max_delay:.1f}] s, cell fn {args.cell_fn}")
         t0 = time.monotonic()

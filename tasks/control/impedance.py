@@ -11,8 +11,10 @@ eq. 3.14 with the null-space term of eq. 3.22; the form used by franka_ros's
 
 K = diag(k_p I₃, k_o I₃). Damping by the "factorization design" (Albu-Schäffer et al. 2003):
 D = ζ (Λ^½ K^½ + K^½ Λ^½), Λ = (J M⁻¹ Jᵀ)⁻¹ the model's task-space inertia, so ζ = 1 is critical
-damping along every task direction. Λ is refreshed each time a new set-point arrives (10 Hz): it
-changes little over 100 ms and costs a mass-matrix factorisation.
+damping along every task direction. D and the null-space projector N are refreshed each time a
+new set-point arrives (10 Hz): they change little over 100 ms, and refreshing them at 1 kHz would
+cost a mass-matrix factorisation and a 6×6 solve in the hot loop. J, e, ẋ and g(q) are computed
+at every 1 kHz step.
 
 J, g, M come from the controller's own model (``RobotModel``, pinocchio), never from the
 simulator. The model does not know the held object's mass (unless declared) nor the joints'
@@ -79,9 +81,12 @@ class CartesianImpedanceController:
         self.R_des = np.eye(3)
         self._eye_n = np.eye(model.n)
         self._lam = gains.pinv_damping * np.eye(6)
+        self._k_diag = np.diag(self.K).copy()
+        self._e = np.empty(6)
+        self.N = np.eye(model.n)
 
     def set_target(self, target: Pose, q: np.ndarray) -> None:
-        """New set-point (world frame); refreshes the critical damping D at the current ``q``."""
+        """New set-point (world frame); refreshes D and N at the current ``q``."""
         self.p_des = np.asarray(target.p, dtype=float).copy()
         self.R_des = quat_to_matrix(target.q)
         if self.posture is None:
@@ -93,21 +98,20 @@ class CartesianImpedanceController:
         lam_sqrt = np.real(sqrtm(0.5 * (lam + lam.T)))
         ks = np.diag(self._k_sqrt)
         self.D = self.gains.damping_ratio * (lam_sqrt @ ks + ks @ lam_sqrt)
+        # N = I − Jᵀ J⁺ᵀ,  J⁺ᵀ = (J Jᵀ + λI)⁻¹ J
+        self.N = self._eye_n - J.T @ np.linalg.solve(J @ J.T + self._lam, J)
 
     def torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Joint torques (n,) N·m for the measured state ``q``, ``qd`` (n,); clipped to limits."""
         p, R, J = self.model.kinematics(q)
-        e = np.empty(6)
+        e = self._e
         e[:3] = self.p_des - p
         e[3:] = pin.log3(self.R_des @ R.T)
-        F = self.K @ e - self.D @ (J @ qd)
+        F = self._k_diag * e - self.D @ (J @ qd)
         tau = J.T @ F + self.model.gravity(q)
         g = self.gains
-        if g.nullspace_stiffness or g.nullspace_damping:
-            tau_n = g.nullspace_stiffness * (self.posture - q) - g.nullspace_damping * qd
-            # N τ_n = τ_n − Jᵀ (J⁺ᵀ τ_n),  J⁺ᵀ = (J Jᵀ + λI)⁻¹ J
-            tau += tau_n - J.T @ np.linalg.solve(J @ J.T + self._lam, J @ tau_n)
-        return np.clip(tau, -self.tau_max, self.tau_max)
+        tau += self.N @ (g.nullspace_stiffness * (self.posture - q) - g.nullspace_damping * qd)
+        return np.minimum(np.maximum(tau, -self.tau_max, out=tau), self.tau_max, out=tau)
 
 
 @dataclass(frozen=True)

@@ -389,10 +389,20 @@ def principal_axes(inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def urdf_movable_joints(path: str | Path) -> list[str]:
-    """Names of the non-fixed joints of a URDF, in file order (the engines' joint order)."""
+    """Names of the non-fixed joints of a URDF, in file order (the engines' joint order).
+
+    Also rejects links that have collision shapes and an explicit zero mass: PyBullet and SAPIEN
+    would each invent a different mass for them (a zero-mass ``HeldBlock`` URDF is meant for
+    controller models such as pinocchio's, not for an engine).
+    """
     import xml.etree.ElementTree as ET
 
     root = ET.parse(str(path)).getroot()
+    for link in root.findall("link"):
+        mass = link.find("inertial/mass")
+        if mass is not None and float(mass.get("value", "0")) == 0 and link.find("collision") is not None:
+            raise ValueError(f"{path}: link {link.get('name')!r} has collision shapes and zero mass; "
+                             "engines need a positive mass (zero-mass URDFs are for controller models)")
     return [j.get("name") for j in root.findall("joint") if j.get("type") not in ("fixed", "floating")]
 
 

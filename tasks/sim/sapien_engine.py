@@ -460,8 +460,17 @@ class SapienEngine(Engine):
         return out
 
     def snapshot(self) -> object:
+        """Pack the PhysX state and immediately unpack it again.
+
+        PhysX keeps solver/contact data that ``pack`` does not capture, so the trajectory right
+        after a plain ``pack`` differs from one after ``unpack`` (by ~1e-7 at first, chaotic
+        later). Re-loading the packed state here makes the continuing trajectory and every
+        trajectory after :meth:`restore` identical, bit for bit.
+        """
         actuation = {n: (a.act.tau_ff.copy(), a.act.pd) for n, a in self._arts.items()}
-        return _Snapshot(self._system.pack(), actuation)
+        state = self._system.pack()
+        self._system.unpack(state)
+        return _Snapshot(state, actuation)
 
     def restore(self, snap: object) -> None:
         if not isinstance(snap, _Snapshot):

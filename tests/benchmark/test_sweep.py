@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 import signal
@@ -15,8 +16,8 @@ import pytest
 
 from fake_cells import make_record
 from resbench.executors import ExecutorError, LocalExecutor, RayExecutor, check_cell_fn
-from resbench.records import Cell, load_record, record_path, write_json_atomic
-from resbench.sweep import (SweepError, SweepSpec, add_sweep_parser, expand, find_non_finite,
+from resbench.records import load_record, record_path, write_json_atomic
+from resbench.sweep import (Progress, SweepError, SweepSpec, add_sweep_parser, expand, find_non_finite,
                             plan, run_sweep, spec_from_args, sweep_lock)
 
 HERE = Path(__file__).resolve().parent
@@ -218,6 +219,16 @@ def test_failures_are_recorded_and_the_sweep_goes_on(tmp_path, capsys):
     assert args.func(args) == 3
     err = capsys.readouterr().err
     assert "3 run, 0 ok, 3 failed" in err
+
+
+def test_progress_prints_one_line_per_cell_with_an_eta(tmp_path):
+    stream = io.StringIO()
+    run_sweep(small_spec(methods=("ok", "raise")), tmp_path, LocalExecutor(2),
+              cell_fn="fake_cells:by_method", progress=Progress(stream=stream))
+    lines = [ln for ln in stream.getvalue().splitlines() if ln.startswith("[")]
+    assert len(lines) == 4 and all(" eta 0:00:0" in ln for ln in lines)
+    assert sum("FAILED  RuntimeError: fake failure" in ln for ln in lines) == 2
+    assert lines[-1].startswith("[4/4] ") and lines[-1].endswith("eta 0:00:00")
 
 
 def test_workers_pin_threads(tmp_path):

@@ -160,11 +160,12 @@ def test_link_velocity_is_that_of_the_link_origin(engine, panda_urdf):
     engine.set_joint_state("panda", PANDA_HOME_Q, np.full(7, 0.4))
     link = "held_block"  # its origin is 8 cm from its COM: a COM velocity would be off
     p0 = engine.get_link_pose("panda", link).p
-    v, _ = engine.get_link_velocity("panda", link)
     engine.step(1)
     p1 = engine.get_link_pose("panda", link).p
-    v1, _ = engine.get_link_velocity("panda", link)
-    np.testing.assert_allclose((p1 - p0) / engine.dt, 0.5 * (v + v1), atol=2e-3)
+    v1, w1 = engine.get_link_velocity("panda", link)
+    assert v1.shape == (3,) and w1.shape == (3,)
+    # both engines integrate semi-implicitly (x1 = x0 + dt v1); the COM velocity differs by ~2 cm/s
+    np.testing.assert_allclose((p1 - p0) / engine.dt, v1, atol=1e-3)
 
 
 def test_pd_targets_converge(panda_urdf):

@@ -1,0 +1,322 @@
+"""Residual composition on top of the object-centric ProMP, and the semi-MDP the residual sees.
+
+Composition [C22]
+-----------------
+The residual policy outputs ``Δxₜ = [Δpₜ, Δωₜ]`` in the **target object's frame**: a translation
+``Δp`` (m) and a rotation vector ``Δω`` (rad). The learner's action ``u ∈ [-1, 1]⁶`` (SAC's
+tanh-squashed action) is mapped to it by a fixed per-component scale (``ResidualScale``)::
+
+    Δp = s_p · u[0:3],    Δω = s_ω · u[3:6]      (default s_p = 2.5 cm, s_ω = 0.1 rad ≈ 5.7°)
+
+and the set-point sent to the controller at policy step t is::
+
+    p_des(t) = p_nom(t) + β(t) · Δpₜ
+    q_des(t) = exp(β(t) · Δωₜ) ∘ q_nom(t)          (Hamilton product, wxyz; Δω is applied on the
+                                                    left, i.e. about the target frame's axes)
+
+with ``[p_nom(t), q_nom(t)]`` the ProMP's mean at phase (t + 1) / T, conditioned on the episode's
+start pose (``NominalPolicy``), and ``β(t) ∈ {0, 1}`` a gate (``resbench.baselines.gates``). So
+β = 0 gives the nominal set-point exactly. The default s_p = 2.5 cm covers the ≈ 1 cm tracking
+error of the low-gain controller near the hole with room to over-command (a low-gain impedance
+needs a set-point beyond the target to push against friction), while staying far below the
+approach's scale (≈ 30 cm) so the residual cannot undo the primitive; s_ω = 0.1 rad covers the
+few degrees of alignment error the tight 2 mm clearance leaves.
+
+Gates
+-----
+``make_gate`` builds the four gates of the benchmark's methods; the gate is evaluated before
+action t with ``GateInput(step=t, phase=min(t / (T − 1), 1), position=p_tip(t))`` where
+``p_tip`` is the observed tip (held block) position in the target frame:
+
+- ``none``: β = 0 (the ProMP alone);
+- ``always``: β = 1;
+- ``distance``: β = 1 iff ‖p_tip − 0‖ ≤ r, r = 5 cm around the hole's mouth (the target frame's
+  origin): the last ≈ 5 cm of the approach plus the insertion, where the ≈ 1 cm error matters;
+- ``variance``: β = 1 iff ∃ i ∈ {x, y, z}: σᵢ(phase) ≤ ε, ε = 3 mm, with σ the ProMP's
+  demonstration std of the position (``VarianceGate.from_promp``). On ``block-insertion`` this
+  is the second half of the episode (t ≥ 60 of 120), where the demonstrations converge on the
+  hole.
+
+Semi-MDP (``ResidualEnv``)
+--------------------------
+Steps with β = 0 are not residual decisions: the residual's action is multiplied by zero, so it
+has no effect on the environment and the actor/critic would receive no gradient signal about it
+(Q(s, a) cannot depend on an action that was never applied). Storing such steps would fill the
+replay buffer with transitions whose action is noise, diluting the batches with samples that
+teach nothing. ``ResidualEnv`` therefore exposes only the gated steps: ``step(u)`` applies the
+residual at the current gated step, then advances the base env with the nominal action through
+every following β = 0 step, summing their rewards, and returns the observation at the next gated
+step (or the episode's end). A transition thus goes from one decision to the next and covers
+``k = info["n_steps"] ≥ 1`` base steps (options / SMDP Q-learning, Sutton, Precup & Singh 1999):
+its Bellman target is ``Σ_{i<k} γⁱ r_{t+i} + γᵏ V(s')``; ``info["rewards"]`` holds the k base
+rewards so a learner can discount them (``resbench.baselines.sac`` does). The nominal steps before
+the first decision of an episode belong to no decision; their return is reported in the reset
+info. An episode with no gated step at all is run to its end by ``reset`` (nominally), which
+returns ``info["decision"] = False`` together with the episode's outcome; the learner gets no
+transition from it and must not call ``step``.
+
+Residual observation (``ResidualComposer.features``), (27,) float32
+--------------------------------------------------------------------
+``[p_tip / 0.1 m, q_tip, v_tip / 0.1 m/s, ω_tip, phase, p_nom(t) / 0.1 m, q_nom(t),
+(p_tip − p_nom(t)) / 1 cm, log(q_nom(t)⁻¹ ∘ q_tip) / 0.1 rad]`` — the base env's object-centric
+state, the nominal set-point of this step, and the tip's error to it; lengths are rescaled so the
+features are of order one (an MLP learns poorly from centimetre errors written in metres).
+The gate is not a feature: at every decision β = 1 by construction.
+
+Reference: [C22] J. Carvalho, D. Koert, M. Daniv, J. Peters, "Residual Robot Learning for
+Object-Centric Probabilistic Movement Primitives", arXiv:2203.03918, 2022.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import gymnasium as gym
+import numpy as np
+
+from resbench.baselines.gates import (
+    AlwaysGate, DistanceGate, Gate, GateInput, NoGate, VarianceGate)
+from resbench.baselines.nominal import NominalPolicy
+from resbench.baselines.promp import ProMP
+from resbench.tasks.geometry import quat_conj, quat_exp, quat_log, quat_mul, quat_normalize
+
+GateName = Literal["none", "always", "distance", "variance"]
+
+#: Length of the residual observation (see the module docstring).
+FEATURE_DIM = 27
+#: Feature units: absolute positions (m), velocities (m/s), position errors (m), rotation errors
+#: (rad) are divided by these.
+POS_UNIT, VEL_UNIT, ERR_UNIT, ROT_ERR_UNIT = 0.1, 0.1, 0.01, 0.1
+
+
+@dataclass(frozen=True)
+class ResidualScale:
+    """Bounds of the residual: ``Δp = position · u[:3]`` (m), ``Δω = rotation · u[3:]`` (rad)
+    for ``u ∈ [-1, 1]⁶``."""
+
+    position: float = 0.025
+    """Largest translation per axis, metres (2.5 cm)."""
+    rotation: float = 0.1
+    """Largest rotation-vector component, radians (≈ 5.7°)."""
+
+    def __post_init__(self) -> None:
+        for name in ("position", "rotation"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"ResidualScale.{name} must be a finite number >= 0, got {v!r}")
+
+    def delta(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(Δp, Δω)`` of a learner action ``u`` (6,) in [-1, 1] (values outside are clipped)."""
+        u = np.asarray(u, dtype=float)
+        if u.shape != (6,):
+            raise ValueError(f"residual action must have shape (6,), got {u.shape}")
+        if not np.all(np.isfinite(u)):
+            raise ValueError(f"residual action contains NaN or inf: {u}")
+        u = np.clip(u, -1.0, 1.0)
+        return self.position * u[:3], self.rotation * u[3:]
+
+
+def compose(nominal: np.ndarray, beta: int, dp: np.ndarray, dw: np.ndarray) -> np.ndarray:
+    """Set-point (7,) ``[p_nom + β Δp, exp(β Δω) ∘ q_nom]`` (see the module docstring).
+
+    β = 0 returns ``nominal`` unchanged (a copy), bit for bit."""
+    nominal = np.asarray(nominal, dtype=float)
+    if beta not in (0, 1):
+        raise ValueError(f"gate value beta must be 0 or 1, got {beta!r}")
+    if beta == 0:
+        return nominal.copy()
+    p = nominal[:3] + np.asarray(dp, dtype=float)
+    q = quat_normalize(quat_mul(quat_exp(np.asarray(dw, dtype=float)), nominal[3:7]))
+    return np.concatenate([p, q])
+
+
+def make_gate(name: GateName, promp: ProMP, n_steps: int, radius: float = 0.05,
+              eps: float = 0.003) -> Gate:
+    """The gate of a method by name: ``none``, ``always``, ``distance`` (``radius`` m around the
+    hole's mouth) or ``variance`` (``eps`` m on the ProMP's position std)."""
+    builders = {
+        "none": lambda: NoGate(),
+        "always": lambda: AlwaysGate(),
+        "distance": lambda: DistanceGate(radius=radius, goal=(0.0, 0.0, 0.0)),
+        "variance": lambda: VarianceGate.from_promp(promp, n_steps, eps),
+    }
+    if name not in builders:
+        raise ValueError(f"unknown gate {name!r}; expected one of {', '.join(builders)}")
+    return builders[name]()
+
+
+class ResidualComposer:
+    """Nominal set-points, gate, features and composition for one episode at a time.
+
+    Shared by ``ResidualEnv`` (training) and the evaluation policy (``residual_policy``), so the
+    two apply exactly the same rule. Call ``begin(obs0)`` at each reset.
+    """
+
+    def __init__(self, promp: ProMP, gate: Gate, scale: ResidualScale, n_steps: int):
+        if n_steps < 2:
+            raise ValueError(f"n_steps must be >= 2, got {n_steps}")
+        self.nominal = NominalPolicy(promp, n_steps)
+        self.gate = gate
+        self.scale = scale
+        self.n_steps = n_steps
+
+    def begin(self, obs0: np.ndarray) -> None:
+        """Condition the ProMP on the episode's start pose."""
+        self.nominal.reset(obs0)
+
+    def nominal_action(self, step: int) -> np.ndarray:
+        """(7,) nominal set-point ``[p_nom, q_nom]`` of policy step ``step``."""
+        return self.nominal._poses[min(step, self.n_steps - 1)]
+
+    def beta(self, obs: np.ndarray, step: int) -> int:
+        """Gate value β(t) for the action at ``step`` given the observation before it."""
+        phase = min(step / (self.n_steps - 1), 1.0)
+        return int(self.gate(GateInput(step=step, phase=phase, position=obs[:3])))
+
+    def features(self, obs: np.ndarray, step: int) -> np.ndarray:
+        """(27,) residual observation at ``step`` (see the module docstring)."""
+        obs = np.asarray(obs, dtype=float)
+        nom = self.nominal_action(step)
+        rot_err = quat_log(quat_mul(quat_conj(nom[3:7]), obs[3:7]))
+        f = np.concatenate([obs[:3] / POS_UNIT, obs[3:7], obs[7:10] / VEL_UNIT, obs[10:13],
+                            obs[13:14], nom[:3] / POS_UNIT, nom[3:7],
+                            (obs[:3] - nom[:3]) / ERR_UNIT, rot_err / ROT_ERR_UNIT])
+        return f.astype(np.float32)
+
+    def action(self, step: int, beta: int, u: np.ndarray | None) -> np.ndarray:
+        """Set-point of ``step``: the nominal composed with the residual ``u`` (ignored, and may
+        be None, when β = 0)."""
+        nom = self.nominal_action(step)
+        if beta == 0:
+            return compose(nom, 0, np.zeros(3), np.zeros(3))
+        if u is None:
+            raise ValueError(f"step {step} is gated (beta = 1) but no residual action was given")
+        dp, dw = self.scale.delta(u)
+        return compose(nom, 1, dp, dw)
+
+
+class ResidualEnv(gym.Wrapper):
+    """The residual's semi-MDP over a base env: one step per gated decision (module docstring).
+
+    Args:
+        env: base env with the object-centric layout ``obs = [p(3), q(4), v(3), ω(3), phase]``,
+            pose set-point actions (7,) and ``truncated`` at the episode's last step.
+        promp: the task's ProMP (conditioned on each episode's start by the wrapper).
+        gate: β(t), e.g. from ``make_gate``.
+        scale: residual bounds.
+        n_steps: policy steps per episode (``RunContext.max_episode_steps``).
+        reset_seeds: optional sequence of seeds; ``reset()`` without a seed uses the next one
+            (the training stream), so a learner's episodes are reproducible.
+
+    Observation: (27,) features; action: (6,) in [-1, 1]. ``step`` returns the summed reward of
+    the k ≥ 1 base steps it covers; ``info`` adds ``n_steps`` (k), ``rewards`` (the k rewards),
+    ``episode_step`` (base step of the next decision), ``episode_return`` (base return so far)
+    and the base env's last info under ``base``. ``reset`` info adds ``decision`` (False: no
+    gated step in this episode, which is already over), ``pre_decision_return``,
+    ``pre_decision_steps`` and, when the episode is over, ``episode_return`` and ``base``.
+    """
+
+    def __init__(self, env: gym.Env, promp: ProMP, gate: Gate, scale: ResidualScale,
+                 n_steps: int, reset_seeds: list[int] | None = None):
+        super().__init__(env)
+        self.composer = ResidualComposer(promp, gate, scale, n_steps)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (FEATURE_DIM,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+        self._seeds = list(reset_seeds) if reset_seeds is not None else None
+        self._next_seed = 0
+        self._obs: np.ndarray | None = None
+        self._step = 0
+        self._done = True
+        self._return = 0.0
+        self.gated_steps = 0
+        """Base steps taken with β = 1 (= decisions) since construction."""
+        self.base_steps = 0
+        """Base steps taken since construction."""
+
+    # -- internals ------------------------------------------------------------------------------
+    def _base_step(self, action: np.ndarray):
+        obs, r, terminated, truncated, info = self.env.step(action)
+        self._obs, self._step = obs, self._step + 1
+        self._return += float(r)
+        self.base_steps += 1
+        return float(r), bool(terminated), bool(truncated), info
+
+    def _advance_nominal(self) -> tuple[list[float], bool, bool, dict | None]:
+        """Nominal steps until the next gated step or the episode's end."""
+        rewards, terminated, truncated, info = [], False, False, None
+        while self._step < self.composer.n_steps and \
+                self.composer.beta(self._obs, self._step) == 0:
+            r, terminated, truncated, info = self._base_step(
+                self.composer.action(self._step, 0, None))
+            rewards.append(r)
+            if terminated or truncated:
+                break
+        if self._step >= self.composer.n_steps:
+            truncated = True
+        return rewards, terminated, truncated, info
+
+    # -- gymnasium API --------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is None and self._seeds is not None:
+            if self._next_seed >= len(self._seeds):
+                raise RuntimeError(f"ResidualEnv: all {len(self._seeds)} reset seeds are used; "
+                                   "pass more reset_seeds or an explicit seed")
+            seed = self._seeds[self._next_seed]
+            self._next_seed += 1
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._obs, self._step, self._return = obs, 0, 0.0
+        self.composer.begin(obs)
+        rewards, terminated, truncated, last = self._advance_nominal()
+        self._done = terminated or truncated
+        info = dict(info, decision=not self._done, pre_decision_return=float(sum(rewards)),
+                    pre_decision_steps=len(rewards), seed=seed)
+        if self._done:
+            info.update(episode_return=self._return, base=last)
+        return self.composer.features(self._obs, min(self._step, self.composer.n_steps - 1)), info
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError("ResidualEnv.step called on a finished episode (or one without "
+                               "any gated step: check reset's info['decision']); call reset()")
+        a = self.composer.action(self._step, 1, np.asarray(action, dtype=float))
+        r, terminated, truncated, info = self._base_step(a)
+        self.gated_steps += 1
+        rewards = [r]
+        if not (terminated or truncated):
+            more, terminated, truncated, last = self._advance_nominal()
+            rewards += more
+            info = last if last is not None else info
+        if self._step >= self.composer.n_steps:
+            truncated = True
+        self._done = terminated or truncated
+        out = {"n_steps": len(rewards), "rewards": rewards, "episode_step": self._step,
+               "episode_return": self._return, "base": info}
+        feats = self.composer.features(self._obs, min(self._step, self.composer.n_steps - 1))
+        return feats, float(sum(rewards)), terminated, truncated, out
+
+    @property
+    def episode_step(self) -> int:
+        """Base step of the current decision."""
+        return self._step
+
+    @property
+    def seeds_used(self) -> int:
+        """How many of ``reset_seeds`` have been consumed."""
+        return self._next_seed
+
+    @seeds_used.setter
+    def seeds_used(self, n: int) -> None:
+        self._next_seed = int(n)
+
+
+def residual_policy(composer: ResidualComposer, residual):
+    """``policy(obs, step) -> (7,)`` set-point for ``rollout``: nominal + β · residual, with
+    ``residual(features) -> u (6,)`` queried only at gated steps. Resets at step 0."""
+    def policy(obs: np.ndarray, step: int) -> np.ndarray:
+        if step == 0:
+            composer.begin(obs)
+        beta = composer.beta(obs, step)
+        u = residual(composer.features(obs, step)) if beta else None
+        return composer.action(step, beta, u)
+    return policy
