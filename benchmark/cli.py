@@ -203,7 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_plot)
 
     from resbench.sweep import add_sweep_parser
-    add_sweep_parser(sub)
+    from resbench.tasks.registry import resolve
+    add_sweep_parser(sub, resolve=lambda t: resolve(t).id)
     return p
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import importlib.metadata
 import os
 import platform
-import subprocess
 from pathlib import Path
 
 from resbench import __version__
@@ -26,13 +25,21 @@ def package_versions() -> dict[str, str]:
 
 
 def git_commit() -> str | None:
-    """Commit of the source tree (``RESBENCH_GIT_COMMIT`` wins, e.g. inside the Docker image)."""
+    """Commit of the source tree, read from ``.git`` without running git (so every executor and
+    the CLI agree); ``RESBENCH_GIT_COMMIT`` wins (e.g. inside the Docker image); else None."""
     if os.environ.get("RESBENCH_GIT_COMMIT"):
         return os.environ["RESBENCH_GIT_COMMIT"]
-    here = Path(__file__).resolve().parent
+    git = Path(__file__).resolve().parent.parent / ".git"
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
-                             text=True, timeout=5)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None if out.returncode == 0 else None
+        head = (git / "HEAD").read_text().strip()
+        if not head.startswith("ref: "):
+            return head or None
+        ref = head[5:]
+        if (git / ref).exists():
+            return (git / ref).read_text().strip()
+        for line in (git / "packed-refs").read_text().splitlines():
+            if line.endswith(" " + ref):
+                return line.split()[0]
+    except OSError:
+        pass
+    return None

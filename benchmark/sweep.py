@@ -45,12 +45,10 @@ import argparse
 import contextlib
 import datetime as _dt
 import fcntl
-import importlib.metadata
 import itertools
 import json
 import math
 import os
-import platform
 import sys
 import time
 import tomllib
@@ -62,6 +60,7 @@ from resbench.executors import (DEFAULT_CELL_FN, CellOutcome, Executor, Executor
                                 LocalExecutor, RayExecutor, check_cell_fn)
 from resbench.records import (SCHEMA, Cell, RecordError, load_record, record_path,
                               validate_record, write_json_atomic)
+from resbench.provenance import git_commit, package_versions
 
 STATUSES = ("done", "missing", "corrupt", "failed")
 """States of a cell in a plan: ``done`` (valid ok record) is skipped; the others are run."""
@@ -241,32 +240,6 @@ def find_non_finite(obj: object, where: str = "") -> str | None:
     return None
 
 
-def _versions() -> dict[str, str]:
-    try:
-        resbench = importlib.metadata.version("resbench")
-    except importlib.metadata.PackageNotFoundError:
-        resbench = "unknown"
-    return {"resbench": resbench, "python": platform.python_version()}
-
-
-def _git_commit() -> str | None:
-    """The commit of the resbench checkout, read from ``.git`` (no git process); else None."""
-    git = Path(__file__).resolve().parent.parent / ".git"
-    try:
-        head = (git / "HEAD").read_text().strip()
-        if not head.startswith("ref: "):
-            return head or None
-        ref = head[5:]
-        if (git / ref).exists():
-            return (git / ref).read_text().strip()
-        for line in (git / "packed-refs").read_text().splitlines():
-            if line.endswith(" " + ref):
-                return line.split()[0]
-    except OSError:
-        pass
-    return None
-
-
 def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
 
@@ -283,8 +256,8 @@ def failed_record(cell: Cell, error: dict, wall_time_s: float) -> dict:
         "episodes": [],
         "success_rate": 0.0,
         "curve": [],
-        "versions": _versions(),
-        "git_commit": _git_commit(),
+        "versions": package_versions(),
+        "git_commit": git_commit(),
         "wall_time_s": float(wall_time_s),
         "created": _now(),
         "error": {"type": str(error.get("type", "Error")), "message": str(error["message"]),

@@ -1,0 +1,472 @@
+"""Residual SAC: stable-baselines3's SAC learning the residual of ``resbench.baselines.residual``.
+
+The methods ``residual-always``, ``residual-distance-gate`` and ``residual-variance-gate`` are this
+class with a different gate. The SAC update is SB3's (``SAC.train``); this module only drives it:
+
+Training loop (one place, ``ResidualSacMethod._train_episode``)
+---------------------------------------------------------------
+Per training episode (reset seeds ``ctx.seeds(0, ·)``), per gated decision of the semi-MDP
+``ResidualEnv``:
+
+1. action ``u``: uniform in [-1, 1]⁶ from a seeded generator while the buffer holds fewer than
+   ``learning_starts`` decisions (warm-up, as SB3 does), then a sample of SAC's stochastic
+   tanh-Gaussian actor;
+2. ``ResidualEnv.step(u)`` → the k ≥ 1 base rewards up to the next decision;
+3. the transition ``(s, u, Σ_{i<k} γⁱ rᵢ, s', done, γᵏ)`` goes into ``SmdpReplayBuffer``, whose
+   per-transition discount γᵏ SB3's ``SAC.train`` uses in its target
+   ``y = r + (1 − done) γᵏ (min_j Q̄_j(s', a') − α log π(a'|s'))`` (SMDP Q-learning; k = 1 for
+   every decision of the ``always`` and ``variance`` gates);
+4. once the buffer holds ``learning_starts`` decisions, every ``train_freq`` decisions:
+   ``SAC.train(gradient_steps, batch_size)`` (incremental updates; update-to-data ratio
+   ``gradient_steps / train_freq``).
+
+The episode's end (phase 1, the task's last step, where success is judged) is treated as a true
+terminal (``done = 1``, no bootstrap): the phase is part of the observation, so the finite horizon
+is a property of the state, not a time limit cutting an infinite task.
+
+Every ``eval_every`` training episodes (and before training, at 0, and after the last one) the
+deterministic policy (the actor's mean action, squashed) is evaluated on the fixed evaluation set
+``ctx.seeds(1, eval_episodes)`` (disjoint from the training stream) with ``rollout``.
+
+Determinism and checkpoints
+---------------------------
+SB3 is seeded with ``seed=ctx.seed`` (it seeds ``random``, numpy's and torch's global generators
+— SB3 samples replay batches with ``np.random`` and actions with torch's global generator, so
+they cannot be passed as arguments here); torch runs single-threaded on the CPU. Same seed, same
+machine → the same record up to wall time.
+
+When ``ctx.work_dir`` is set, each evaluation writes ``residual_sac.safetensors`` (policy =
+actor + critic + target critic, ``log_ent_coef``, the three Adam optimizers' tensors, the replay
+buffer's arrays) and then ``residual_sac.json`` (config, counters, curve, last evaluation, the
+optimizers' hyper-parameters, every RNG state as JSON lists, the SHA-256 of the tensor file). The
+JSON is written last and atomically, so it marks a complete checkpoint. Nothing is pickled.
+``run`` resumes from a checkpoint in ``work_dir``: it rebuilds the model from the same seed, loads
+every state and continues from the checkpoint's episode; the continuation is bit-identical to
+the uninterrupted run (tested), because everything a run's future depends on — weights, optimizer
+moments, buffer, all four RNG streams, the counters — is restored exactly, and the env's reset
+restores the engine's post-build snapshot, so an episode does not depend on what ran before.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import random
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.logger import Logger
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
+
+from resbench.baselines.base import EpisodeOutcome, Method, MethodResult, RunContext, rollout
+from resbench.baselines.nominal import DemoConfig, fit_promp
+from resbench.baselines.promp import ProMPConfig
+from resbench.baselines.residual import (
+    FEATURE_DIM, ResidualComposer, ResidualEnv, ResidualScale, make_gate, residual_policy)
+from resbench.tasks.config import to_dict
+
+CHECKPOINT_JSON = "residual_sac.json"
+CHECKPOINT_TENSORS = "residual_sac.safetensors"
+_CHECKPOINT_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class SacConfig:
+    """Configuration of residual SAC (``residual-*`` methods). Unknown keys are an error."""
+
+    gate: Literal["none", "always", "distance", "variance"] = "variance"
+    """When the residual acts (``resbench.baselines.residual.make_gate``)."""
+    gate_radius: float = 0.05
+    """Distance gate: radius around the hole's mouth, metres (5 cm)."""
+    gate_eps: float = 0.003
+    """Variance gate: threshold ε on the ProMP's position std, metres (3 mm)."""
+    residual_position_scale: float = 0.025
+    """Largest residual translation per axis, metres (2.5 cm)."""
+    residual_rotation_scale: float = 0.1
+    """Largest residual rotation-vector component, radians (0.1 rad ≈ 5.7°)."""
+    learning_rate: float = 3e-4
+    """Adam learning rate of actor, critics and entropy coefficient."""
+    buffer_size: int = 100_000
+    """Replay buffer capacity, in decisions."""
+    batch_size: int = 256
+    """Minibatch size of one gradient step."""
+    learning_starts: int = 200
+    """Warm-up: decisions with uniform random residuals before the first update."""
+    gradient_steps: int = 1
+    """Gradient steps per update (update-to-data ratio = gradient_steps / train_freq)."""
+    train_freq: int = 1
+    """Decisions between two updates."""
+    tau: float = 0.005
+    """Polyak coefficient of the target critics."""
+    gamma: float = 0.99
+    """Discount per base (10 Hz) step; a decision spanning k steps bootstraps with γᵏ."""
+    net_arch: tuple[int, ...] = (256, 256)
+    """Hidden layer sizes of the actor and of each critic."""
+    ent_coef: float = 0.1
+    """Entropy coefficient α (its initial value when ``learn_ent_coef``)."""
+    learn_ent_coef: bool = True
+    """Tune α towards the target entropy −dim(action) (SB3's ``"auto_<ent_coef>"``)."""
+    eval_every: int = 10
+    """Evaluate (and checkpoint) every this many training episodes."""
+    eval_episodes: int = 10
+    """Episodes of the fixed evaluation set."""
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    """Demonstrations the ProMP is fitted to (the same as the ``promp`` method's)."""
+    promp: ProMPConfig = field(default_factory=ProMPConfig)
+    """ProMP hyper-parameters."""
+
+    def __post_init__(self) -> None:
+        positive = ("learning_rate", "buffer_size", "batch_size", "gradient_steps", "train_freq",
+                    "eval_every", "eval_episodes")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"SacConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.learning_starts < 0:
+            raise ValueError(f"SacConfig.learning_starts must be >= 0, got {self.learning_starts}")
+        if not 0 < self.tau <= 1 or not 0 <= self.gamma <= 1:
+            raise ValueError(f"SacConfig: need 0 < tau <= 1 and 0 <= gamma <= 1, got tau="
+                             f"{self.tau}, gamma={self.gamma}")
+        if not self.net_arch or any(n < 1 for n in self.net_arch):
+            raise ValueError(f"SacConfig.net_arch must list positive layer sizes, got "
+                             f"{self.net_arch!r}")
+        if not self.ent_coef > 0:
+            raise ValueError(f"SacConfig.ent_coef must be > 0, got {self.ent_coef}")
+
+    @property
+    def scale(self) -> ResidualScale:
+        return ResidualScale(self.residual_position_scale, self.residual_rotation_scale)
+
+    @property
+    def sb3_ent_coef(self) -> str | float:
+        """SB3's ``ent_coef`` argument."""
+        return f"auto_{self.ent_coef}" if self.learn_ent_coef else float(self.ent_coef)
+
+
+class SmdpReplayBuffer(ReplayBuffer):
+    """SB3's replay buffer plus a per-transition bootstrap discount γᵏ (``infos[i]["discount"]``,
+    required), returned as ``ReplayBufferSamples.discounts`` which ``SAC.train`` uses in place of
+    γ."""
+
+    def __init__(self, buffer_size: int, observation_space: gym.spaces.Space,
+                 action_space: gym.spaces.Space, device: torch.device | str = "auto",
+                 n_envs: int = 1, optimize_memory_usage: bool = False,
+                 handle_timeout_termination: bool = True):
+        if optimize_memory_usage:
+            raise ValueError("SmdpReplayBuffer does not support optimize_memory_usage")
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs=n_envs,
+                         optimize_memory_usage=False,
+                         handle_timeout_termination=handle_timeout_termination)
+        self.discounts = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
+
+    def add(self, obs, next_obs, action, reward, done, infos) -> None:
+        self.discounts[self.pos] = np.array([info["discount"] for info in infos])
+        super().add(obs, next_obs, action, reward, done, infos)
+
+    def _get_samples(self, batch_inds: np.ndarray, env=None) -> ReplayBufferSamples:
+        # n_envs == 1 here (asserted in ResidualSacMethod), so the env index is 0.
+        samples = super()._get_samples(batch_inds, env)
+        disc = self.discounts[batch_inds, 0].reshape(-1, 1)
+        return samples._replace(discounts=self.to_torch(disc))
+
+    ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts",
+              "discounts")
+    """The arrays a checkpoint stores."""
+
+
+class _SpacesOnly(gym.Env):
+    """Carries the residual's spaces to SB3's constructor; never stepped."""
+
+    def __init__(self, observation_space: gym.spaces.Space, action_space: gym.spaces.Space):
+        self.observation_space, self.action_space = observation_space, action_space
+
+    def reset(self, *, seed=None, options=None):
+        raise RuntimeError("_SpacesOnly is not an environment")
+
+    def step(self, action):
+        raise RuntimeError("_SpacesOnly is not an environment")
+
+
+@dataclass
+class _Counters:
+    episodes: int = 0
+    """Training episodes done."""
+    decisions: int = 0
+    """Gated decisions taken (transitions added)."""
+    base_steps: int = 0
+    """Base env steps of training episodes."""
+    no_decision_episodes: int = 0
+    """Training episodes without any gated step."""
+    updates: int = 0
+    """Gradient steps done."""
+
+
+class ResidualSacMethod(Method):
+    """Residual SAC over the ProMP with a gate (module docstring)."""
+
+    config_class = SacConfig
+
+    # -- building ------------------------------------------------------------------------------
+    def _build_model(self, seed: int) -> SAC:
+        c = self.config
+        obs_space = gym.spaces.Box(-np.inf, np.inf, (FEATURE_DIM,), np.float32)
+        act_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+        model = SAC("MlpPolicy", _SpacesOnly(obs_space, act_space),
+                    learning_rate=c.learning_rate, buffer_size=c.buffer_size,
+                    batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, ent_coef=c.sb3_ent_coef,
+                    replay_buffer_class=SmdpReplayBuffer,
+                    replay_buffer_kwargs={"handle_timeout_termination": False},
+                    policy_kwargs={"net_arch": list(c.net_arch)}, seed=seed, device="cpu",
+                    verbose=0)
+        model.set_logger(Logger(folder=None, output_formats=[]))
+        assert model.replay_buffer.n_envs == 1
+        return model
+
+    # -- run -------------------------------------------------------------------------------------
+    def run(self, ctx: RunContext) -> MethodResult:
+        c = self.config
+        torch.set_num_threads(1)
+        promp = fit_promp(ctx, c.demos, c.promp)
+        T = ctx.max_episode_steps
+        gate = make_gate(c.gate, promp, T, radius=c.gate_radius, eps=c.gate_eps)
+        model = self._build_model(ctx.seed)
+        explore = np.random.default_rng(np.random.SeedSequence([ctx.seed, 2]))
+        counters, curve, last_eval = _Counters(), [], []
+        resumed_from = None
+        if ctx.work_dir is not None and (Path(ctx.work_dir) / CHECKPOINT_JSON).exists():
+            counters, curve, last_eval = load_checkpoint(Path(ctx.work_dir), self, ctx, model,
+                                                         explore)
+            resumed_from = counters.episodes
+            if counters.episodes > ctx.episodes:
+                raise ValueError(f"the checkpoint in {ctx.work_dir} has {counters.episodes} "
+                                 f"training episodes, more than the {ctx.episodes} asked for; "
+                                 f"use a fresh work_dir")
+
+        env = ctx.make_env()
+        try:
+            renv = ResidualEnv(env, promp, gate, c.scale, T,
+                               reset_seeds=ctx.seeds(0, ctx.episodes))
+            renv.seeds_used = counters.episodes
+            eval_composer = ResidualComposer(promp, gate, c.scale, T)
+            eval_seeds = ctx.seeds(1, c.eval_episodes)
+
+            def actor(features: np.ndarray) -> np.ndarray:
+                return model.policy.predict(features, deterministic=True)[0]
+
+            policy = residual_policy(eval_composer, actor)
+
+            def evaluate() -> list[EpisodeOutcome]:
+                outs = [rollout(env, policy, s, i) for i, s in enumerate(eval_seeds)]
+                curve.append({
+                    "train_episodes": counters.episodes,
+                    "success_rate": sum(o.success for o in outs) / len(outs),
+                    "eval_episodes": len(outs),
+                    "mean_final_pos_error_mm": float(np.mean([o.final_pos_error_mm
+                                                              for o in outs])),
+                    "mean_return": float(np.mean([o.ret for o in outs])),
+                    "decisions": counters.decisions,
+                })
+                if ctx.work_dir is not None:
+                    save_checkpoint(Path(ctx.work_dir), self, ctx, model, explore, counters,
+                                    curve, outs)
+                return outs
+
+            if not curve:
+                last_eval = evaluate()
+            while counters.episodes < ctx.episodes:
+                self._train_episode(model, renv, explore, counters)
+                ctx.progress(counters.episodes, ctx.episodes,
+                             f"decisions {counters.decisions}, last eval success "
+                             f"{curve[-1]['success_rate']:.0%}")
+                if counters.episodes % c.eval_every == 0 or counters.episodes == ctx.episodes:
+                    last_eval = evaluate()
+        finally:
+            env.close()
+        extra = {
+            "decisions": counters.decisions,
+            "base_steps": counters.base_steps,
+            "gated_fraction": counters.decisions / max(counters.base_steps, 1),
+            "no_decision_episodes": counters.no_decision_episodes,
+            "gradient_steps": counters.updates,
+            "resumed_from_episode": resumed_from,
+        }
+        return MethodResult(episodes=last_eval, curve=curve, extra=extra, policy=policy)
+
+    def _train_episode(self, model: SAC, renv: ResidualEnv, explore: np.random.Generator,
+                       counters: _Counters) -> None:
+        """One training episode of the semi-MDP (steps 1–4 of the module docstring)."""
+        c = self.config
+        buffer: SmdpReplayBuffer = model.replay_buffer
+        steps_before = renv.base_steps
+        obs, info = renv.reset()
+        if info["decision"]:
+            done = False
+            while not done:
+                if counters.decisions < c.learning_starts:
+                    u = explore.uniform(-1.0, 1.0, 6).astype(np.float32)
+                else:
+                    u = model.policy.predict(obs, deterministic=False)[0]
+                next_obs, _, terminated, truncated, info = renv.step(u)
+                done = terminated or truncated
+                k = info["n_steps"]
+                reward = sum(c.gamma ** i * r for i, r in enumerate(info["rewards"]))
+                buffer.add(obs[None], next_obs[None], u[None], np.array([reward]),
+                           np.array([done]), [{"discount": c.gamma ** k}])
+                counters.decisions += 1
+                model.num_timesteps += 1
+                if counters.decisions >= c.learning_starts and \
+                        counters.decisions % c.train_freq == 0:
+                    model.train(gradient_steps=c.gradient_steps, batch_size=c.batch_size)
+                    counters.updates += c.gradient_steps
+                obs = next_obs
+        else:
+            counters.no_decision_episodes += 1
+        counters.base_steps += renv.base_steps - steps_before
+        counters.episodes += 1
+
+
+# ----------------------------------------------------------------------------- checkpoints
+def _optimizer_to(prefix: str, opt: torch.optim.Optimizer, tensors: dict) -> dict:
+    """Put an optimizer's tensors into ``tensors`` under ``prefix``; return the JSON rest."""
+    sd = opt.state_dict()
+    state = {}
+    for pid, st in sd["state"].items():
+        entry = {}
+        for name, v in st.items():
+            if torch.is_tensor(v):
+                tensors[f"{prefix}.{pid}.{name}"] = v.detach().clone().contiguous()
+                entry[name] = {"tensor": f"{prefix}.{pid}.{name}"}
+            else:
+                entry[name] = {"value": v}
+        state[str(pid)] = entry
+    return {"state": state, "param_groups": sd["param_groups"]}
+
+
+def _optimizer_from(meta: dict, tensors: dict) -> dict:
+    state = {int(pid): {name: tensors[v["tensor"]] if "tensor" in v else v["value"]
+                        for name, v in entry.items()} for pid, entry in meta["state"].items()}
+    return {"state": state, "param_groups": meta["param_groups"]}
+
+
+def _optimizers(model: SAC) -> dict[str, torch.optim.Optimizer]:
+    opts = {"actor": model.actor.optimizer, "critic": model.critic.optimizer}
+    if model.ent_coef_optimizer is not None:
+        opts["ent_coef"] = model.ent_coef_optimizer
+    return opts
+
+
+def _identity(method: ResidualSacMethod, ctx: RunContext) -> dict:
+    return {"config": to_dict(method.config), "seed": ctx.seed,
+            "max_episode_steps": ctx.max_episode_steps}
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, model: SAC,
+                    explore: np.random.Generator, counters: _Counters, curve: list[dict],
+                    last_eval: list[EpisodeOutcome]) -> None:
+    """Write the tensor file, then the JSON that commits it (module docstring)."""
+    work_dir.mkdir(parents=True, exist_ok=True)
+    tensors: dict[str, torch.Tensor] = {}
+    for k, v in model.policy.state_dict().items():
+        tensors[f"policy.{k}"] = v.detach().clone().contiguous()
+    if model.log_ent_coef is not None:
+        tensors["log_ent_coef"] = model.log_ent_coef.detach().clone().contiguous()
+    opts = {name: _optimizer_to(f"optim.{name}", opt, tensors)
+            for name, opt in _optimizers(model).items()}
+    buf: SmdpReplayBuffer = model.replay_buffer
+    n = buf.buffer_size if buf.full else buf.pos
+    for name in SmdpReplayBuffer.ARRAYS:
+        arr = np.ascontiguousarray(getattr(buf, name)[:n])
+        tensors[f"buffer.{name}"] = torch.from_numpy(arr.astype(np.float32, copy=False).copy())
+    tmp = work_dir / (CHECKPOINT_TENSORS + ".tmp")
+    save_file(tensors, str(tmp))
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, work_dir / CHECKPOINT_TENSORS)
+    digest = hashlib.sha256((work_dir / CHECKPOINT_TENSORS).read_bytes()).hexdigest()
+    np_state = np.random.get_state()
+    py_state = random.getstate()
+    meta = {
+        "format": _CHECKPOINT_FORMAT,
+        "identity": _identity(method, ctx),
+        "counters": vars(counters).copy(),
+        "sb3": {"n_updates": model._n_updates, "num_timesteps": model.num_timesteps},
+        "buffer": {"pos": buf.pos, "full": buf.full, "stored": n},
+        "optimizers": opts,
+        "rng": {
+            "numpy_global": [np_state[0], np_state[1].tolist(), int(np_state[2]),
+                             int(np_state[3]), float(np_state[4])],
+            "python": [py_state[0], list(py_state[1]), py_state[2]],
+            "torch": torch.get_rng_state().tolist(),
+            "explore": explore.bit_generator.state,
+        },
+        "curve": curve,
+        "last_eval": [e.to_record() for e in last_eval],
+        "tensors_sha256": digest,
+    }
+    _atomic_write(work_dir / CHECKPOINT_JSON, json.dumps(meta).encode())
+
+
+def load_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, model: SAC,
+                    explore: np.random.Generator
+                    ) -> tuple[_Counters, list[dict], list[EpisodeOutcome]]:
+    """Restore ``model``, the RNGs and ``explore`` in place; return counters, curve and the last
+    evaluation. Raises ``ValueError`` if the checkpoint belongs to another configuration."""
+    meta = json.loads((work_dir / CHECKPOINT_JSON).read_text())
+    if meta.get("format") != _CHECKPOINT_FORMAT:
+        raise ValueError(f"{work_dir / CHECKPOINT_JSON}: checkpoint format {meta.get('format')!r}"
+                         f", expected {_CHECKPOINT_FORMAT}; use a fresh work_dir")
+    if meta["identity"] != _identity(method, ctx):
+        raise ValueError(f"the checkpoint in {work_dir} was written by another configuration or "
+                         f"seed ({meta['identity']}); delete it or use another work_dir")
+    tpath = work_dir / CHECKPOINT_TENSORS
+    if hashlib.sha256(tpath.read_bytes()).hexdigest() != meta["tensors_sha256"]:
+        raise ValueError(f"{tpath} does not match {CHECKPOINT_JSON} (interrupted write?); "
+                         "delete both to restart")
+    tensors = load_file(str(tpath))
+    model.policy.load_state_dict({k[len("policy."):]: v for k, v in tensors.items()
+                                  if k.startswith("policy.")})
+    if model.log_ent_coef is not None:
+        with torch.no_grad():
+            model.log_ent_coef.copy_(tensors["log_ent_coef"])
+    for name, opt in _optimizers(model).items():
+        opt.load_state_dict(_optimizer_from(meta["optimizers"][name], tensors))
+    buf: SmdpReplayBuffer = model.replay_buffer
+    n = meta["buffer"]["stored"]
+    for name in SmdpReplayBuffer.ARRAYS:
+        arr = getattr(buf, name)
+        arr[:n] = tensors[f"buffer.{name}"].numpy().astype(arr.dtype)
+    buf.pos, buf.full = meta["buffer"]["pos"], meta["buffer"]["full"]
+    model._n_updates = meta["sb3"]["n_updates"]
+    model.num_timesteps = meta["sb3"]["num_timesteps"]
+    rng = meta["rng"]
+    s = rng["numpy_global"]
+    np.random.set_state((s[0], np.array(s[1], dtype=np.uint32), s[2], s[3], s[4]))
+    random.setstate((rng["python"][0], tuple(rng["python"][1]), rng["python"][2]))
+    torch.set_rng_state(torch.tensor(rng["torch"], dtype=torch.uint8))
+    explore.bit_generator.state = rng["explore"]
+    last_eval = [EpisodeOutcome(index=e["index"], seed=e["seed"], success=e["success"],
+                                ret=e["return"], final_pos_error_mm=e["final_pos_error_mm"],
+                                final_ori_error_deg=e["final_ori_error_deg"], length=e["length"])
+                 for e in meta["last_eval"]]
+    return _Counters(**meta["counters"]), meta["curve"], last_eval

@@ -1,0 +1,56 @@
+import json
+import subprocess
+import sys
+
+
+from resbench.cli import main
+from resbench.records import load_record
+
+SHORT = ["--set", "task.episode_seconds=1.0", "--set", "method.demos.n=4"]
+
+
+def test_unknown_task_method_engine_exit_2_with_suggestions(capsys):
+    assert main(["run", "block-insertoin", "promp"]) == 2
+    assert "Did you mean 'block-insertion" in capsys.readouterr().err
+    assert main(["run", "block-insertion", "prmop"]) == 2
+    assert "Did you mean 'promp'" in capsys.readouterr().err
+    assert main(["run", "block-insertion", "promp", "--backend", "pybulet"]) == 2
+    assert "Did you mean 'pybullet'" in capsys.readouterr().err
+
+
+def test_bad_override_exit_2(capsys):
+    assert main(["run", "block-insertion", "promp", "--set", "task.clearence=0.003"]) == 2
+    assert "Did you mean clearance" in capsys.readouterr().err
+    assert main(["run", "block-insertion", "promp", "--set", "clearance=0.003"]) == 2
+    assert "task.FIELD=VALUE" in capsys.readouterr().err
+
+
+def test_run_writes_a_valid_record_and_a_rerun_skips_it(tmp_path, capsys):
+    args = ["run", "block-insertion", "promp", "--backend", "pybullet", "--seeds", "0",
+            "--episodes", "2", "--out", str(tmp_path)] + SHORT
+    assert main(args) == 0
+    out = capsys.readouterr()
+    assert "| seed | episodes | success |" in out.out
+    [path] = list(tmp_path.rglob("*.json"))
+    rec = load_record(path)
+    assert rec["cell"]["task"] == "block-insertion-v1"
+    assert rec["backend"]["name"] == "pybullet" and rec["backend"]["version"] == "3.2.7"
+    assert len(rec["episodes"]) == 2 and rec["task"]["config"]["episode_seconds"] == 1.0
+    assert all(e["length"] == 10 for e in rec["episodes"])
+    mtime = path.stat().st_mtime_ns
+    assert main(args) == 0
+    assert "record exists, skipped" in capsys.readouterr().err
+    assert path.stat().st_mtime_ns == mtime
+
+
+def test_demos_command_writes_npz_and_json(tmp_path, capsys):
+    assert main(["demos", "block-insertion", "--n", "3", "--out", str(tmp_path)]) == 0
+    npz = list(tmp_path.glob("*.npz"))
+    meta = json.loads(next(tmp_path.glob("*.json")).read_text())
+    assert len(npz) == 1 and meta["n"] == 3 and meta["task"] == "block-insertion-v1"
+
+
+def test_python_dash_m_resbench_works():
+    out = subprocess.run([sys.executable, "-m", "resbench", "list"], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0 and "block-insertion-v1" in out.stdout
