@@ -35,11 +35,14 @@ class EpisodeOutcome:
     """Orientation error at the end (deg)."""
     length: int
     """Policy steps."""
+    metrics: dict = field(default_factory=dict)
+    """Task-specific final metrics from the last step's info (e.g. ``depth_mm``, ``lateral_mm``)."""
 
     def to_record(self) -> dict:
         return {"index": self.index, "seed": self.seed, "success": self.success,
                 "return": self.ret, "final_pos_error_mm": self.final_pos_error_mm,
-                "final_ori_error_deg": self.final_ori_error_deg, "length": self.length}
+                "final_ori_error_deg": self.final_ori_error_deg, "length": self.length,
+                **{f"final_{k}": v for k, v in self.metrics.items()}}
 
 
 @dataclass
@@ -114,4 +117,15 @@ def rollout(env: gym.Env, policy: Callable[[np.ndarray, int], np.ndarray], seed:
         done = terminated or truncated
     return EpisodeOutcome(index=index, seed=seed, success=bool(info["success"]), ret=float(ret),
                           final_pos_error_mm=float(info["pos_error_mm"]),
-                          final_ori_error_deg=float(info["ori_error_deg"]), length=steps)
+                          final_ori_error_deg=float(info["ori_error_deg"]), length=steps,
+                          metrics=final_metrics(info))
+
+
+_STANDARD_INFO = {"success", "fail", "pos_error_mm", "ori_error_deg"}
+
+
+def final_metrics(info: dict) -> dict:
+    """The numeric entries of a task's info beyond the standard ones, as JSON-ready floats."""
+    return {k: float(v) for k, v in info.items()
+            if k not in _STANDARD_INFO and isinstance(v, (int, float, np.floating))
+            and not isinstance(v, bool)}

@@ -207,6 +207,8 @@ class _Counters:
     """Training episodes without any gated step."""
     updates: int = 0
     """Gradient steps done."""
+    successes: int = 0
+    """Training episodes that ended in success (exploration diagnostic)."""
 
 
 class ResidualSacMethod(Method):
@@ -296,6 +298,7 @@ class ResidualSacMethod(Method):
             "gated_fraction": counters.decisions / max(counters.base_steps, 1),
             "no_decision_episodes": counters.no_decision_episodes,
             "gradient_steps": counters.updates,
+            "train_successes": counters.successes,
             "resumed_from_episode": resumed_from,
         }
         return MethodResult(episodes=last_eval, curve=curve, extra=extra, policy=policy)
@@ -327,8 +330,10 @@ class ResidualSacMethod(Method):
                     model.train(gradient_steps=c.gradient_steps, batch_size=c.batch_size)
                     counters.updates += c.gradient_steps
                 obs = next_obs
+            counters.successes += int(bool(info["base"]["success"]))
         else:
             counters.no_decision_episodes += 1
+            counters.successes += int(bool(info["base"]["success"]))
         counters.base_steps += renv.base_steps - steps_before
         counters.episodes += 1
 
@@ -370,6 +375,7 @@ def _identity(method: ResidualSacMethod, ctx: RunContext) -> dict:
 
 def _atomic_write(path: Path, data: bytes) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    os.chmod(tmp, 0o644)
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)

@@ -80,14 +80,20 @@ def cmd_list(args) -> int:
 
 
 def _summary_table(rows: list[dict]) -> str:
-    head = "| seed | episodes | success | mean final pos err (mm) | mean final ori err (deg) | wall (s) |"
-    lines = [head, "|---:|---:|---:|---:|---:|---:|"]
+    extra = [k for k in ("final_lateral_mm", "final_depth_mm")
+             if all(k in e for r in rows for e in r["episodes"])]
+    head = ("| seed | episodes | success | mean final pos err (mm) | mean final ori err (deg) | "
+            + "".join(f"mean {k[6:].replace('_mm', '')} (mm) | " for k in extra) + "wall (s) |")
+    lines = [head, "|" + "---:|" * (6 + len(extra))]
     for r in rows:
         eps = r["episodes"]
-        pe = sum(e["final_pos_error_mm"] for e in eps) / len(eps)
-        oe = sum(e["final_ori_error_deg"] for e in eps) / len(eps)
-        lines.append(f"| {r['cell']['seed']} | {len(eps)} | {100 * r['success_rate']:.0f}% | "
-                     f"{pe:.1f} | {oe:.2f} | {r['wall_time_s']:.0f} |")
+
+        def avg(key):
+            return sum(e[key] for e in eps) / len(eps)
+        cols = [str(r["cell"]["seed"]), str(len(eps)), f"{100 * r['success_rate']:.0f}%",
+                f"{avg('final_pos_error_mm'):.1f}", f"{avg('final_ori_error_deg'):.2f}"]
+        cols += [f"{avg(k):.1f}" for k in extra] + [f"{r['wall_time_s']:.0f}"]
+        lines.append("| " + " | ".join(cols) + " |")
     return "\n".join(lines)
 
 

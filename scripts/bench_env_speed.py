@@ -51,8 +51,9 @@ def bench_env(backend: str, seconds: float, repeats: int) -> dict:
 def bench_maniskill(seconds: float) -> dict:
     import gymnasium as gym
     import mani_skill.envs  # noqa: F401  (registers the envs)
+    # No render device on a headless CPU machine: ManiSkill's rendering is disabled outright.
     env = gym.make("PegInsertionSide-v1", obs_mode="state", sim_backend="physx_cpu",
-                   render_mode=None, num_envs=1)
+                   render_backend="none", render_mode=None, num_envs=1)
     env.reset(seed=0)
     base = env.unwrapped
     dt = 1.0 / base.control_freq

@@ -54,3 +54,23 @@ def test_python_dash_m_resbench_works():
     out = subprocess.run([sys.executable, "-m", "resbench", "list"], capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0 and "block-insertion-v1" in out.stdout
+
+
+def test_sweep_of_real_cells_then_table(tmp_path, capsys):
+    """A tiny real sweep (two promp cells) on the local executor, then the scored table."""
+    spec = tmp_path / "sweep.toml"
+    spec.write_text(
+        'tasks = ["block-insertion"]\nmethods = ["promp"]\nbackends = ["pybullet"]\n'
+        'seeds = [0, 1]\nepisodes = 1\n'
+        '[overrides.task]\nepisode_seconds = 1.0\n[overrides.method.demos]\nn = 4\n')
+    out = tmp_path / "runs"
+    assert main(["sweep", "run", str(spec), "--out", str(out), "--workers", "2"]) == 0
+    records = sorted(out.rglob("seed*.json"))
+    assert [p.parent.name for p in records] == ["pybullet", "pybullet"]
+    assert all(p.parent.parent.parent.name == "block-insertion-v1" for p in records)
+    capsys.readouterr()
+    assert main(["table", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert "block-insertion-v1" in table and "promp" in table
+    assert main(["sweep", "plan", str(spec), "--out", str(out)]) == 0
+    assert "2 of 2 cells have valid records; 0 to run" in capsys.readouterr().out

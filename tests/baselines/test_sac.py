@@ -1,0 +1,125 @@
+"""Residual SAC: determinism, checkpoint/resume, the SMDP buffer, the registry (fake env)."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from resbench.baselines.methods import resolve_method
+from resbench.baselines.promp import ProMPConfig
+from resbench.baselines.sac import (
+    CHECKPOINT_JSON, CHECKPOINT_TENSORS, ResidualSacMethod, SacConfig, SmdpReplayBuffer)
+
+from test_residual import fake_context
+
+
+def tiny_config(**changes) -> SacConfig:
+    base = dict(gate="distance", gate_radius=0.08, learning_starts=20, batch_size=32,
+                net_arch=(32, 32), eval_every=2, eval_episodes=3, buffer_size=5000,
+                promp=ProMPConfig(n_basis=8))
+    base.update(changes)
+    return SacConfig(**base)
+
+
+class Interrupted(Exception):
+    pass
+
+
+def test_same_seed_gives_the_same_record():
+    a = ResidualSacMethod(tiny_config()).run(fake_context(4, seed=3))
+    b = ResidualSacMethod(tiny_config()).run(fake_context(4, seed=3))
+    assert a.curve == b.curve
+    assert [e.to_record() for e in a.episodes] == [e.to_record() for e in b.episodes]
+    assert a.extra == b.extra
+    assert [p["train_episodes"] for p in a.curve] == [0, 2, 4]
+    assert a.extra["gradient_steps"] > 0, "the run must have trained for the test to mean much"
+    c = ResidualSacMethod(tiny_config()).run(fake_context(4, seed=4))
+    assert c.curve != a.curve
+
+
+def test_resume_after_an_interruption_gives_the_uninterrupted_curve(tmp_path):
+    full = ResidualSacMethod(tiny_config()).run(fake_context(6, seed=1, work_dir=tmp_path / "a"))
+
+    def crash_at_5(done, total, msg):
+        if done == 5:
+            raise Interrupted
+
+    work = tmp_path / "b"
+    with pytest.raises(Interrupted):
+        ResidualSacMethod(tiny_config()).run(fake_context(6, seed=1, work_dir=work,
+                                                          progress=crash_at_5))
+    meta = json.loads((work / CHECKPOINT_JSON).read_text())
+    assert meta["counters"]["episodes"] == 4          # the last checkpoint (eval at 4)
+    resumed = ResidualSacMethod(tiny_config()).run(fake_context(6, seed=1, work_dir=work))
+    assert resumed.extra["resumed_from_episode"] == 4
+    assert resumed.curve == full.curve
+    assert [e.to_record() for e in resumed.episodes] == [e.to_record() for e in full.episodes]
+    for key in ("decisions", "base_steps", "gradient_steps"):
+        assert resumed.extra[key] == full.extra[key]
+    # identical weights at the end, too
+    wa = load_file(str(tmp_path / "a" / CHECKPOINT_TENSORS))
+    wb = load_file(str(work / CHECKPOINT_TENSORS))
+    assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_checkpoint_is_safetensors_and_json_and_guards_its_config(tmp_path):
+    cfg = tiny_config(learning_starts=5)
+    ResidualSacMethod(cfg).run(fake_context(2, seed=0, work_dir=tmp_path))
+    tensors = load_file(str(tmp_path / CHECKPOINT_TENSORS))
+    assert any(k.startswith("policy.actor.") for k in tensors)
+    assert any(k.startswith("policy.critic_target.") for k in tensors)
+    assert any(k.startswith("optim.critic.") for k in tensors)
+    assert tensors["buffer.observations"].shape[0] > 0
+    meta = json.loads((tmp_path / CHECKPOINT_JSON).read_text())
+    assert set(meta["rng"]) == {"numpy_global", "python", "torch", "explore"}
+    # a completed run resumes to the same result without training again
+    again = ResidualSacMethod(cfg).run(fake_context(2, seed=0, work_dir=tmp_path))
+    assert again.extra["resumed_from_episode"] == 2 and len(again.curve) == 2
+    with pytest.raises(ValueError, match="another configuration"):
+        ResidualSacMethod(tiny_config(learning_starts=5, gamma=0.9)).run(fake_context(2, seed=0,
+                                                                  work_dir=tmp_path))
+
+
+def test_smdp_buffer_returns_per_transition_discounts():
+    obs_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+    act_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+    buf = SmdpReplayBuffer(10, obs_space, act_space, device="cpu",
+                           handle_timeout_termination=False)
+    for k in (1, 3):
+        buf.add(np.full((1, 2), k), np.full((1, 2), k), np.zeros((1, 1)), np.array([float(k)]),
+                np.array([False]), [{"discount": 0.9 ** k}])
+    np.random.seed(0)
+    s = buf.sample(64)
+    expected = np.where(s.rewards.numpy() == 1.0, 0.9, 0.9 ** 3)
+    np.testing.assert_allclose(s.discounts.numpy(), expected, rtol=1e-6)
+    assert set(np.unique(s.rewards.numpy())) == {1.0, 3.0}
+
+
+def test_registered_methods_pick_their_gate():
+    for name, gate in (("residual-always", "always"), ("residual-distance-gate", "distance"),
+                       ("residual-variance-gate", "variance")):
+        spec = resolve_method(name)
+        method = spec.build()
+        assert isinstance(method, ResidualSacMethod) and method.config.gate == gate
+        assert spec.learns
+
+
+def test_config_rejects_nonsense():
+    with pytest.raises(ValueError, match="batch_size"):
+        SacConfig(batch_size=0)
+    assert SacConfig(ent_coef=0.2).sb3_ent_coef == "auto_0.2"
+    assert SacConfig(ent_coef=0.2, learn_ent_coef=False).sb3_ent_coef == 0.2
+
+
+def test_learns_to_cancel_the_fake_plants_tracking_error():
+    """The fake plant settles 13 mm off the set-point; 40 short episodes of residual SAC must
+    remove most of it (deterministic run; the margin is wide)."""
+    r = ResidualSacMethod(tiny_config(gate="always", eval_every=20, eval_episodes=5,
+                                      gradient_steps=2)).run(fake_context(40, seed=0))
+    first, last = r.curve[0]["mean_final_pos_error_mm"], r.curve[-1]["mean_final_pos_error_mm"]
+    assert last < 0.6 * first, r.curve
