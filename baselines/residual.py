@@ -160,14 +160,17 @@ class ResidualComposer:
         self.gate = gate
         self.scale = scale
         self.n_steps = n_steps
+        self._poses: np.ndarray | None = None
 
     def begin(self, obs0: np.ndarray) -> None:
-        """Condition the ProMP on the episode's start pose."""
-        self.nominal.reset(obs0)
+        """Condition the ProMP on the episode's start pose (tabulates the T set-points)."""
+        self._poses = self.nominal.reset(obs0)
 
     def nominal_action(self, step: int) -> np.ndarray:
-        """(7,) nominal set-point ``[p_nom, q_nom]`` of policy step ``step``."""
-        return self.nominal._poses[min(step, self.n_steps - 1)]
+        """(7,) nominal set-point ``[p_nom, q_nom]`` of policy step ``step`` (clamped to T − 1)."""
+        if self._poses is None:
+            raise RuntimeError("ResidualComposer.begin(obs0) must be called at each reset")
+        return self._poses[min(step, self.n_steps - 1)]
 
     def beta(self, obs: np.ndarray, step: int) -> int:
         """Gate value β(t) for the action at ``step`` given the observation before it."""

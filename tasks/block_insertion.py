@@ -211,7 +211,7 @@ class BlockInsertionTask(Task):
         return self._n_steps
 
     def cameras(self):
-        return {"front": Camera("front", eye=(1.25, 0.55, 0.55), target=(0.45, 0.0, 0.1),
+        return {"front": Camera("front", eye=(1.0, 0.45, 0.45), target=(0.45, 0.0, 0.15),
                                 up=(0, 0, 1), width=320, height=240, fov_deg=45.0)}
 
     # -- hooks -----------------------------------------------------------------------------------

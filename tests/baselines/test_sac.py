@@ -123,3 +123,10 @@ def test_learns_to_cancel_the_fake_plants_tracking_error():
                                       gradient_steps=2)).run(fake_context(40, seed=0))
     first, last = r.curve[0]["mean_final_pos_error_mm"], r.curve[-1]["mean_final_pos_error_mm"]
     assert last < 0.6 * first, r.curve
+
+
+def test_gate_none_gives_no_transitions_and_the_nominal():
+    r = ResidualSacMethod(tiny_config(gate="none")).run(fake_context(2, seed=0))
+    assert r.extra["decisions"] == 0 and r.extra["no_decision_episodes"] == 2
+    assert r.extra["gradient_steps"] == 0
+    assert len({p["mean_return"] for p in r.curve}) == 1      # nothing changed the policy

@@ -74,3 +74,15 @@ def test_sweep_of_real_cells_then_table(tmp_path, capsys):
     assert "block-insertion-v1" in table and "promp" in table
     assert main(["sweep", "plan", str(spec), "--out", str(out)]) == 0
     assert "2 of 2 cells have valid records; 0 to run" in capsys.readouterr().out
+
+
+def test_video_of_one_episode_on_pybullet(tmp_path):
+    import cv2
+    video = tmp_path / "ep.mp4"
+    assert main(["run", "block-insertion", "promp", "--seeds", "0", "--episodes", "1",
+                 "--out", str(tmp_path / "runs"), "--video", str(video)] + SHORT) == 0
+    cap = cv2.VideoCapture(str(video))
+    frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    ok, frame = cap.read()
+    cap.release()
+    assert frames == 11 and ok and frame.std() > 5  # reset frame + 10 steps, not a blank image
