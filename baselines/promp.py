@@ -46,15 +46,20 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 import scipy.linalg
-
-from resbench.tasks.geometry import quat_conj, quat_exp, quat_log, quat_mul, quat_normalize
+from resbench.tasks.atomic import atomic_write
+from resbench.tasks.geometry import (
+    quat_conj,
+    quat_exp,
+    quat_log,
+    quat_mul,
+    quat_normalize,
+)
 
 #: Number of output dimensions per sample: position (3, metres) + rotation vector (3, radians).
 N_DIMS = 6
@@ -393,20 +398,10 @@ class ProMP:
         path = Path(path)
         if path.suffix != ".npz":
             raise ValueError(f"ProMP.save: path must end in .npz, got {str(path)!r}")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, format_version=np.array(_FORMAT_VERSION), q_ref=self.q_ref,
-                         mean_w=self.mean_w, cov_w=self.cov_w,
-                         config_json=np.array(json.dumps(self.config.to_dict(), sort_keys=True)))
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_write(path, "wb") as f:
+            np.savez(f, format_version=np.array(_FORMAT_VERSION), q_ref=self.q_ref,
+                     mean_w=self.mean_w, cov_w=self.cov_w,
+                     config_json=np.array(json.dumps(self.config.to_dict(), sort_keys=True)))
         return path
 
     @staticmethod

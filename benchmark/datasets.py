@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
-
 from resbench.records import short_hash, write_json_atomic
+from resbench.tasks.atomic import atomic_write
 from resbench.tasks.config import to_dict
 from resbench.tasks.registry import TaskSpec, load_entry_point
 
@@ -40,18 +39,9 @@ def demo_metadata(spec: TaskSpec, task_config, n: int, seed: int) -> dict:
 def save_demos(stem: Path | str, demos: np.ndarray, meta: dict) -> tuple[Path, Path]:
     """Write ``<stem>.npz`` and ``<stem>.json`` atomically (temp + fsync + rename)."""
     stem = Path(stem)
-    stem.parent.mkdir(parents=True, exist_ok=True)
     npz = stem.with_name(stem.name + ".npz")
-    fd, tmp = tempfile.mkstemp(dir=stem.parent, prefix=f".{stem.name}.", suffix=".npz.tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, demos=np.asarray(demos, dtype=np.float64))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, npz)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_write(npz, "wb") as f:
+        np.savez(f, demos=np.asarray(demos, dtype=np.float64))
     return npz, write_json_atomic(stem.with_name(stem.name + ".json"), meta)
 
 

@@ -8,13 +8,12 @@ with its stratified-bootstrap 95 % CI as a band. A method without a curve (non-l
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
 import numpy as np
+from resbench.tasks.atomic import atomic_write
 
 from . import stats
 from .tables import group_records, seed_scores
@@ -115,16 +114,6 @@ def plot_curves(records: Iterable[dict], path: Path | str, metric: str = "succes
         ax.grid(alpha=0.3)
         ax.legend(fontsize="small")
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, format="png", dpi=120)
-        os.replace(tmp, path)           # readers see the old plot or the new one, never half
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with atomic_write(path, "wb") as f:  # readers see the old plot or the new one, never half
+        fig.savefig(f, format="png", dpi=120)
     return path

@@ -29,11 +29,11 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+from resbench.tasks.atomic import atomic_write
 
 SCHEMA = "resbench.record/1"
 
@@ -115,29 +115,11 @@ def record_path(out_dir: Path | str, cell: Cell) -> Path:
 
 
 def write_json_atomic(path: Path | str, obj: Any) -> Path:
-    """Write ``obj`` as JSON to ``path`` atomically: temp file + fsync + rename (+ dir fsync)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=1, sort_keys=True, allow_nan=False)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    dfd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dfd)
-    finally:
-        os.close(dfd)
-    return path
+    """Write ``obj`` as JSON to ``path`` atomically (temp file + fsync + rename + dir fsync)."""
+    with atomic_write(path) as f:
+        json.dump(obj, f, indent=1, sort_keys=True, allow_nan=False)
+        f.write("\n")
+    return Path(path)
 
 
 _EPISODE_KEYS = {"index", "seed", "success", "return", "final_pos_error_mm",

@@ -61,6 +61,7 @@ from resbench.executors import (DEFAULT_CELL_FN, CellOutcome, Executor, Executor
 from resbench.records import (SCHEMA, Cell, RecordError, load_record, record_path,
                               validate_record, write_json_atomic)
 from resbench.provenance import git_commit, package_versions
+from resbench.tasks.atomic import TEMP_PREFIX, TEMP_SUFFIX
 
 STATUSES = ("done", "missing", "corrupt", "failed")
 """States of a cell in a plan: ``done`` (valid ok record) is skipped; the others are run."""
@@ -325,7 +326,7 @@ def remove_stale_temp_files(out_dir: Path, cells: Sequence[Cell]) -> list[Path]:
     for cell in cells:
         p = record_path(out_dir, cell)
         if p.parent.is_dir():
-            for tmp in p.parent.glob(f".{p.name}.*.tmp"):
+            for tmp in p.parent.glob(f"{TEMP_PREFIX}{p.name}.*{TEMP_SUFFIX}"):
                 tmp.unlink(missing_ok=True)
                 removed.append(tmp)
     return removed

@@ -28,17 +28,22 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
-import tempfile
 from collections import defaultdict
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Iterable, NamedTuple, Sequence
 
 import numpy as np
+from resbench.tasks.atomic import atomic_write
 
 from . import stats
-from .records import RecordError, canonical_json, iter_records, load_record, write_json_atomic
+from .records import (
+    RecordError,
+    canonical_json,
+    iter_records,
+    load_record,
+    write_json_atomic,
+)
 
 __all__ = ["Skipped", "Row", "load_cells", "seed_scores", "group_records", "score_table",
            "to_markdown", "write_csv", "write_json", "TABLE_SCHEMA"]
@@ -293,20 +298,8 @@ def write_csv(rows: Sequence[Row], path: Path | str) -> Path:
     w.writerow([f.name for f in fields(Row)])
     for r in rows:
         w.writerow(["" if v is None else v for v in r.to_dict().values()])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(buf.getvalue())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with atomic_write(path, newline="") as f:
+        f.write(buf.getvalue())
     return path
 
 

@@ -412,3 +412,38 @@ def split_link_address(address: str) -> tuple[str, str | None]:
         art, link = address.split("/", 1)
         return art, link
     return address, None
+
+
+class EngineCommon:
+    """Bookkeeping shared by the engine implementations: the name → object tables and the info
+    properties. An engine sets ``_bodies``, ``_arts`` (dicts) and ``_render`` in ``__init__``."""
+
+    _bodies: dict
+    _arts: dict
+    _render: bool
+
+    @property
+    def version(self) -> str:
+        import importlib.metadata
+
+        return importlib.metadata.version(self.name)
+
+    @property
+    def can_render(self) -> bool:
+        return self._render
+
+    def _check_new(self, name: str) -> None:
+        if name in self._bodies or name in self._arts:
+            raise DuplicateNameError(f"name {name!r} is already used by a body or articulation")
+
+    def _body(self, name: str):
+        try:
+            return self._bodies[name]
+        except KeyError:
+            raise unknown_name("body", name, list(self._bodies)) from None
+
+    def _art(self, name: str):
+        try:
+            return self._arts[name]
+        except KeyError:
+            raise unknown_name("articulation", name, list(self._arts)) from None

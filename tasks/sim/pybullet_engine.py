@@ -39,8 +39,8 @@ from resbench.tasks.sim.base import (
     ArticulationActuation,
     Camera,
     Contact,
-    DuplicateNameError,
     Engine,
+    EngineCommon,
     RenderUnavailable,
     box_inertia,
     compound_box_inertia,
@@ -96,7 +96,7 @@ class _Snapshot:
     actuation: dict[str, tuple[np.ndarray, object]]
 
 
-class PyBulletEngine(Engine):
+class PyBulletEngine(EngineCommon, Engine):
     """PyBullet in ``DIRECT`` mode; see the module docstring for the modelling."""
 
     name: ClassVar[str] = "pybullet"
@@ -118,34 +118,6 @@ class PyBulletEngine(Engine):
         self._arts: dict[str, _Articulation] = {}
         self._actuated: list[_Articulation] = []
         self._snapshot_finalizers: list[weakref.finalize] = []
-
-    # ----------------------------------------------------------------------------------- info
-    @property
-    def version(self) -> str:
-        import importlib.metadata
-
-        return importlib.metadata.version("pybullet")
-
-    @property
-    def can_render(self) -> bool:
-        return self._render
-
-    # ---------------------------------------------------------------------------------- names
-    def _check_new(self, name: str) -> None:
-        if name in self._bodies or name in self._arts:
-            raise DuplicateNameError(f"name {name!r} is already used by a body or articulation")
-
-    def _body(self, name: str) -> _Body:
-        try:
-            return self._bodies[name]
-        except KeyError:
-            raise unknown_name("body", name, list(self._bodies)) from None
-
-    def _art(self, name: str) -> _Articulation:
-        try:
-            return self._arts[name]
-        except KeyError:
-            raise unknown_name("articulation", name, list(self._arts)) from None
 
     def _link(self, art: _Articulation, name: str, link: str) -> int:
         try:

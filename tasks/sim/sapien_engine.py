@@ -45,8 +45,8 @@ from resbench.tasks.sim.base import (
     ArticulationActuation,
     Camera,
     Contact,
-    DuplicateNameError,
     Engine,
+    EngineCommon,
     RenderUnavailable,
     box_inertia,
     compound_box_inertia,
@@ -127,7 +127,7 @@ class _Snapshot:
     actuation: dict[str, tuple[np.ndarray, object]]
 
 
-class SapienEngine(Engine):
+class SapienEngine(EngineCommon, Engine):
     """SAPIEN 3 with the PhysX CPU system; see the module docstring for the modelling."""
 
     name: ClassVar[str] = "sapien"
@@ -162,34 +162,6 @@ class SapienEngine(Engine):
         self._actuated: list[_Articulation] = []
         self._cameras: dict[str, object] = {}
         self._next_group = 1
-
-    # ----------------------------------------------------------------------------------- info
-    @property
-    def version(self) -> str:
-        import importlib.metadata
-
-        return importlib.metadata.version("sapien")
-
-    @property
-    def can_render(self) -> bool:
-        return self._render
-
-    # ---------------------------------------------------------------------------------- names
-    def _check_new(self, name: str) -> None:
-        if name in self._bodies or name in self._arts:
-            raise DuplicateNameError(f"name {name!r} is already used by a body or articulation")
-
-    def _body(self, name: str) -> _Body:
-        try:
-            return self._bodies[name]
-        except KeyError:
-            raise unknown_name("body", name, list(self._bodies)) from None
-
-    def _art(self, name: str) -> _Articulation:
-        try:
-            return self._arts[name]
-        except KeyError:
-            raise unknown_name("articulation", name, list(self._arts)) from None
 
     def _link(self, name: str, link: str):
         art = self._art(name)
