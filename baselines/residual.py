@@ -55,12 +55,19 @@ info. An episode with no gated step at all is run to its end by ``reset`` (nomin
 returns ``info["decision"] = False`` together with the episode's outcome; the learner gets no
 transition from it and must not call ``step``.
 
-Residual observation (``ResidualComposer.features``), (27,) float32
+Residual observation (``ResidualComposer.features``), (33,) float32
 --------------------------------------------------------------------
 ``[p_tip / 0.1 m, q_tip, v_tip / 0.1 m/s, ω_tip, phase, p_nom(t) / 0.1 m, q_nom(t),
-(p_tip − p_nom(t)) / 1 cm, log(q_nom(t)⁻¹ ∘ q_tip) / 0.1 rad]`` — the base env's object-centric
-state, the nominal set-point of this step, and the tip's error to it; lengths are rescaled so the
+(p_tip − p_nom(t)) / 1 cm, log(q_nom(t)⁻¹ ∘ q_tip) / 0.1 rad, u_{t−1}]`` — the base env's
+object-centric state, the nominal set-point of this step, the tip's error to it, and the residual
+applied at the previous step (u ∈ [-1, 1]⁶, zero after a β = 0 step). Lengths are rescaled so the
 features are of order one (an MLP learns poorly from centimetre errors written in metres).
+
+Why u_{t−1}: the tracking error that the residual must cancel comes from friction and the
+unmodelled load, and once it is cancelled the tip sits where it should — the state alone no
+longer says how large the correction must stay. With the last correction in the observation the
+problem is Markov again and a residual can act like an integral term (u_t = u_{t−1} − k e_t); a
+memoryless proportional correction leaves millimetres of error, too much for a 1 mm clearance.
 The gate is not a feature: at every decision β = 1 by construction.
 
 Reference: [C22] J. Carvalho, D. Koert, M. Daniv, J. Peters, "Residual Robot Learning for
@@ -83,8 +90,8 @@ from resbench.tasks.geometry import quat_conj, quat_exp, quat_log, quat_mul, qua
 
 GateName = Literal["none", "always", "distance", "variance"]
 
-#: Length of the residual observation (see the module docstring).
-FEATURE_DIM = 27
+#: Length of the residual observation (see the module docstring); 6 fewer without u_{t−1}.
+FEATURE_DIM = 33
 #: Feature units: absolute positions (m), velocities (m/s), position errors (m), rotation errors
 #: (rad) are divided by these.
 POS_UNIT, VEL_UNIT, ERR_UNIT, ROT_ERR_UNIT = 0.1, 0.1, 0.01, 0.1
@@ -153,18 +160,22 @@ class ResidualComposer:
     two apply exactly the same rule. Call ``begin(obs0)`` at each reset.
     """
 
-    def __init__(self, promp: ProMP, gate: Gate, scale: ResidualScale, n_steps: int):
+    def __init__(self, promp: ProMP, gate: Gate, scale: ResidualScale, n_steps: int,
+                 last_action_feature: bool = True):
         if n_steps < 2:
             raise ValueError(f"n_steps must be >= 2, got {n_steps}")
         self.nominal = NominalPolicy(promp, n_steps)
         self.gate = gate
         self.scale = scale
         self.n_steps = n_steps
+        self.last_action_feature = last_action_feature
+        self.feature_dim = FEATURE_DIM if last_action_feature else FEATURE_DIM - 6
         self._poses: np.ndarray | None = None
 
     def begin(self, obs0: np.ndarray) -> None:
         """Condition the ProMP on the episode's start pose (tabulates the T set-points)."""
         self._poses = self.nominal.reset(obs0)
+        self.last_u = np.zeros(6)
 
     def nominal_action(self, step: int) -> np.ndarray:
         """(7,) nominal set-point ``[p_nom, q_nom]`` of policy step ``step`` (clamped to T − 1)."""
@@ -178,13 +189,14 @@ class ResidualComposer:
         return int(self.gate(GateInput(step=step, phase=phase, position=obs[:3])))
 
     def features(self, obs: np.ndarray, step: int) -> np.ndarray:
-        """(27,) residual observation at ``step`` (see the module docstring)."""
+        """(33,) residual observation at ``step`` (see the module docstring)."""
         obs = np.asarray(obs, dtype=float)
         nom = self.nominal_action(step)
         rot_err = quat_log(quat_mul(quat_conj(nom[3:7]), obs[3:7]))
         f = np.concatenate([obs[:3] / POS_UNIT, obs[3:7], obs[7:10] / VEL_UNIT, obs[10:13],
                             obs[13:14], nom[:3] / POS_UNIT, nom[3:7],
-                            (obs[:3] - nom[:3]) / ERR_UNIT, rot_err / ROT_ERR_UNIT])
+                            (obs[:3] - nom[:3]) / ERR_UNIT, rot_err / ROT_ERR_UNIT,
+                            self.last_u if self.last_action_feature else ()])
         return f.astype(np.float32)
 
     def action(self, step: int, beta: int, u: np.ndarray | None) -> np.ndarray:
@@ -192,10 +204,12 @@ class ResidualComposer:
         be None, when β = 0)."""
         nom = self.nominal_action(step)
         if beta == 0:
+            self.last_u = np.zeros(6)
             return compose(nom, 0, np.zeros(3), np.zeros(3))
         if u is None:
             raise ValueError(f"step {step} is gated (beta = 1) but no residual action was given")
         dp, dw = self.scale.delta(u)
+        self.last_u = np.clip(np.asarray(u, dtype=float), -1.0, 1.0)
         return compose(nom, 1, dp, dw)
 
 
@@ -212,7 +226,7 @@ class ResidualEnv(gym.Wrapper):
         reset_seeds: optional sequence of seeds; ``reset()`` without a seed uses the next one
             (the training stream), so a learner's episodes are reproducible.
 
-    Observation: (27,) features; action: (6,) in [-1, 1]. ``step`` returns the summed reward of
+    Observation: (33,) features; action: (6,) in [-1, 1]. ``step`` returns the summed reward of
     the k ≥ 1 base steps it covers; ``info`` adds ``n_steps`` (k), ``rewards`` (the k rewards),
     ``episode_step`` (base step of the next decision), ``episode_return`` (base return so far)
     and the base env's last info under ``base``. ``reset`` info adds ``decision`` (False: no
@@ -221,10 +235,12 @@ class ResidualEnv(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, promp: ProMP, gate: Gate, scale: ResidualScale,
-                 n_steps: int, reset_seeds: list[int] | None = None):
+                 n_steps: int, reset_seeds: list[int] | None = None,
+                 last_action_feature: bool = True):
         super().__init__(env)
-        self.composer = ResidualComposer(promp, gate, scale, n_steps)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (FEATURE_DIM,), np.float32)
+        self.composer = ResidualComposer(promp, gate, scale, n_steps, last_action_feature)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.composer.feature_dim,),
+                                                np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
         self._seeds = list(reset_seeds) if reset_seeds is not None else None
         self._next_seed = 0

@@ -51,17 +51,16 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import random
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import gymnasium as gym
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
+from safetensors.torch import save as save_tensors
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.logger import Logger
@@ -73,6 +72,7 @@ from resbench.baselines.promp import ProMPConfig
 from resbench.baselines.residual import (
     FEATURE_DIM, ResidualComposer, ResidualEnv, ResidualScale, make_gate, residual_policy)
 from resbench.tasks.config import to_dict
+from resbench.tasks.atomic import atomic_write
 
 CHECKPOINT_JSON = "residual_sac.json"
 CHECKPOINT_TENSORS = "residual_sac.safetensors"
@@ -93,6 +93,9 @@ class SacConfig:
     """Largest residual translation per axis, metres (2.5 cm)."""
     residual_rotation_scale: float = 0.1
     """Largest residual rotation-vector component, radians (0.1 rad ≈ 5.7°)."""
+    last_action_feature: bool = True
+    """Give the residual its previous action u_{t−1} as a feature (see ``baselines/residual.py``:
+    it lets the residual hold a correction, like an integral term)."""
     learning_rate: float = 3e-4
     """Adam learning rate of actor, critics and entropy coefficient."""
     buffer_size: int = 100_000
@@ -100,7 +103,20 @@ class SacConfig:
     batch_size: int = 256
     """Minibatch size of one gradient step."""
     learning_starts: int = 200
-    """Warm-up: decisions with uniform random residuals before the first update."""
+    """Warm-up: decisions collected before the first update (with the initial residual, or
+    uniform random ones when ``random_warmup``)."""
+    random_warmup: bool = False
+    """Act uniformly at random during the warm-up (SB3's default) instead of with the initial
+    residual. Off by default: a uniform residual throws the set-point ±scale about at every step,
+    so the warm-up data shows nothing of the states the nominal actually visits."""
+    init_log_std: float = -2.0
+    """Initial log σ (pre-tanh) of the residual's Gaussian: the bias of SB3's ``log_std`` layer.
+    −2 gives σ ≈ 0.14, i.e. exploration of ≈ ±3.5 mm about the nominal at the 2.5 cm scale (SB3's
+    default 0 gives σ = 1: a residual that is noise everywhere)."""
+    init_mean_scale: float = 0.01
+    """Factor applied to the initial weights and bias of the mean layer, so the initial residual
+    is ≈ 0 and the method starts as the ProMP (Silver et al., "Residual Policy Learning", 2018,
+    initialise the residual to zero)."""
     gradient_steps: int = 1
     """Gradient steps per update (update-to-data ratio = gradient_steps / train_freq)."""
     train_freq: int = 1
@@ -219,7 +235,8 @@ class ResidualSacMethod(Method):
     # -- building ------------------------------------------------------------------------------
     def _build_model(self, seed: int) -> SAC:
         c = self.config
-        obs_space = gym.spaces.Box(-np.inf, np.inf, (FEATURE_DIM,), np.float32)
+        dim = FEATURE_DIM if c.last_action_feature else FEATURE_DIM - 6
+        obs_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
         act_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
         model = SAC("MlpPolicy", _SpacesOnly(obs_space, act_space),
                     learning_rate=c.learning_rate, buffer_size=c.buffer_size,
@@ -229,6 +246,10 @@ class ResidualSacMethod(Method):
                     policy_kwargs={"net_arch": list(c.net_arch)}, seed=seed, device="cpu",
                     verbose=0)
         model.set_logger(Logger(folder=None, output_formats=[]))
+        with torch.no_grad():  # start as the ProMP, with small exploration (see the config)
+            model.actor.mu.weight.mul_(c.init_mean_scale)
+            model.actor.mu.bias.mul_(c.init_mean_scale)
+            model.actor.log_std.bias.fill_(c.init_log_std)
         assert model.replay_buffer.n_envs == 1
         return model
 
@@ -255,9 +276,10 @@ class ResidualSacMethod(Method):
         env = ctx.make_env()
         try:
             renv = ResidualEnv(env, promp, gate, c.scale, T,
-                               reset_seeds=ctx.seeds(0, ctx.episodes))
+                               reset_seeds=ctx.seeds(0, ctx.episodes),
+                               last_action_feature=c.last_action_feature)
             renv.seeds_used = counters.episodes
-            eval_composer = ResidualComposer(promp, gate, c.scale, T)
+            eval_composer = ResidualComposer(promp, gate, c.scale, T, c.last_action_feature)
             eval_seeds = ctx.seeds(1, c.eval_episodes)
 
             def actor(features: np.ndarray) -> np.ndarray:
@@ -313,7 +335,7 @@ class ResidualSacMethod(Method):
         if info["decision"]:
             done = False
             while not done:
-                if counters.decisions < c.learning_starts:
+                if c.random_warmup and counters.decisions < c.learning_starts:
                     u = explore.uniform(-1.0, 1.0, 6).astype(np.float32)
                 else:
                     u = model.policy.predict(obs, deterministic=False)[0]
@@ -373,20 +395,6 @@ def _identity(method: ResidualSacMethod, ctx: RunContext) -> dict:
             "max_episode_steps": ctx.max_episode_steps}
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    os.chmod(tmp, 0o644)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, model: SAC,
                     explore: np.random.Generator, counters: _Counters, curve: list[dict],
                     last_eval: list[EpisodeOutcome]) -> None:
@@ -404,12 +412,10 @@ def save_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
     for name in SmdpReplayBuffer.ARRAYS:
         arr = np.ascontiguousarray(getattr(buf, name)[:n])
         tensors[f"buffer.{name}"] = torch.from_numpy(arr.astype(np.float32, copy=False).copy())
-    tmp = work_dir / (CHECKPOINT_TENSORS + ".tmp")
-    save_file(tensors, str(tmp))
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, work_dir / CHECKPOINT_TENSORS)
-    digest = hashlib.sha256((work_dir / CHECKPOINT_TENSORS).read_bytes()).hexdigest()
+    blob = save_tensors(tensors)
+    with atomic_write(work_dir / CHECKPOINT_TENSORS, "wb") as f:
+        f.write(blob)
+    digest = hashlib.sha256(blob).hexdigest()
     np_state = np.random.get_state()
     py_state = random.getstate()
     meta = {
@@ -430,7 +436,8 @@ def save_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
         "last_eval": [e.to_record() for e in last_eval],
         "tensors_sha256": digest,
     }
-    _atomic_write(work_dir / CHECKPOINT_JSON, json.dumps(meta).encode())
+    with atomic_write(work_dir / CHECKPOINT_JSON) as f:
+        json.dump(meta, f)
 
 
 def load_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, model: SAC,

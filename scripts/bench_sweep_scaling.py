@@ -5,6 +5,7 @@ ones that each burn one CPU for ``--cpu-s`` seconds (``fake_cells:cpu_cell``), s
 measures the executor's overhead and parallelism, not a task's.
 
     python scripts/bench_sweep_scaling.py [--cells 12] [--cpu-s 1.0]
+    python scripts/bench_sweep_scaling.py --spec sweeps/kill_test_promp.toml   # 12 real cells
 """
 
 from __future__ import annotations
@@ -37,15 +38,24 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cells", type=int, default=12)
     ap.add_argument("--cpu-s", type=float, default=1.0, help="CPU seconds per fake cell")
-    ap.add_argument("--cell-fn", default="fake_cells:cpu_cell")
+    ap.add_argument("--cell-fn", default=None,
+                    help="default: fake_cells:cpu_cell, or resbench.runner:run_cell with --spec")
+    ap.add_argument("--spec", help="a sweep TOML of real cells instead of the fake ones")
     args = ap.parse_args()
-    os.environ["FAKE_CPU_S"] = str(args.cpu_s)
-    spec = SweepSpec(tasks=("fake-v1",), methods=("cpu",), backends=("none",),
-                     seeds=tuple(range(args.cells)), episodes=5)
-    print(f"{args.cells} cells of {args.cpu_s:g} CPU-s each on {os.cpu_count()} cores")
-    t1 = timed_sweep(spec, 1, args.cell_fn)
+    if args.spec:
+        spec = SweepSpec.from_toml(args.spec)
+        cell_fn = args.cell_fn or "resbench.runner:run_cell"
+        print(f"{len(spec.seeds) * len(spec.methods) * len(spec.backends) * len(spec.tasks)} "
+              f"cells of {args.spec} on {os.cpu_count()} cores")
+    else:
+        os.environ["FAKE_CPU_S"] = str(args.cpu_s)
+        spec = SweepSpec(tasks=("fake-v1",), methods=("cpu",), backends=("none",),
+                         seeds=tuple(range(args.cells)), episodes=5)
+        cell_fn = args.cell_fn or "fake_cells:cpu_cell"
+        print(f"{args.cells} cells of {args.cpu_s:g} CPU-s each on {os.cpu_count()} cores")
+    t1 = timed_sweep(spec, 1, cell_fn)
     print(f"  1 worker : {t1:6.2f} s")
-    t2 = timed_sweep(spec, 2, args.cell_fn)
+    t2 = timed_sweep(spec, 2, cell_fn)
     print(f"  2 workers: {t2:6.2f} s")
     ratio = t1 / t2
     print(f"  speed-up : {ratio:.2f}x (target >= 1.7x) -> {'PASS' if ratio >= 1.7 else 'FAIL'}")

@@ -29,11 +29,19 @@ phase t / T (1).
 **Actions** (7,): desired tip pose in the target frame, ``[x, y, z, qw, qx, qy, qz]`` (the
 quaternion is normalised; a zero quaternion is an error).
 
-**Reward** (dense, staged; d = ‖p − p_goal‖ in m, θ = geodesic angle to q_goal in rad)::
+**Reward** (dense, staged; tip position p in the target frame, m; l = ‖(p_x, p_y)‖ the lateral
+error to the hole's axis; h = p_z + depth the height above the bottom of the hole; θ the geodesic
+angle to q_goal, rad)::
 
-    r = (1 − tanh(d / 0.02))          # stage 1: reach and insert (sensitive at the cm scale)
-      + 0.5 (1 − tanh(θ / 0.1))       # stage 2: align (sensitive at a few degrees)
-      + 1.0 · success                 # stage 3: inserted
+    r = (1 − tanh(l / 0.01))          # stage 1: over the hole (sensitive at mm–cm: the clearance
+                                      #          is 1 mm a side, the tracking error ~1 cm)
+      + (1 − tanh(h / 0.04))          # stage 2: down into the hole (sensitive over its depth)
+      + 0.5 (1 − tanh(θ / 0.1))       # stage 3: aligned (sensitive at a few degrees)
+      + 1.0 · success                 # stage 4: inserted
+
+The lateral and vertical terms are separate so that a block resting on the target's top face
+1 cm off the axis earns clearly less than one right over the hole (with a single distance to the
+inserted pose, the 4 cm of depth would mask the 1 cm that matters).
 
 **Success conditions**: tip depth below the mouth ≥ ``success_depth_fraction`` × hole depth
 (default 90 %) and lateral (xy) error ≤ ``success_lateral_tol`` (3 mm), at the episode's last
@@ -298,9 +306,11 @@ class BlockInsertionTask(Task):
                 "depth_mm": 1e3 * depth, "lateral_mm": 1e3 * lateral}
 
     def reward(self, engine: Engine, info: dict) -> float:
-        d = info["pos_error_mm"] * 1e-3
+        lateral = info["lateral_mm"] * 1e-3
+        height = max(0.0, self.config.hole_depth - info["depth_mm"] * 1e-3)
         theta = np.deg2rad(info["ori_error_deg"])
-        r = 1.0 - np.tanh(d / 0.02)                  # stage 1: reach and insert
-        r += 0.5 * (1.0 - np.tanh(theta / 0.1))      # stage 2: align
-        r += 1.0 * float(info["success"])            # stage 3: inserted
+        r = 1.0 - np.tanh(lateral / 0.01)            # stage 1: over the hole
+        r += 1.0 - np.tanh(height / 0.04)            # stage 2: down into the hole
+        r += 0.5 * (1.0 - np.tanh(theta / 0.1))      # stage 3: aligned
+        r += 1.0 * float(info["success"])            # stage 4: inserted
         return float(r)

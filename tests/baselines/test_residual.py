@@ -167,6 +167,23 @@ def test_composer_ignores_the_residual_when_gate_is_off(promp):
                                rtol=1e-5)
 
 
+def test_features_carry_the_last_applied_residual(promp):
+    comp = ResidualComposer(promp, AlwaysGate(), ResidualScale(), 20)
+    obs, _ = FakeInsertionEnv().reset(seed=3)
+    comp.begin(obs)
+    assert np.array_equal(comp.features(obs, 0)[27:], np.zeros(6))   # nothing applied yet
+    u = np.array([0.5, -2.0, 0.1, 0.0, 0.3, -0.3])
+    comp.action(0, 1, u)
+    np.testing.assert_allclose(comp.features(obs, 1)[27:], np.clip(u, -1, 1), rtol=1e-6)
+    comp.action(1, 0, None)                                             # β = 0: no residual
+    assert np.array_equal(comp.features(obs, 2)[27:], np.zeros(6))
+    comp.begin(obs)                                                     # a new episode
+    assert np.array_equal(comp.features(obs, 0)[27:], np.zeros(6))
+    short = ResidualComposer(promp, AlwaysGate(), ResidualScale(), 20, last_action_feature=False)
+    short.begin(obs)
+    assert short.feature_dim == FEATURE_DIM - 6 == short.features(obs, 0).shape[0]
+
+
 # ----------------------------------------------------------------------------- gates
 def test_make_gate_builds_the_documented_gates(promp):
     assert isinstance(make_gate("none", promp, 20), NoGate)

@@ -1,0 +1,61 @@
+"""The residual-SAC study of block insertion: 4 methods × 5 seeds × 50 episodes, per engine.
+
+Runs ``sweeps/block_insertion_study.toml`` (or ``--spec``) for one engine at a time on the local
+process pool (2 workers on 2 cores), timing each engine's whole study, then prints the scored
+table (``benchmark table``) of the output directory. Resumable: rerun the same command after an
+interruption and only the missing cells run (the printed wall time then covers only those).
+
+    python scripts/run_study.py [--engines pybullet sapien] [--out runs/study] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+from resbench.executors import LocalExecutor
+from resbench.sweep import SweepSpec, run_sweep
+from resbench.tables import load_cells, score_table, to_markdown, write_csv, write_json
+from resbench.tasks.registry import resolve
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--spec", default=str(REPO / "sweeps" / "block_insertion_study.toml"))
+    ap.add_argument("--engines", nargs="+", default=None, help="default: the spec's backends")
+    ap.add_argument("--out", default="runs/study")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    spec = SweepSpec.from_toml(args.spec)
+    timings = {}
+    failed = 0
+    for engine in args.engines or spec.backends:
+        one = dataclasses.replace(spec, backends=(engine,))
+        t0 = time.perf_counter()
+        res = run_sweep(one, args.out, LocalExecutor(args.workers),
+                        resolve=lambda t: resolve(t).id)
+        timings[engine] = {"wall_s": time.perf_counter() - t0, "cells_run": res.ran,
+                           "cells_skipped": res.skipped, "failed": res.n_failed}
+        failed += res.n_failed
+        print(f"{engine}: {timings[engine]}", file=sys.stderr)
+    records, skipped = load_cells(args.out)
+    rows = score_table(records)
+    print(to_markdown(rows))
+    out = Path(args.out)
+    write_csv(rows, out / "table.csv")
+    write_json(rows, out / "table.json")
+    print("\n| engine | cells run | wall (min) |\n|---|---:|---:|")
+    for engine, t in timings.items():
+        print(f"| {engine} | {t['cells_run']} | {t['wall_s'] / 60:.1f} |")
+    (out / "timings.json").write_text(json.dumps(timings, indent=1))
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
