@@ -6,7 +6,7 @@ The residual policy outputs ``Δxₜ = [Δpₜ, Δωₜ]`` in the **target objec
 ``Δp`` (m) and a rotation vector ``Δω`` (rad). The learner's action ``u ∈ [-1, 1]⁶`` (SAC's
 tanh-squashed action) is mapped to it by a fixed per-component scale (``ResidualScale``)::
 
-    Δp = s_p · u[0:3],    Δω = s_ω · u[3:6]      (default s_p = 2.5 cm, s_ω = 0.1 rad ≈ 5.7°)
+    Δp = s_p · u[0:3],    Δω = s_ω · u[3:6]      (default s_p = 2.5 cm, s_ω = 0.02 rad ≈ 1.1°)
 
 and the set-point sent to the controller at policy step t is::
 
@@ -19,8 +19,10 @@ start pose (``NominalPolicy``), and ``β(t) ∈ {0, 1}`` a gate (``resbench.base
 β = 0 gives the nominal set-point exactly. The default s_p = 2.5 cm covers the ≈ 1 cm tracking
 error of the low-gain controller near the hole with room to over-command (a low-gain impedance
 needs a set-point beyond the target to push against friction), while staying far below the
-approach's scale (≈ 30 cm) so the residual cannot undo the primitive; s_ω = 0.1 rad covers the
-few degrees of alignment error the tight 2 mm clearance leaves.
+approach's scale (≈ 30 cm) so the residual cannot undo the primitive. s_ω = 0.02 rad: the
+controller already tracks orientation within ≈ 0.5° (ProMP-only runs end at 0.2–0.4°), and a
+larger bound lets an imprecise residual tilt the block past the few degrees a 1 mm-a-side
+clearance tolerates — with s_ω = 0.1 rad, trained residuals ended 2–5° off and jammed.
 
 Gates
 -----
@@ -104,8 +106,8 @@ class ResidualScale:
 
     position: float = 0.025
     """Largest translation per axis, metres (2.5 cm)."""
-    rotation: float = 0.1
-    """Largest rotation-vector component, radians (≈ 5.7°)."""
+    rotation: float = 0.02
+    """Largest rotation-vector component, radians (≈ 1.1°)."""
 
     def __post_init__(self) -> None:
         for name in ("position", "rotation"):

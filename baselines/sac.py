@@ -91,8 +91,9 @@ class SacConfig:
     """Variance gate: threshold ε on the ProMP's position std, metres (3 mm)."""
     residual_position_scale: float = 0.025
     """Largest residual translation per axis, metres (2.5 cm)."""
-    residual_rotation_scale: float = 0.1
-    """Largest residual rotation-vector component, radians (0.1 rad ≈ 5.7°)."""
+    residual_rotation_scale: float = 0.02
+    """Largest residual rotation-vector component, radians (0.02 rad ≈ 1.1°; see
+    ``baselines/residual.py`` for why not more)."""
     last_action_feature: bool = True
     """Give the residual its previous action u_{t−1} as a feature (see ``baselines/residual.py``:
     it lets the residual hold a correction, like an integral term)."""
@@ -117,8 +118,9 @@ class SacConfig:
     """Factor applied to the initial weights and bias of the mean layer, so the initial residual
     is ≈ 0 and the method starts as the ProMP (Silver et al., "Residual Policy Learning", 2018,
     initialise the residual to zero)."""
-    gradient_steps: int = 1
-    """Gradient steps per update (update-to-data ratio = gradient_steps / train_freq)."""
+    gradient_steps: int = 2
+    """Gradient steps per update (update-to-data ratio = gradient_steps / train_freq); 2 because
+    the benchmark gives only ~3000 decisions (50 episodes)."""
     train_freq: int = 1
     """Decisions between two updates."""
     tau: float = 0.005

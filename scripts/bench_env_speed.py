@@ -3,7 +3,8 @@
 For each engine, in one run:
 - ``env``: ``TaskEnv("block-insertion")`` stepping the nominal hold action (Cartesian impedance
   at 1 kHz + physics, observation/reward at 10 Hz) — the cost a method pays;
-- ``raw``: the same scene (built by the same task) stepped with ``engine.step()`` only;
+- ``raw``: the same scene (built by the same task, same episode) stepped with ``engine.step()``
+  only, the controller's first torque held constant by the engine;
 - ``ratio`` = env / raw (target ≥ 0.80);
 and ManiSkill3's CPU ``PegInsertionSide-v1`` (its own physics rate) for reference.
 
@@ -34,6 +35,9 @@ def bench_env(backend: str, seconds: float, repeats: int) -> dict:
             env.step(hold)
         best_env = min(best_env, time.perf_counter() - t)
         env.reset(seed=0)
+        # Same scene, same state: the controller's torque of the first step is computed once and
+        # held by the engine (its zero-order hold), so the arm stands as in the env loop.
+        env.task.control(env.engine)
         steps = n * env.task.control_substeps
         step = env.engine.step
         t = time.perf_counter()
