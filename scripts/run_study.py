@@ -48,12 +48,13 @@ def main() -> int:
     rows = score_table(records)
     print(to_markdown(rows))
     out = Path(args.out)
-    write_csv(rows, out / "table.csv")
-    write_json(rows, out / "table.json")
+    # Tables beside the records directory (OUT-table.csv, ...), so they are not read as records.
+    write_csv(rows, out.with_name(out.name + "-table.csv"))
+    write_json(rows, out.with_name(out.name + "-table.json"))
     print("\n| engine | cells run | wall (min) |\n|---|---:|---:|")
     for engine, t in timings.items():
         print(f"| {engine} | {t['cells_run']} | {t['wall_s'] / 60:.1f} |")
-    (out / "timings.json").write_text(json.dumps(timings, indent=1))
+    out.with_name(out.name + "-timings.json").write_text(json.dumps(timings, indent=1))
     return 1 if failed else 0
 
 
