@@ -69,25 +69,14 @@ register_method(MethodSpec(
 ))
 
 # Residual SAC (resbench.baselines.sac): the same learner, three gates (resbench.baselines.residual).
-_RESIDUAL_SAC = "resbench.baselines.sac:ResidualSacMethod"
-register_method(MethodSpec(
-    name="residual-always",
-    entry_point=_RESIDUAL_SAC,
-    summary="ProMP + SAC residual acting at every step (β = 1)",
-    learns=True,
-    config={"gate": "always"},
-))
-register_method(MethodSpec(
-    name="residual-distance-gate",
-    entry_point=_RESIDUAL_SAC,
-    summary="ProMP + SAC residual acting within 5 cm of the hole's mouth",
-    learns=True,
-    config={"gate": "distance"},
-))
-register_method(MethodSpec(
-    name="residual-variance-gate",
-    entry_point=_RESIDUAL_SAC,
-    summary="ProMP + SAC residual acting where the demonstrations' position std is <= 3 mm",
-    learns=True,
-    config={"gate": "variance"},
-))
+for _name, _gate, _where in (
+        ("residual-always", "always", "at every step (β = 1)"),
+        ("residual-distance-gate", "distance", "within 5 cm of the hole's mouth"),
+        ("residual-variance-gate", "variance", "where the demonstrations' position std is <= 3 mm")):
+    register_method(MethodSpec(
+        name=_name,
+        entry_point="resbench.baselines.sac:ResidualSacMethod",
+        summary=f"ProMP + SAC residual acting {_where}",
+        learns=True,
+        config={"gate": _gate},
+    ))

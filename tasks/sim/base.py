@@ -420,7 +420,18 @@ class EngineCommon:
 
     _bodies: dict
     _arts: dict
+    _actuated: list
     _render: bool
+
+    def _init_common(self, dt: float, render: bool) -> None:
+        """Validate ``dt`` and set up the shared tables; the first thing an engine's __init__ does."""
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0 s, got {dt}")
+        self.dt = float(dt)
+        self._render = bool(render)
+        self._bodies = {}
+        self._arts = {}
+        self._actuated = []
 
     @property
     def version(self) -> str:

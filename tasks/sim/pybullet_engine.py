@@ -102,10 +102,7 @@ class PyBulletEngine(EngineCommon, Engine):
     name: ClassVar[str] = "pybullet"
 
     def __init__(self, dt: float = 1e-3, gravity=(0.0, 0.0, -9.81), render: bool = False) -> None:
-        if not dt > 0:
-            raise ValueError(f"dt must be > 0 s, got {dt}")
-        self.dt = float(dt)
-        self._render = bool(render)
+        self._init_common(dt, render)
         self._cid = p.connect(p.DIRECT)
         if self._cid < 0:
             raise RuntimeError("pybullet.connect(DIRECT) failed")
@@ -114,9 +111,6 @@ class PyBulletEngine(EngineCommon, Engine):
         p.setTimeStep(self.dt, physicsClientId=cid)
         p.setPhysicsEngineParameter(numSolverIterations=SOLVER_ITERATIONS, numSubSteps=0,
                                     deterministicOverlappingPairs=1, physicsClientId=cid)
-        self._bodies: dict[str, _Body] = {}
-        self._arts: dict[str, _Articulation] = {}
-        self._actuated: list[_Articulation] = []
         self._snapshot_finalizers: list[weakref.finalize] = []
 
     def _link(self, art: _Articulation, name: str, link: str) -> int:

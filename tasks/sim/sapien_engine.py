@@ -133,10 +133,7 @@ class SapienEngine(EngineCommon, Engine):
     name: ClassVar[str] = "sapien"
 
     def __init__(self, dt: float = 1e-3, gravity=(0.0, 0.0, -9.81), render: bool = False) -> None:
-        if not dt > 0:
-            raise ValueError(f"dt must be > 0 s, got {dt}")
-        self.dt = float(dt)
-        self._render = bool(render)
+        self._init_common(dt, render)
         px.set_scene_config(gravity=np.asarray(gravity, dtype=np.float32), bounce_threshold=2.0,
                             enable_pcm=True, enable_tgs=True, enable_ccd=False,
                             enable_enhanced_determinism=False, enable_friction_every_iteration=True,
@@ -157,9 +154,6 @@ class SapienEngine(EngineCommon, Engine):
         if self._render:
             self._scene.set_ambient_light([0.4, 0.4, 0.4])
             self._scene.add_directional_light([0.3, 0.5, -1.0], [0.8, 0.8, 0.8])
-        self._bodies: dict[str, _Body] = {}
-        self._arts: dict[str, _Articulation] = {}
-        self._actuated: list[_Articulation] = []
         self._cameras: dict[str, object] = {}
         self._next_group = 1
 

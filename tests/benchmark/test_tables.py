@@ -38,7 +38,7 @@ def _row(rows, method, budget):
 
 def test_helper_records_are_valid():
     for rec in _records():
-        validate_record(rec)
+        assert validate_record(rec) is rec
 
 
 def test_score_table_matches_hand_computation():
