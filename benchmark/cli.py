@@ -1,7 +1,9 @@
 """The ``benchmark`` command line (also ``python -m resbench``).
 
 Library code raises; only this module turns errors into messages and exit codes:
-0 ok, 1 a run failed, 2 bad input (unknown task / method / engine, bad option or config).
+0 ok, 2 bad input (unknown task / method / engine, bad option or config), 130 interrupted;
+an error inside a run propagates (Python's exit code 1). ``benchmark sweep run`` returns the
+number of failed cells instead (see ``resbench.sweep``).
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import json
 import sys
 from pathlib import Path
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+EXIT_OK, EXIT_USAGE = 0, 2
 
 
 class UsageError(ValueError):
@@ -101,7 +103,7 @@ def cmd_run(args) -> int:
     from resbench.records import Cell, RecordError, load_record, record_path, write_json_atomic
     from resbench.runner import check_cell, run_cell
     overrides = _parse_overrides(args.set)
-    records, failed = [], 0
+    records = []
     out = Path(args.out)
     for seed in args.seeds:
         cell = check_cell(Cell(task=args.task, method=args.method, backend=args.backend,
@@ -134,7 +136,7 @@ def cmd_run(args) -> int:
     if len(records) > 1:
         rates = [r["success_rate"] for r in records]
         print(f"\nsuccess rate over {len(rates)} seeds: mean {100 * sum(rates) / len(rates):.1f}%")
-    return EXIT_FAILED if failed else EXIT_OK
+    return EXIT_OK
 
 
 def _write_video(path: str, cell, policy) -> None:

@@ -185,13 +185,15 @@ def load_record(path: Path | str) -> dict:
 
 
 def iter_records(root: Path | str, include_failed: bool = False):
-    """Yield ``(path, record)`` for every valid record under ``root`` (sorted by path).
+    """Yield ``(path, record)`` for every record under ``root`` (sorted by path).
 
-    Invalid files are reported by raising nothing here: they are yielded as ``(path, None)``
-    only when ``include_failed`` is true, so callers that score results never see them.
+    By default only valid ``ok`` records. With ``include_failed``, also ``failed`` records and,
+    as ``(path, None)``, files that are not valid records. Hidden files and anything under a
+    hidden directory (temp files, ``.work/`` checkpoints) are never visited.
     """
-    for p in sorted(Path(root).rglob("*.json")):
-        if p.name.startswith("."):
+    root = Path(root)
+    for p in sorted(root.rglob("*.json")):
+        if any(part.startswith(".") for part in p.relative_to(root).parts):
             continue
         try:
             rec = load_record(p)

@@ -86,3 +86,23 @@ def test_video_of_one_episode_on_pybullet(tmp_path):
     ok, frame = cap.read()
     cap.release()
     assert frames == 11 and ok and frame.std() > 5  # reset frame + 10 steps, not a blank image
+
+
+def test_checkpoints_under_out_are_not_read_as_records(tmp_path, capsys):
+    out = tmp_path / "runs"
+    assert main(["run", "block-insertion", "residual-variance-gate", "--episodes", "1",
+                 "--out", str(out), "--set", "task.episode_seconds=1.0",
+                 "--set", "method.eval_every=1", "--set", "method.eval_episodes=1",
+                 "--set", "method.learning_starts=2", "--set", "method.batch_size=4",
+                 "--set", "method.demos.n=4", "--set", "method.variance_gate_eps=1.0"]) == 2
+    capsys.readouterr()
+    assert main(["run", "block-insertion", "residual-variance-gate", "--episodes", "1",
+                 "--out", str(out), "--set", "task.episode_seconds=1.0",
+                 "--set", "method.eval_every=1", "--set", "method.eval_episodes=1",
+                 "--set", "method.learning_starts=2", "--set", "method.batch_size=4",
+                 "--set", "method.demos.n=4"]) == 0
+    assert list((out / ".work").rglob("*.json"))          # a checkpoint was written
+    capsys.readouterr()
+    assert main(["table", str(out), "--budgets", "1"]) == 0
+    captured = capsys.readouterr()
+    assert "skipped" not in captured.err and "residual-variance-gate" in captured.out
