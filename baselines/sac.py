@@ -8,9 +8,11 @@ Training loop (one place, ``ResidualSacMethod._train_episode``)
 Per training episode (reset seeds ``ctx.seeds(0, ·)``), per gated decision of the semi-MDP
 ``ResidualEnv``:
 
-1. action ``u``: uniform in [-1, 1]⁶ from a seeded generator while the buffer holds fewer than
-   ``learning_starts`` decisions (warm-up, as SB3 does), then a sample of SAC's stochastic
-   tanh-Gaussian actor;
+1. action ``u``: a sample of SAC's stochastic tanh-Gaussian actor, which starts as an almost
+   zero residual with small noise (``init_mean_scale``, ``init_log_std``: the method starts as
+   the ProMP, Silver et al. 2018); with ``random_warmup``, instead uniform in [-1, 1]⁶ from a
+   seeded generator while the buffer holds fewer than ``learning_starts`` decisions (SB3's
+   warm-up);
 2. ``ResidualEnv.step(u)`` → the k ≥ 1 base rewards up to the next decision;
 3. the transition ``(s, u, Σ_{i<k} γⁱ rᵢ, s', done, γᵏ)`` goes into ``SmdpReplayBuffer``, whose
    per-transition discount γᵏ SB3's ``SAC.train`` uses in its target
