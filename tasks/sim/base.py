@@ -458,3 +458,14 @@ class EngineCommon:
             return self._arts[name]
         except KeyError:
             raise unknown_name("articulation", name, list(self._arts)) from None
+
+    # The PD command is engine-independent (computed in Python, applied in ``step``); an
+    # engine's articulation record carries it as ``art.act.pd``.
+    def set_joint_pd_targets(self, name: str, q_target, kp, kd, force_limit=None) -> None:
+        art = self._art(name)
+        art.act.pd = make_pd_command(art.act.n, q_target, kp, kd, force_limit)
+        if art not in self._actuated:
+            self._actuated.append(art)
+
+    def clear_joint_pd_targets(self, name: str) -> None:
+        self._art(name).act.pd = None

@@ -44,7 +44,6 @@ from resbench.tasks.sim.base import (
     RenderUnavailable,
     box_inertia,
     compound_box_inertia,
-    make_pd_command,
     principal_axes,
     split_link_address,
     unknown_name,
@@ -271,15 +270,6 @@ class PyBulletEngine(EngineCommon, Engine):
         art.tau_list = tau.tolist()
         if art not in self._actuated:
             self._actuated.append(art)
-
-    def set_joint_pd_targets(self, name: str, q_target, kp, kd, force_limit=None) -> None:
-        art = self._art(name)
-        art.act.pd = make_pd_command(art.act.n, q_target, kp, kd, force_limit)
-        if art not in self._actuated:
-            self._actuated.append(art)
-
-    def clear_joint_pd_targets(self, name: str) -> None:
-        self._art(name).act.pd = None
 
     def _link_frame(self, art: _Articulation, index: int) -> tuple[Pose, tuple, tuple]:
         """(link-frame pose, COM linear velocity, angular velocity) of link ``index``."""

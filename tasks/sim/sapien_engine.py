@@ -50,7 +50,6 @@ from resbench.tasks.sim.base import (
     RenderUnavailable,
     box_inertia,
     compound_box_inertia,
-    make_pd_command,
     principal_axes,
     split_link_address,
     unknown_name,
@@ -323,15 +322,6 @@ class SapienEngine(EngineCommon, Engine):
         art.qf = (tau if art.inv_perm is None else tau[art.inv_perm]).astype(np.float32)
         if art not in self._actuated:
             self._actuated.append(art)
-
-    def set_joint_pd_targets(self, name: str, q_target, kp, kd, force_limit=None) -> None:
-        art = self._art(name)
-        art.act.pd = make_pd_command(art.act.n, q_target, kp, kd, force_limit)
-        if art not in self._actuated:
-            self._actuated.append(art)
-
-    def clear_joint_pd_targets(self, name: str) -> None:
-        self._art(name).act.pd = None
 
     def get_link_pose(self, name: str, link: str) -> Pose:
         return _rpose(self._link(name, link).get_entity_pose())

@@ -12,6 +12,7 @@ import pytest
 from resbench.tasks.geometry import Pose, quat_angle, yaw_quat
 from resbench.tasks.robots.panda import PANDA_HOME_Q, HeldBlock, build_panda_urdf
 from resbench.tasks.sim import (
+
     ENGINES,
     Camera,
     RenderUnavailable,
@@ -25,17 +26,11 @@ from resbench.tasks.sim import (
 G = 9.81
 UP = np.array([1.0, 0.0, 0.0, 0.0])
 
+pytestmark = pytest.mark.usefixtures("_cache")  # every test of the module: a fresh asset cache
+
 
 def at(x, y, z, q=UP) -> Pose:
     return Pose(np.array([x, y, z], dtype=float), np.asarray(q, dtype=float))
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("RESBENCH_CACHE", str(tmp_path_factory.mktemp("resbench-cache")))
-    yield
-    mp.undo()
 
 
 @pytest.fixture(scope="module")

@@ -22,15 +22,9 @@ from resbench.tasks.sim import ENGINES, make_engine
 
 pin = pytest.importorskip("pinocchio")
 
+pytestmark = pytest.mark.usefixtures("_cache")  # every test of the module: a fresh asset cache
+
 BLOCK = HeldBlock((0.015, 0.02, 0.05), mass=0.25, grasp_depth=0.012)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("RESBENCH_CACHE", str(tmp_path_factory.mktemp("resbench-cache")))
-    yield
-    mp.undo()
 
 
 @pytest.fixture(scope="module")
