@@ -17,6 +17,11 @@ import numpy as np
 from resbench.tasks.geometry import Pose
 
 
+Policy = Callable[[np.ndarray, int], np.ndarray]
+"""``policy(obs, step) -> action``; ``step`` is the policy step of the episode (0 at reset, when
+a stateful policy resets itself)."""
+
+
 @dataclass(frozen=True)
 class EpisodeOutcome:
     """The result of one evaluation episode."""
@@ -29,39 +34,41 @@ class EpisodeOutcome:
     """Task success at the episode's last step."""
     ret: float
     """Undiscounted return."""
-    final_pos_error_mm: float
-    """Tip distance to the goal at the end (mm)."""
-    final_ori_error_deg: float
-    """Orientation error at the end (deg)."""
     length: int
     """Policy steps."""
     metrics: dict = field(default_factory=dict)
-    """Task-specific final metrics from the last step's info (e.g. ``depth_mm``, ``lateral_mm``)."""
+    """The task's numeric end-of-episode metrics: its last info's numbers beyond ``success`` and
+    ``fail`` (block insertion: ``pos_error_mm``, ``ori_error_deg``, ``depth_mm``,
+    ``lateral_mm``)."""
 
     def to_record(self) -> dict:
         return {"index": self.index, "seed": self.seed, "success": self.success,
-                "return": self.ret, "final_pos_error_mm": self.final_pos_error_mm,
-                "final_ori_error_deg": self.final_ori_error_deg, "length": self.length,
-                **{f"final_{k}": v for k, v in self.metrics.items()}}
+                "return": self.ret, "length": self.length, "metrics": dict(self.metrics)}
+
+    @staticmethod
+    def from_record(e: dict) -> "EpisodeOutcome":
+        return EpisodeOutcome(index=e["index"], seed=e["seed"], success=e["success"],
+                              ret=e["return"], length=e["length"], metrics=dict(e["metrics"]))
 
 
 @dataclass
-class MethodResult:
-    """What a method returns to the runner."""
+class Trained:
+    """What a method's ``train`` returns to the runner, which then scores ``policy`` on the
+    protocol's evaluation set (``resbench.protocol``)."""
 
-    episodes: list[EpisodeOutcome]
-    """Final evaluation episodes."""
+    policy: Policy
+    """The final policy (deterministic where the method's policy is stochastic)."""
     curve: list[dict] = field(default_factory=list)
-    """Learning curve: ``{"train_episodes", "success_rate", "eval_episodes", ...}`` points."""
+    """Curve points below the budget (``ctx.curve_point``); the runner adds the final one."""
     extra: dict = field(default_factory=dict)
     """Method-specific diagnostics (JSON-ready), stored in the record."""
-    policy: Callable[[np.ndarray, int], np.ndarray] | None = None
-    """The final policy ``policy(obs, step) -> action`` (not stored; used to record a video)."""
+    checkpoint: Path | None = None
+    """Where the trained policy was saved (``benchmark eval --policy`` reads it), if it was."""
 
 
 @dataclass
 class RunContext:
-    """Everything a method may use, built by the runner."""
+    """Everything a method may use, built by the runner from the resolved cell."""
 
     make_env: Callable[[], gym.Env]
     """Builds a fresh env of the cell's task and engine."""
@@ -69,8 +76,16 @@ class RunContext:
     """``demos(n, seed)`` → (n, T+1, 7) demonstrations of the task (cached)."""
     seed: int
     """The cell's root seed."""
-    episodes: int
-    """Evaluation episodes (non-learning methods) or training episodes (learners)."""
+    train_episodes: int
+    """Training budget in episodes (0 for fixed methods)."""
+    train_seeds: list[int]
+    """Reset seeds of the training episodes (the protocol's training stream, ``train_episodes``
+    of them; disjoint from every evaluation seed)."""
+    curve_budgets: list[int]
+    """Training-episode counts at which a learner calls ``curve_point`` (0, K, 2K, ... below
+    the budget; the runner scores the budget itself)."""
+    curve_seeds: list[int]
+    """The protocol's fixed curve subset of the evaluation set."""
     max_episode_steps: int
     """Policy steps per episode of the task."""
     work_dir: Path | None = None
@@ -78,17 +93,22 @@ class RunContext:
     progress: Callable[[int, int, str], None] = lambda done, total, msg: None
     """``progress(done, total, message)`` for the CLI's progress display."""
 
-    def seeds(self, stream: int, n: int) -> list[int]:
-        """``n`` episode seeds of a named stream (0 = training, 1 = evaluation), derived from
-        the root seed with ``np.random.SeedSequence``; different streams are disjoint sets."""
-        state = np.random.SeedSequence([self.seed, stream]).generate_state(n, dtype=np.uint32)
-        return [int(s) for s in state]
+    def curve_point(self, env: gym.Env, policy: Policy, train_episodes: int,
+                    **extra: float) -> dict:
+        """Evaluate ``policy`` on the protocol's curve subset; the curve point, with the mean
+        return and ``extra`` diagnostics."""
+        outs = evaluate(env, policy, self.curve_seeds)
+        return curve_point(train_episodes, [o.success for o in outs],
+                           mean_return=float(np.mean([o.ret for o in outs])), **extra)
 
 
 class Method(ABC):
     """A named, documented configuration of a baseline."""
 
     config_class: ClassVar[type]
+    policy_class: ClassVar[str | None] = None
+    """Name in ``resbench.baselines.methods.POLICY_LOADERS`` of the loader of this method's
+    saved policies (None: its policies are not saved)."""
 
     def __init__(self, config: Any):
         if not isinstance(config, self.config_class):
@@ -96,7 +116,9 @@ class Method(ABC):
         self.config = config
 
     @abstractmethod
-    def run(self, ctx: RunContext) -> MethodResult: ...
+    def train(self, ctx: RunContext) -> Trained:
+        """Train for ``ctx.train_episodes`` episodes (nothing for a fixed method) and return the
+        final policy; the runner scores it under the protocol."""
 
 
 def start_pose(obs: np.ndarray) -> Pose:
@@ -104,8 +126,7 @@ def start_pose(obs: np.ndarray) -> Pose:
     return Pose(np.asarray(obs[:3], dtype=float), np.asarray(obs[3:7], dtype=float))
 
 
-def rollout(env: gym.Env, policy: Callable[[np.ndarray, int], np.ndarray], seed: int,
-            index: int) -> EpisodeOutcome:
+def rollout(env: gym.Env, policy: Policy, seed: int, index: int) -> EpisodeOutcome:
     """Run one episode of ``policy(obs, step) -> action`` from ``env.reset(seed=seed)``."""
     obs, info = env.reset(seed=seed)
     ret, steps = 0.0, 0
@@ -116,16 +137,35 @@ def rollout(env: gym.Env, policy: Callable[[np.ndarray, int], np.ndarray], seed:
         steps += 1
         done = terminated or truncated
     return EpisodeOutcome(index=index, seed=seed, success=bool(info["success"]), ret=float(ret),
-                          final_pos_error_mm=float(info["pos_error_mm"]),
-                          final_ori_error_deg=float(info["ori_error_deg"]), length=steps,
-                          metrics=final_metrics(info))
+                          length=steps, metrics=final_metrics(info))
 
 
-_STANDARD_INFO = {"success", "fail", "pos_error_mm", "ori_error_deg"}
+def evaluate(env: gym.Env, policy: Policy, seeds: list[int],
+             progress: Callable[[int, int, str], None] | None = None) -> list[EpisodeOutcome]:
+    """One episode of ``policy`` per reset seed, in order."""
+    outs: list[EpisodeOutcome] = []
+    for i, s in enumerate(seeds):
+        outs.append(rollout(env, policy, s, i))
+        if progress is not None:
+            progress(i + 1, len(seeds), f"eval success {sum(o.success for o in outs)}/{i + 1}")
+    return outs
+
+
+def curve_point(train_episodes: int, successes: list[bool], **extra: float) -> dict:
+    """One learning-curve point: ``{"train_episodes", "success_rate", "eval_episodes", ...}``."""
+    if not successes:
+        raise ValueError("a curve point needs at least one evaluation episode")
+    return {"train_episodes": int(train_episodes),
+            "success_rate": sum(map(bool, successes)) / len(successes),
+            "eval_episodes": len(successes), **extra}
+
+
+_STANDARD_INFO = {"success", "fail"}
 
 
 def final_metrics(info: dict) -> dict:
-    """The numeric entries of a task's info beyond the standard ones, as JSON-ready floats."""
+    """The numeric entries of a task's info beyond ``success`` and ``fail``, as finite floats
+    (a non-finite value, e.g. of a diverged simulation, is left out)."""
     return {k: float(v) for k, v in info.items()
             if k not in _STANDARD_INFO and isinstance(v, (int, float, np.floating))
-            and not isinstance(v, bool)}
+            and not isinstance(v, bool) and np.isfinite(v)}

@@ -32,15 +32,20 @@ class MethodSpec:
     summary: str
     """One line: what the method does."""
     learns: bool
-    """Whether the method trains (then ``episodes`` counts training episodes)."""
+    """Whether the method trains (its cells then have a budget of ``train_episodes`` >= 1)."""
     config: dict = field(default_factory=dict)
     """Overrides of the class's default config that define this method."""
 
-    def build(self, overrides: dict | None = None):
+    def build_config(self, overrides: dict | None = None):
+        """The method's full config: class defaults, then this spec's ``config``, then
+        ``overrides`` (unknown fields and out-of-range values are a ``ConfigError``)."""
         cls = load_entry_point(self.entry_point)
         cfg = apply_overrides(cls.config_class(), self.config, f"method {self.name}")
-        cfg = apply_overrides(cfg, overrides, f"method {self.name} config")
-        return cls(cfg)
+        return apply_overrides(cfg, overrides, f"method.{self.name}")
+
+    def build(self, overrides: dict | None = None):
+        """An instance of the method with ``build_config(overrides)``."""
+        return load_entry_point(self.entry_point)(self.build_config(overrides))
 
 
 methods: dict[str, MethodSpec] = {}
@@ -80,3 +85,10 @@ for _name, _gate, _where in (
         learns=True,
         config={"gate": _gate},
     ))
+
+#: Policy classes that ``benchmark eval --policy DIR`` (and the leaderboard) may load from a
+#: saved checkpoint: name -> ``"module:attr"`` of ``load_policy(dir, demos, max_episode_steps)
+#: -> (policy, identity)``. A checkpoint naming a class not listed here is refused.
+POLICY_LOADERS: dict[str, str] = {
+    "residual-sac": "resbench.baselines.sac:load_policy",
+}

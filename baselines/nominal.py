@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from resbench.baselines.base import Method, MethodResult, RunContext, rollout
+from resbench.baselines.base import Method, RunContext, Trained
 from resbench.baselines.promp import ProMP, ProMPConfig
 
 
@@ -64,18 +64,10 @@ class NominalPolicy:
 
 
 class PrompMethod(Method):
+    """``promp``: no training; the policy is the conditioned ProMP mean."""
+
     config_class = PrompMethodConfig
 
-    def run(self, ctx: RunContext) -> MethodResult:
-        env = ctx.make_env()
-        try:
-            promp = fit_promp(ctx, self.config.demos, self.config.promp)
-            policy = NominalPolicy(promp, ctx.max_episode_steps)
-            outcomes = []
-            for i, seed in enumerate(ctx.seeds(1, ctx.episodes)):
-                outcomes.append(rollout(env, policy, seed, i))
-                ctx.progress(i + 1, ctx.episodes, f"success {sum(o.success for o in outcomes)}"
-                                                  f"/{i + 1}")
-        finally:
-            env.close()
-        return MethodResult(episodes=outcomes, policy=policy)
+    def train(self, ctx: RunContext) -> Trained:
+        promp = fit_promp(ctx, self.config.demos, self.config.promp)
+        return Trained(policy=NominalPolicy(promp, ctx.max_episode_steps))

@@ -26,9 +26,11 @@ The episode's end (phase 1, the task's last step, where success is judged) is tr
 terminal (``done = 1``, no bootstrap): the phase is part of the observation, so the finite horizon
 is a property of the state, not a time limit cutting an infinite task.
 
-Every ``eval_every`` training episodes (and before training, at 0, and after the last one) the
-deterministic policy (the actor's mean action, squashed) is evaluated on the fixed evaluation set
-``ctx.seeds(1, eval_episodes)`` (disjoint from the training stream) with ``rollout``.
+At the protocol's curve budgets (``ctx.curve_budgets``: 0, K, 2K, ... training episodes) the
+deterministic policy (the actor's mean action, squashed) is evaluated on the protocol's curve
+subset (``ctx.curve_point``); after the last training episode ``train`` returns that policy and
+the runner scores it on the whole held-out evaluation set (``resbench.protocol``). Training
+resets use the protocol's training stream (``ctx.train_seeds``), disjoint from it.
 
 Determinism and checkpoints
 ---------------------------
@@ -37,16 +39,18 @@ SB3 is seeded with ``seed=ctx.seed`` (it seeds ``random``, numpy's and torch's g
 they cannot be passed as arguments here); torch runs single-threaded on the CPU. Same seed, same
 machine → the same record up to wall time.
 
-When ``ctx.work_dir`` is set, each evaluation writes ``residual_sac.safetensors`` (policy =
+When ``ctx.work_dir`` is set, each curve point and the end of training write ``residual_sac.safetensors`` (policy =
 actor + critic + target critic, ``log_ent_coef``, the three Adam optimizers' tensors, the replay
-buffer's arrays) and then ``residual_sac.json`` (config, counters, curve, last evaluation, the
+buffer's arrays) and then ``residual_sac.json`` (config, counters, curve, the
 optimizers' hyper-parameters, every RNG state as JSON lists, the SHA-256 of the tensor file). The
 JSON is written last and atomically, so it marks a complete checkpoint. Nothing is pickled.
-``run`` resumes from a checkpoint in ``work_dir``: it rebuilds the model from the same seed, loads
+``train`` resumes from a checkpoint in ``work_dir``: it rebuilds the model from the same seed, loads
 every state and continues from the checkpoint's episode; the continuation is bit-identical to
 the uninterrupted run (tested), because everything a run's future depends on — weights, optimizer
 moments, buffer, all four RNG streams, the counters — is restored exactly, and the env's reset
 restores the engine's post-build snapshot, so an episode does not depend on what ran before.
+``load_policy`` rebuilds the trained (deterministic) policy from such a checkpoint alone — the
+ProMP is refitted from the same demonstrations — for ``benchmark eval --policy DIR``.
 """
 
 from __future__ import annotations
@@ -56,7 +60,7 @@ import json
 import random
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Callable, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -68,7 +72,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
-from resbench.baselines.base import EpisodeOutcome, Method, MethodResult, RunContext, rollout
+from resbench.baselines.base import Method, RunContext, Trained
 from resbench.baselines.nominal import DemoConfig, fit_promp
 from resbench.baselines.promp import ProMPConfig
 from resbench.baselines.residual import (
@@ -78,7 +82,7 @@ from resbench.tasks.atomic import atomic_write
 
 CHECKPOINT_JSON = "residual_sac.json"
 CHECKPOINT_TENSORS = "residual_sac.safetensors"
-_CHECKPOINT_FORMAT = 1
+_CHECKPOINT_FORMAT = 2
 
 
 @dataclass(frozen=True)
@@ -135,18 +139,13 @@ class SacConfig:
     """Entropy coefficient α (its initial value when ``learn_ent_coef``)."""
     learn_ent_coef: bool = True
     """Tune α towards the target entropy −dim(action) (SB3's ``"auto_<ent_coef>"``)."""
-    eval_every: int = 10
-    """Evaluate (and checkpoint) every this many training episodes."""
-    eval_episodes: int = 10
-    """Episodes of the fixed evaluation set."""
     demos: DemoConfig = field(default_factory=DemoConfig)
     """Demonstrations the ProMP is fitted to (the same as the ``promp`` method's)."""
     promp: ProMPConfig = field(default_factory=ProMPConfig)
     """ProMP hyper-parameters."""
 
     def __post_init__(self) -> None:
-        positive = ("learning_rate", "buffer_size", "batch_size", "gradient_steps", "train_freq",
-                    "eval_every", "eval_episodes")
+        positive = ("learning_rate", "buffer_size", "batch_size", "gradient_steps", "train_freq")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"SacConfig.{name} must be > 0, got {getattr(self, name)!r}")
@@ -235,6 +234,7 @@ class ResidualSacMethod(Method):
     """Residual SAC over the ProMP with a gate (module docstring)."""
 
     config_class = SacConfig
+    policy_class = "residual-sac"
 
     # -- building ------------------------------------------------------------------------------
     def _build_model(self, seed: int) -> SAC:
@@ -257,8 +257,8 @@ class ResidualSacMethod(Method):
         assert model.replay_buffer.n_envs == 1
         return model
 
-    # -- run -------------------------------------------------------------------------------------
-    def run(self, ctx: RunContext) -> MethodResult:
+    # -- train ---------------------------------------------------------------------------------
+    def train(self, ctx: RunContext) -> Trained:
         c = self.config
         torch.set_num_threads(1)
         promp = fit_promp(ctx, c.demos, c.promp)
@@ -266,56 +266,42 @@ class ResidualSacMethod(Method):
         gate = make_gate(c.gate, promp, T, radius=c.gate_radius, eps=c.gate_eps)
         model = self._build_model(ctx.seed)
         explore = np.random.default_rng(np.random.SeedSequence([ctx.seed, 2]))
-        counters, curve, last_eval = _Counters(), [], []
+        counters, curve = _Counters(), []
         resumed_from = None
-        if ctx.work_dir is not None and (Path(ctx.work_dir) / CHECKPOINT_JSON).exists():
-            counters, curve, last_eval = load_checkpoint(Path(ctx.work_dir), self, ctx, model,
-                                                         explore)
+        work_dir = Path(ctx.work_dir) if ctx.work_dir is not None else None
+        if work_dir is not None and (work_dir / CHECKPOINT_JSON).exists():
+            counters, curve = load_checkpoint(work_dir, self, ctx, model, explore)
             resumed_from = counters.episodes
-            if counters.episodes > ctx.episodes:
-                raise ValueError(f"the checkpoint in {ctx.work_dir} has {counters.episodes} "
-                                 f"training episodes, more than the {ctx.episodes} asked for; "
-                                 f"use a fresh work_dir")
-
+            if counters.episodes > ctx.train_episodes:
+                raise ValueError(f"the checkpoint in {work_dir} has {counters.episodes} "
+                                 f"training episodes, more than the {ctx.train_episodes} asked "
+                                 f"for; use a fresh work_dir")
+        policy = residual_policy(ResidualComposer(promp, gate, c.scale, T, c.last_action_feature),
+                                 _deterministic_actor(model))
         env = ctx.make_env()
         try:
-            renv = ResidualEnv(env, promp, gate, c.scale, T,
-                               reset_seeds=ctx.seeds(0, ctx.episodes),
+            renv = ResidualEnv(env, promp, gate, c.scale, T, reset_seeds=ctx.train_seeds,
                                last_action_feature=c.last_action_feature)
             renv.seeds_used = counters.episodes
-            eval_composer = ResidualComposer(promp, gate, c.scale, T, c.last_action_feature)
-            eval_seeds = ctx.seeds(1, c.eval_episodes)
+            budgets = set(ctx.curve_budgets)
 
-            def actor(features: np.ndarray) -> np.ndarray:
-                return model.policy.predict(features, deterministic=True)[0]
+            def checkpoint() -> None:
+                if work_dir is not None:
+                    save_checkpoint(work_dir, self, ctx, model, explore, counters, curve)
 
-            policy = residual_policy(eval_composer, actor)
-
-            def evaluate() -> list[EpisodeOutcome]:
-                outs = [rollout(env, policy, s, i) for i, s in enumerate(eval_seeds)]
-                curve.append({
-                    "train_episodes": counters.episodes,
-                    "success_rate": sum(o.success for o in outs) / len(outs),
-                    "eval_episodes": len(outs),
-                    "mean_final_pos_error_mm": float(np.mean([o.final_pos_error_mm
-                                                              for o in outs])),
-                    "mean_return": float(np.mean([o.ret for o in outs])),
-                    "decisions": counters.decisions,
-                })
-                if ctx.work_dir is not None:
-                    save_checkpoint(Path(ctx.work_dir), self, ctx, model, explore, counters,
-                                    curve, outs)
-                return outs
-
-            if not curve:
-                last_eval = evaluate()
-            while counters.episodes < ctx.episodes:
+            while True:
+                done_points = {p["train_episodes"] for p in curve}
+                if counters.episodes in budgets and counters.episodes not in done_points:
+                    curve.append(ctx.curve_point(env, policy, counters.episodes,
+                                                 decisions=counters.decisions))
+                    checkpoint()
+                if counters.episodes >= ctx.train_episodes:
+                    break
                 self._train_episode(model, renv, explore, counters)
-                ctx.progress(counters.episodes, ctx.episodes,
-                             f"decisions {counters.decisions}, last eval success "
-                             f"{curve[-1]['success_rate']:.0%}")
-                if counters.episodes % c.eval_every == 0 or counters.episodes == ctx.episodes:
-                    last_eval = evaluate()
+                last = f", last curve point {curve[-1]['success_rate']:.0%}" if curve else ""
+                ctx.progress(counters.episodes, ctx.train_episodes,
+                             f"decisions {counters.decisions}{last}")
+            checkpoint()
         finally:
             env.close()
         extra = {
@@ -327,7 +313,7 @@ class ResidualSacMethod(Method):
             "train_successes": counters.successes,
             "resumed_from_episode": resumed_from,
         }
-        return MethodResult(episodes=last_eval, curve=curve, extra=extra, policy=policy)
+        return Trained(policy=policy, curve=curve, extra=extra, checkpoint=work_dir)
 
     def _train_episode(self, model: SAC, renv: ResidualEnv, explore: np.random.Generator,
                        counters: _Counters) -> None:
@@ -400,8 +386,7 @@ def _identity(method: ResidualSacMethod, ctx: RunContext) -> dict:
 
 
 def save_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, model: SAC,
-                    explore: np.random.Generator, counters: _Counters, curve: list[dict],
-                    last_eval: list[EpisodeOutcome]) -> None:
+                    explore: np.random.Generator, counters: _Counters, curve: list[dict]) -> None:
     """Write the tensor file, then the JSON that commits it (module docstring)."""
     work_dir.mkdir(parents=True, exist_ok=True)
     tensors: dict[str, torch.Tensor] = {}
@@ -437,7 +422,6 @@ def save_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
             "explore": explore.bit_generator.state,
         },
         "curve": curve,
-        "last_eval": [e.to_record() for e in last_eval],
         "tensors_sha256": digest,
     }
     with atomic_write(work_dir / CHECKPOINT_JSON) as f:
@@ -446,9 +430,9 @@ def save_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
 
 def load_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, model: SAC,
                     explore: np.random.Generator
-                    ) -> tuple[_Counters, list[dict], list[EpisodeOutcome]]:
-    """Restore ``model``, the RNGs and ``explore`` in place; return counters, curve and the last
-    evaluation. Raises ``ValueError`` if the checkpoint belongs to another configuration."""
+                    ) -> tuple[_Counters, list[dict]]:
+    """Restore ``model``, the RNGs and ``explore`` in place; return counters and curve.
+    Raises ``ValueError`` if the checkpoint belongs to another configuration."""
     meta = json.loads((work_dir / CHECKPOINT_JSON).read_text())
     if meta.get("format") != _CHECKPOINT_FORMAT:
         raise ValueError(f"{work_dir / CHECKPOINT_JSON}: checkpoint format {meta.get('format')!r}"
@@ -482,8 +466,57 @@ def load_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
     random.setstate((rng["python"][0], tuple(rng["python"][1]), rng["python"][2]))
     torch.set_rng_state(torch.tensor(rng["torch"], dtype=torch.uint8))
     explore.bit_generator.state = rng["explore"]
-    last_eval = [EpisodeOutcome(index=e["index"], seed=e["seed"], success=e["success"],
-                                ret=e["return"], final_pos_error_mm=e["final_pos_error_mm"],
-                                final_ori_error_deg=e["final_ori_error_deg"], length=e["length"])
-                 for e in meta["last_eval"]]
-    return _Counters(**meta["counters"]), meta["curve"], last_eval
+    return _Counters(**meta["counters"]), meta["curve"]
+
+
+# ----------------------------------------------------------------------------- evaluation
+def _deterministic_actor(model: SAC) -> Callable[[np.ndarray], np.ndarray]:
+    """The actor's squashed mean action, ``u = tanh(μ(features))``."""
+    def actor(features: np.ndarray) -> np.ndarray:
+        return model.policy.predict(features, deterministic=True)[0]
+    return actor
+
+
+@dataclass
+class _DemoSource:
+    demos: Callable[[int, int], np.ndarray]
+
+
+def load_policy(work_dir: Path, demos: Callable[[int, int], np.ndarray],
+                max_episode_steps: int) -> tuple[Callable[[np.ndarray, int], np.ndarray], dict]:
+    """The deterministic residual policy saved in ``work_dir`` and the checkpoint's identity.
+
+    ``demos(n, seed)`` gives the task's demonstrations (the ProMP is refitted from them, as in
+    training). Raises ``ValueError`` if the checkpoint is missing, damaged or of another format,
+    or if the episode length differs from training's.
+    """
+    work_dir = Path(work_dir)
+    jpath, tpath = work_dir / CHECKPOINT_JSON, work_dir / CHECKPOINT_TENSORS
+    try:
+        meta = json.loads(jpath.read_text())
+        blob = tpath.read_bytes()
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{work_dir} holds no readable residual-SAC checkpoint ({e}); pass the "
+                         f"directory a training run printed (OUT/.work/...)") from None
+    if not isinstance(meta, dict) or meta.get("format") != _CHECKPOINT_FORMAT:
+        raise ValueError(f"{jpath}: checkpoint format {meta.get('format') if isinstance(meta, dict) else None!r}, "
+                         f"expected {_CHECKPOINT_FORMAT}")
+    if hashlib.sha256(blob).hexdigest() != meta.get("tensors_sha256"):
+        raise ValueError(f"{tpath} does not match {CHECKPOINT_JSON} (interrupted write?)")
+    ident = meta["identity"]
+    if ident["max_episode_steps"] != max_episode_steps:
+        raise ValueError(f"the policy in {work_dir} was trained with {ident['max_episode_steps']}"
+                         f"-step episodes; the evaluation task has {max_episode_steps}")
+    from resbench.tasks.config import apply_overrides
+    method = ResidualSacMethod(apply_overrides(SacConfig(), ident["config"], "checkpoint config"))
+    c = method.config
+    model = method._build_model(ident["seed"])
+    tensors = load_file(str(tpath))
+    model.policy.load_state_dict({k[len("policy."):]: v for k, v in tensors.items()
+                                  if k.startswith("policy.")})
+    promp = fit_promp(_DemoSource(demos), c.demos, c.promp)
+    gate = make_gate(c.gate, promp, max_episode_steps, radius=c.gate_radius, eps=c.gate_eps)
+    composer = ResidualComposer(promp, gate, c.scale, max_episode_steps, c.last_action_feature)
+    return residual_policy(composer, _deterministic_actor(model)), {
+        "class": "residual-sac", "format": _CHECKPOINT_FORMAT, "identity": ident,
+        "counters": meta["counters"], "tensors_sha256": meta["tensors_sha256"]}

@@ -1,43 +1,26 @@
 """The ``benchmark`` command line (also ``python -m resbench``).
 
-Library code raises; only this module turns errors into messages and exit codes:
-0 ok, 2 bad input (unknown task / method / engine, bad option or config), 130 interrupted;
-an error inside a run propagates (Python's exit code 1). ``benchmark sweep run`` returns the
-number of failed cells instead (see ``resbench.sweep``).
+Library code raises; only this module turns errors into messages and exit codes: 0 ok; 1 some
+cells of a sweep failed (their records say why); 2 bad input — an unknown task, method or
+engine, a bad flag, ``--set`` field or sweep key, a value out of range — always one line
+``benchmark: error: ...`` naming what was wrong and what is allowed, before any file is
+written; 3 an unexpected internal error (one line; ``RESBENCH_DEBUG=1`` shows the traceback);
+130 interrupted (finished records are kept; rerun to resume).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import os
+import shutil
 import sys
+import traceback
 from pathlib import Path
 
-EXIT_OK, EXIT_USAGE = 0, 2
+from resbench.args import (DEFAULT_OUT, EXIT_USAGE, OneLineParser, UsageError, non_negative_int,
+                           parse_seeds, parse_set, positive_int, say)
 
-
-class UsageError(ValueError):
-    """Bad command-line input."""
-
-
-def _parse_overrides(items: list[str]) -> dict:
-    """``["task.clearance=0.003", "method.demos.n=10"]`` → nested override dict (JSON values)."""
-    out: dict = {}
-    for item in items or []:
-        key, sep, raw = item.partition("=")
-        parts = key.split(".")
-        if not sep or len(parts) < 2 or parts[0] not in ("task", "method") or not all(parts):
-            raise UsageError(f"--set {item!r}: expected task.FIELD=VALUE or method.FIELD=VALUE "
-                             f"(nested fields with dots, VALUE as JSON, e.g. task.clearance=0.003)")
-        try:
-            value = json.loads(raw)
-        except json.JSONDecodeError:
-            value = raw  # a bare string
-        d = out
-        for p in parts[:-1]:
-            d = d.setdefault(p, {})
-        d[parts[-1]] = value
-    return out
+EXIT_OK, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 3, 130
 
 
 class _Progress:
@@ -50,8 +33,10 @@ class _Progress:
 
     def __call__(self, done: int, total: int, msg: str) -> None:
         if self.tty:
-            if self.bar is None:
+            if self.bar is None or self.bar.total != total:
                 from tqdm import tqdm
+                if self.bar is not None:
+                    self.bar.close()
                 self.bar = tqdm(total=total, desc=self.label, unit="ep", leave=False)
             self.bar.n = done
             self.bar.set_postfix_str(msg)
@@ -62,6 +47,17 @@ class _Progress:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+class _Removed(argparse.Action):
+    """A flag that is gone: using it is an error naming its replacement."""
+
+    def __init__(self, option_strings, dest, replacement: str = "", **kw):
+        self.replacement = replacement
+        super().__init__(option_strings, dest, nargs="?", help=argparse.SUPPRESS, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser.error(f"{option_string} is gone: {self.replacement}")
 
 
 def cmd_list(args) -> int:
@@ -81,84 +77,163 @@ def cmd_list(args) -> int:
     return EXIT_OK
 
 
-def _summary_table(rows: list[dict]) -> str:
-    extra = [k for k in ("final_lateral_mm", "final_depth_mm")
-             if all(k in e for r in rows for e in r["episodes"])]
-    head = ("| seed | episodes | success | mean final pos err (mm) | mean final ori err (deg) | "
-            + "".join(f"mean {k[6:].replace('_mm', '')} (mm) | " for k in extra) + "wall (s) |")
-    lines = [head, "|" + "---:|" * (6 + len(extra))]
-    for r in rows:
+def summary_table(records: list[dict]) -> str:
+    """Per-seed success and the mean of each task metric (whatever the task defines)."""
+    names = sorted(set.intersection(*[set(e["metrics"]) for r in records
+                                      for e in r["episodes"]]))
+    head = "| seed | budget | episodes | success | " + "".join(f"mean {n} | " for n in names) \
+        + "wall (s) |"
+    lines = [head, "|" + "---:|" * (5 + len(names))]
+    for r in records:
         eps = r["episodes"]
-
-        def avg(key):
-            return sum(e[key] for e in eps) / len(eps)
-        cols = [str(r["cell"]["seed"]), str(len(eps)), f"{100 * r['success_rate']:.0f}%",
-                f"{avg('final_pos_error_mm'):.1f}", f"{avg('final_ori_error_deg'):.2f}"]
-        cols += [f"{avg(k):.1f}" for k in extra] + [f"{r['wall_time_s']:.0f}"]
-        lines.append("| " + " | ".join(cols) + " |")
+        cols = [str(r["cell"]["seed"]), str(r["cell"]["train_episodes"]), str(len(eps)),
+                f"{100 * r['success_rate']:.0f}%"]
+        cols += [f"{sum(e['metrics'][n] for e in eps) / len(eps):.2f}" for n in names]
+        lines.append("| " + " | ".join(cols + [f"{r['wall_time_s']:.0f}"]) + " |")
     return "\n".join(lines)
 
 
+def _check_out(out: Path) -> Path:
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a directory")
+    return out
+
+
+def _check_video(path: str | None) -> None:
+    if path is None:
+        return
+    if not path.endswith(".mp4"):
+        raise UsageError(f"--video {path}: the file must end in .mp4")
+    parent = Path(path).parent
+    if not parent.is_dir():
+        raise UsageError(f"--video {path}: directory {parent} does not exist")
+
+
+def _prepare(out: Path, rc, force: bool, reuse_stale: bool):
+    """(skip record or None) for one cell: skip current records, keep stale ones aside."""
+    from resbench.results.records import keep_stale, load_record, record_path, record_status
+    path = record_path(out, rc.cell)
+    status, detail = record_status(out, rc)
+    label = f"seed {rc.cell.seed}"
+    if status == "done" and not force:
+        say(f"{label}: current record exists, skipped ({path}); --force reruns it")
+        return load_record(path)
+    if status == "stale":
+        if reuse_stale and not force:
+            say(f"{label}: stale record reused (--reuse-stale): {detail}")
+            return load_record(path)
+        kept = keep_stale(path)
+        say(f"{label}: stale record ({detail}); kept as {kept.name}, rerunning")
+    elif status in ("corrupt", "failed"):
+        say(f"{label}: {status} record ({detail}); rerunning")
+    return None
+
+
+def _work_dir(out: Path, rc) -> Path:
+    from resbench.provenance import source_hash
+    return out / ".work" / f"{rc.cell.key}-{rc.spec_hash}-{source_hash()[:8]}"
+
+
 def cmd_run(args) -> int:
-    from resbench.records import Cell, RecordError, load_record, record_path, write_json_atomic
-    from resbench.runner import check_cell, run_cell
-    overrides = _parse_overrides(args.set)
+    from resbench.cell import Cell, resolve_cell
+    from resbench.results.records import record_path, write_json_atomic
+    overrides = parse_set(args.set)
+    seeds = parse_seeds(args.seeds)
+    out = _check_out(Path(args.out))
+    _check_video(args.video)
+    cells = [resolve_cell(Cell(task=args.task, method=args.method, backend=args.backend,
+                               seed=s, train_episodes=args.train_episodes or 0,
+                               overrides=overrides)) for s in seeds]   # all checked first
+    from resbench.runner import run_cell
     records = []
-    out = Path(args.out)
-    for seed in args.seeds:
-        cell = check_cell(Cell(task=args.task, method=args.method, backend=args.backend,
-                               seed=seed, episodes=args.episodes, overrides=overrides))
-        path = record_path(out, cell)
-        if path.exists() and not args.force and not args.video:
-            try:
-                rec = load_record(path)
-                if rec["status"] == "ok":
-                    print(f"seed {seed}: record exists, skipped ({path}); --force reruns it",
-                          file=sys.stderr)
-                    records.append(rec)
-                    continue
-            except RecordError as e:
-                print(f"seed {seed}: {e}; rerunning", file=sys.stderr)
-        progress = _Progress(f"{cell.method} {cell.backend} seed {seed}")
+    for rc in cells:
+        kept = None if args.video else _prepare(out, rc, args.force, args.reuse_stale)
+        if kept is not None:
+            records.append(kept)
+            continue
+        work = _work_dir(out, rc)
+        if args.force and work.exists():
+            shutil.rmtree(work)
+        progress = _Progress(f"{rc.cell.method} {rc.cell.backend} seed {rc.cell.seed}")
         try:
-            rec = run_cell(cell, work_dir=out / ".work" / cell.key, progress=progress,
-                           keep_policy=bool(args.video))
+            rec = run_cell(rc, work_dir=work, progress=progress, keep_policy=bool(args.video))
         finally:
             progress.close()
         policy = rec.pop("_policy", None)
-        write_json_atomic(path, rec)
-        print(f"seed {seed}: success {100 * rec['success_rate']:.0f}% -> {path}", file=sys.stderr)
+        path = write_json_atomic(record_path(out, rc.cell), rec)
+        say(f"seed {rc.cell.seed}: success {100 * rec['success_rate']:.0f}% on "
+            f"{len(rec['episodes'])} held-out episodes -> {path}")
+        if "checkpoint" in rec["extra"]:
+            say(f"  policy checkpoint: {rec['extra']['checkpoint']} (benchmark eval --policy)")
         records.append(rec)
-        if args.video and policy is not None and seed == args.seeds[0]:
-            _write_video(args.video, cell, policy)
-    print(f"\n{records[0]['task']['id']} / {args.method} / {args.backend}")
-    print(_summary_table(records))
-    if len(records) > 1:
-        rates = [r["success_rate"] for r in records]
-        print(f"\nsuccess rate over {len(rates)} seeds: mean {100 * sum(rates) / len(rates):.1f}%")
+        if args.video and policy is not None and rc is cells[0]:
+            _write_video(args.video, rc, policy)
+    _print_summary(records)
     return EXIT_OK
 
 
-def _write_video(path: str, cell, policy) -> None:
+def _print_summary(records: list[dict]) -> None:
+    c = records[0]["cell"]
+    print(f"\n{c['task']} / {c['method']} / {c['backend']}  "
+          f"(protocol {records[0]['spec']['protocol']['name']})")
+    print(summary_table(records))
+    if len(records) > 1:
+        rates = [r["success_rate"] for r in records]
+        print(f"\nsuccess rate over {len(rates)} seeds: mean {100 * sum(rates) / len(rates):.1f}%")
+
+
+def _write_video(path: str, rc, policy) -> None:
+    from resbench.runner import build_task_config
     from resbench.tasks.env import TaskEnv
     from resbench.tasks.sim import RenderUnavailable
     from resbench.video import record_episode
-    env = TaskEnv(cell.task, cell.backend, cell.overrides.get("task", {}),
-                  render_mode="rgb_array")
+    spec, cfg = build_task_config(rc)
+    env = TaskEnv(spec.load_class()(cfg), rc.cell.backend, render_mode="rgb_array")
     try:
-        record_episode(env, policy, seed=cell.seed, path=Path(path))
-        print(f"video -> {path}", file=sys.stderr)
+        seed = rc.protocol_obj.eval_seeds(rc.cell.seed)[0]
+        record_episode(env, policy, seed=seed, path=Path(path))
+        say(f"video of evaluation episode 0 -> {path}")
     except RenderUnavailable as e:
-        print(f"no video: {e}", file=sys.stderr)
+        say(f"no video: {e}")
     finally:
         env.close()
+
+
+def cmd_eval(args) -> int:
+    from resbench.evaluate import locate_policy, resolve_eval_cell, run_eval
+    from resbench.results.records import record_path, write_json_atomic
+    overrides = parse_set(args.set)
+    seeds = parse_seeds(args.seeds)
+    out = _check_out(Path(args.out))
+    ref = locate_policy(args.policy)
+    cells = [resolve_eval_cell(args.task, args.backend, s, ref, args.name, overrides)
+             for s in seeds]
+    records = []
+    for rc in cells:
+        kept = _prepare(out, rc, args.force, args.reuse_stale)
+        if kept is not None:
+            records.append(kept)
+            continue
+        progress = _Progress(f"eval {rc.cell.method} {rc.cell.backend} seed {rc.cell.seed}")
+        try:
+            rec = run_eval(rc, ref, progress)
+        finally:
+            progress.close()
+        path = write_json_atomic(record_path(out, rc.cell), rec)
+        say(f"seed {rc.cell.seed}: success {100 * rec['success_rate']:.0f}% -> {path}")
+        records.append(rec)
+    _print_summary(records)
+    return EXIT_OK
 
 
 def cmd_demos(args) -> int:
     from resbench.datasets import demo_metadata, save_demos
     from resbench.tasks.env import make_task
     from resbench.tasks.registry import load_entry_point
-    spec, task = make_task(args.task, _parse_overrides(args.set).get("task"))
+    overrides = parse_set(args.set)
+    if set(overrides) - {"task"}:
+        raise UsageError("demos takes task overrides only (--set task.FIELD=VALUE)")
+    spec, task = make_task(args.task, overrides.get("task"))
     demos = load_entry_point(spec.demos_entry_point)(task.config, args.n, args.seed)
     stem = Path(args.out) / f"{spec.id}-n{args.n}-seed{args.seed}"
     npz, meta = save_demos(stem, demos, demo_metadata(spec, task.config, args.n, args.seed))
@@ -166,101 +241,152 @@ def cmd_demos(args) -> int:
     return EXIT_OK
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="benchmark", description="ResBench: residual-RL benchmark")
-    sub = p.add_subparsers(dest="command", required=True)
-
-    s = sub.add_parser("list", help="tasks and methods (imports no physics engine)")
-    s.set_defaults(func=cmd_list)
-
-    s = sub.add_parser("run", help="run a method on a task, one record per seed")
-    s.add_argument("task", help="task id or alias, e.g. block-insertion")
-    s.add_argument("method", help="method name, e.g. promp")
-    s.add_argument("--backend", default="pybullet", help="physics engine: pybullet or sapien")
-    s.add_argument("--seeds", type=int, nargs="+", default=[0])
-    s.add_argument("--episodes", type=int, default=20,
-                   help="evaluation episodes (fixed methods) or training episodes (learners)")
-    s.add_argument("--out", default="runs", help="directory of result records")
-    s.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
-                   help="config override, e.g. task.clearance=0.003 (repeatable)")
-    s.add_argument("--force", action="store_true", help="rerun seeds that have a valid record")
-    s.add_argument("--video", metavar="PATH.mp4", help="also record one episode as MP4")
-    s.set_defaults(func=cmd_run)
-
-    s = sub.add_parser("demos", help="write a task's scripted demonstrations (npz + json)")
-    s.add_argument("task")
-    s.add_argument("--n", type=int, default=20)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--out", default="runs/demos")
-    s.add_argument("--set", action="append", metavar="task.FIELD=VALUE")
-    s.set_defaults(func=cmd_demos)
-
-    s = sub.add_parser("table", help="scored table (IQM, 95% CI, PoI) from result records")
-    s.add_argument("root", nargs="?", default="runs", help="directory of result records")
-    s.add_argument("--budgets", type=int, nargs="+", default=[10, 20, 30, 40, 50],
-                   help="training-episode budgets (columns)")
-    s.add_argument("--baseline", default="promp", help="method the PoI compares against")
-    s.add_argument("--csv", metavar="PATH", help="also write the table as CSV")
-    s.add_argument("--json", metavar="PATH", help="also write the table as JSON")
-    s.add_argument("--seed", type=int, default=0, help="root seed of the bootstrap")
-    s.set_defaults(func=cmd_table)
-
-    s = sub.add_parser("plot", help="learning curves (PNG) from result records")
-    s.add_argument("root", nargs="?", default="runs")
-    s.add_argument("--out", default="runs/curves.png")
-    s.set_defaults(func=cmd_plot)
-
-    from resbench.sweep import add_sweep_parser
-    from resbench.tasks.registry import resolve
-    add_sweep_parser(sub, resolve=lambda t: resolve(t).id)
-    return p
-
-
 def _records(root: str) -> list[dict]:
-    from resbench.tables import load_cells
+    from resbench.results.tables import load_cells
+    if not Path(root).is_dir():
+        raise UsageError(f"no results directory {root}: pass the --out directory of a run or "
+                         f"sweep")
     records, skipped = load_cells(root)
     for path, reason in skipped:
-        print(f"skipped {path}: {reason}", file=sys.stderr)
+        say(f"skipped {path}: {reason}")
     if not records:
         raise UsageError(f"no valid result records under {root}; run `benchmark run` first")
     return records
 
 
 def cmd_table(args) -> int:
-    from resbench.tables import score_table, to_markdown, write_csv, write_json
-    rows = score_table(_records(args.root), budgets=tuple(args.budgets),
-                       baseline=args.baseline, rng_seed=args.seed)
+    from resbench.results.tables import score_table, to_markdown, write_csv, write_json
+    rows = score_table(_records(args.root), baseline=args.baseline, rng_seed=args.seed)
     print(to_markdown(rows))
     if args.csv:
-        print(f"csv -> {write_csv(rows, args.csv)}", file=sys.stderr)
+        say(f"csv -> {write_csv(rows, args.csv)}")
     if args.json:
-        print(f"json -> {write_json(rows, args.json)}", file=sys.stderr)
+        say(f"json -> {write_json(rows, args.json)}")
     return EXIT_OK
 
 
 def cmd_plot(args) -> int:
-    from resbench.plot import plot_curves
+    from resbench.results.plots import plot_curves
+    if not args.out.endswith(".png"):
+        raise UsageError(f"--out {args.out}: the plot is a PNG; give a path ending in .png")
     print(f"plot -> {plot_curves(_records(args.root), args.out)}")
     return EXIT_OK
 
 
+def _add_cell_args(s: argparse.ArgumentParser) -> None:
+    s.add_argument("--backend", default="pybullet", help="physics engine: pybullet or sapien")
+    s.add_argument("--seeds", nargs="+", default=["0"], metavar="SEED",
+                   help="root seeds: 0 1 2, or an inclusive range 0-4 (default 0)")
+    s.add_argument("--out", default=DEFAULT_OUT,
+                   help=f"directory of result records (default {DEFAULT_OUT})")
+    s.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
+                   help="override, e.g. task.clearance=0.003 or protocol.eval_episodes=20 "
+                        "(repeatable; SECTION is task, method or protocol)")
+    s.add_argument("--force", action="store_true", help="rerun seeds that have a current record")
+    s.add_argument("--reuse-stale", action="store_true",
+                   help="keep a record made from another resolved spec or other code instead "
+                        "of rerunning it")
+    s.add_argument("--episodes", action=_Removed,
+                   replacement="use --train-episodes N for a learner's training budget; "
+                               "evaluation episodes are the protocol's (default 50, "
+                               "--set protocol.eval_episodes=N)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = OneLineParser(prog="benchmark", description="ResBench: residual-RL benchmark")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+
+    s = sub.add_parser("list", help="tasks and methods (imports no physics engine)")
+    s.set_defaults(func=cmd_list)
+
+    from resbench.info import add_info_parser
+    add_info_parser(sub)
+
+    s = sub.add_parser("run", help="train (learners) and score a method under the protocol, "
+                                   "one record per seed")
+    s.add_argument("task", help="task id or alias, e.g. block-insertion")
+    s.add_argument("method", help="method name, e.g. promp (see benchmark list)")
+    _add_cell_args(s)
+    s.add_argument("--train-episodes", type=positive_int, metavar="N",
+                   help="training budget of a learner (required for learners; fixed methods "
+                        "have none)")
+    s.add_argument("--video", metavar="PATH.mp4",
+                   help="also record evaluation episode 0 of the first seed as MP4")
+    s.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("eval", help="score a saved policy or module:factory under the protocol")
+    s.add_argument("task", help="task id or alias")
+    s.add_argument("--policy", required=True,
+                   help="checkpoint directory (printed by a learner's run), its record, or "
+                        "module:factory with factory(env) -> policy(obs, step)")
+    s.add_argument("--name", help="method name of the records (default: <method>@<engine "
+                                  "trained on>, or policy-<module>.<factory>)")
+    _add_cell_args(s)
+    s.set_defaults(func=cmd_eval)
+
+    s = sub.add_parser("demos", help="write a task's scripted demonstrations (npz + json)")
+    s.add_argument("task")
+    s.add_argument("--n", type=positive_int, default=20, help="demonstrations (default 20)")
+    s.add_argument("--seed", type=non_negative_int, default=0)
+    s.add_argument("--out", default=f"{DEFAULT_OUT}/demos")
+    s.add_argument("--set", action="append", metavar="task.FIELD=VALUE")
+    s.set_defaults(func=cmd_demos)
+
+    s = sub.add_parser("table", help="scored table (IQM, 95%% CI, PoI) from result records")
+    s.add_argument("root", nargs="?", default=DEFAULT_OUT, help="directory of result records")
+    s.add_argument("--baseline", default="promp", help="method the PoI compares against")
+    s.add_argument("--csv", metavar="PATH", help="also write the table as CSV")
+    s.add_argument("--json", metavar="PATH", help="also write the table as JSON")
+    s.add_argument("--seed", type=non_negative_int, default=0,
+                   help="root seed of the bootstrap")
+    s.add_argument("--budgets", action=_Removed,
+                   replacement="a row's budget is its records' --train-episodes; learning "
+                               "curves are in `benchmark plot`")
+    s.set_defaults(func=cmd_table)
+
+    s = sub.add_parser("plot", help="learning curves (PNG) from result records")
+    s.add_argument("root", nargs="?", default=DEFAULT_OUT)
+    s.add_argument("--out", default=f"{DEFAULT_OUT}/curves.png")
+    s.set_defaults(func=cmd_plot)
+
+    from resbench.sweeps.cli import add_sweep_parser
+    from resbench.tasks.registry import resolve
+    add_sweep_parser(sub, resolve_task=lambda t: resolve(t).id)
+    return p
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split()) or type(e).__name__
+
+
 def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     from resbench.baselines.methods import UnknownMethodError
-    from resbench.records import RecordError
+    from resbench.cell import CellError
+    from resbench.evaluate import PolicyError
+    from resbench.protocol import ProtocolError
+    from resbench.results.records import RecordError
+    from resbench.results.tables import TableError
     from resbench.tasks.config import ConfigError
     from resbench.tasks.registry import UnknownTaskError
     from resbench.tasks.sim import UnknownEngineError
-    args = build_parser().parse_args(argv)
+    usage = (UnknownTaskError, UnknownMethodError, UnknownEngineError, ConfigError, UsageError,
+             RecordError, CellError, ProtocolError, TableError, PolicyError)
     try:
         return args.func(args)
-    except (UnknownTaskError, UnknownMethodError, UnknownEngineError, ConfigError,
-            UsageError, RecordError) as e:
-        print(f"benchmark: error: {e}", file=sys.stderr)
+    except usage as e:
+        print(f"benchmark: error: {_one_line(e)}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("benchmark: interrupted; finished records are kept, rerun to resume",
               file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except Exception as e:  # noqa: BLE001  (the CLI never answers with a bare traceback)
+        if os.environ.get("RESBENCH_DEBUG"):
+            traceback.print_exc()
+        print(f"benchmark: internal error: {type(e).__name__}: {_one_line(e)} (rerun with "
+              f"RESBENCH_DEBUG=1 for the traceback, and please report it)", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

@@ -12,7 +12,8 @@ import os
 from pathlib import Path
 
 import numpy as np
-from resbench.records import short_hash, write_json_atomic
+from resbench.results.hashing import short_hash
+from resbench.results.records import write_json_atomic
 from resbench.tasks.atomic import atomic_write
 from resbench.tasks.config import to_dict
 from resbench.tasks.registry import TaskSpec, load_entry_point

@@ -1,101 +1,122 @@
-"""Run one cell (task, method, backend, seed) and build its result record.
+"""Run one resolved cell and build its record; score any policy under the protocol.
 
 ``run_cell`` is a pure function of the cell (plus the machine): it writes no record itself, so
 the CLI, the local process pool and Ray executors all write records the same way
-(``resbench.records.write_json_atomic``).
+(``resbench.results.records.write_json_atomic``). It takes the cell resolved once
+(``resbench.cell.resolve_cell``) and builds the task, env and method from that data only.
+
+Order of a run: the method trains for its budget (``Method.train``; nothing for fixed methods),
+then **the runner** runs the returned policy on the protocol's whole evaluation set and records
+every episode (``score_policy``) — the one scoring path for every method and for ``benchmark
+eval``.
 """
 
 from __future__ import annotations
 
-import datetime as _dt
 import time
 from pathlib import Path
 from typing import Callable
 
-from resbench.baselines.base import MethodResult, RunContext
-from resbench.baselines.methods import resolve_method
+from resbench.baselines.base import Policy, RunContext, Trained, curve_point, evaluate
+from resbench.cell import Cell, ResolvedCell, resolve_cell
 from resbench.datasets import demos_for
-from resbench.provenance import git_commit, package_versions
-from resbench.records import SCHEMA, Cell, short_hash, validate_record
-from resbench.tasks.config import ConfigError, to_dict
-from resbench.tasks.env import TaskEnv, make_task
-from resbench.tasks.registry import resolve
-from resbench.tasks.sim import ENGINES, UnknownEngineError, engine_version
+from resbench.provenance import code_identity
+from resbench.results.records import SCHEMA, now_utc, validate_record, write_json_atomic
+from resbench.tasks.config import apply_overrides, to_dict
+from resbench.tasks.env import TaskEnv
+from resbench.tasks.registry import TaskSpec, load_entry_point
+from resbench.tasks.sim import engine_version
 
-def check_cell(cell: Cell) -> Cell:
-    """Validate names and overrides before any work; returns the cell with the task id resolved.
-
-    Raises ``UnknownTaskError``, ``UnknownMethodError``, ``UnknownEngineError`` or
-    ``ConfigError`` with what was wrong and what is accepted.
-    """
-    spec = resolve(cell.task)
-    resolve_method(cell.method)
-    if cell.backend not in ENGINES:
-        from resbench.tasks.sim import make_engine  # raises with suggestions
-        make_engine(cell.backend)
-    if cell.backend not in spec.engines:
-        raise UnknownEngineError(f"task {spec.id} does not support engine {cell.backend!r}; "
-                                 f"it supports {', '.join(spec.engines)}")
-    unknown = set(cell.overrides) - {"task", "method"}
-    if unknown:
-        raise ConfigError(f"unknown override sections {sorted(unknown)}; use 'task' and 'method'")
-    if cell.episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {cell.episodes}")
-    if spec.id != cell.task:
-        cell = Cell(task=spec.id, method=cell.method, backend=cell.backend, seed=cell.seed,
-                    episodes=cell.episodes, overrides=cell.overrides)
-    return cell
+Progress = Callable[[int, int, str], None]
+POLICY_SIDECAR = "policy.json"
+"""Written beside a learner's checkpoint: which policy class, method, task and engine it is
+(``benchmark eval --policy DIR`` reads it)."""
 
 
-def run_cell(cell: Cell, work_dir: Path | None = None,
-             progress: Callable[[int, int, str], None] | None = None,
-             keep_policy: bool = False) -> dict:
-    """Run ``cell`` and return its record (schema ``resbench.record/1``, status ``ok``).
+def build_task_config(rc: ResolvedCell):
+    """The task's config object rebuilt from the resolved data (checked to round-trip)."""
+    spec = TaskSpec(**{**rc.task["spec"], "engines": tuple(rc.task["spec"]["engines"])})
+    cls = spec.load_class()
+    cfg = apply_overrides(cls.config_class(), rc.task["config"], "task")
+    if to_dict(cfg) != rc.task["config"]:
+        raise ValueError(f"the resolved task config of {rc.cell.key} does not round-trip")
+    return spec, cfg
+
+
+def build_method(rc: ResolvedCell):
+    """The method instance with the resolved config (checked to round-trip)."""
+    cls = load_entry_point(rc.method["entry_point"])
+    cfg = apply_overrides(cls.config_class(), rc.method["config"], "method")
+    if to_dict(cfg) != rc.method["config"]:
+        raise ValueError(f"the resolved method config of {rc.cell.key} does not round-trip")
+    return cls(cfg)
+
+
+def make_env_factory(rc: ResolvedCell) -> Callable[[], TaskEnv]:
+    """A factory of fresh envs of the resolved task config on the cell's engine."""
+    spec, cfg = build_task_config(rc)
+    task_cls = spec.load_class()
+    return lambda: TaskEnv(task_cls(cfg), rc.cell.backend)
+
+
+def score_policy(rc: ResolvedCell, policy: Policy, curve: list[dict], extra: dict,
+                 make_env: Callable[[], TaskEnv], wall_start: float,
+                 progress: Progress | None = None) -> dict:
+    """Run ``policy`` on the protocol's evaluation set of ``rc`` and return the ok record."""
+    seeds = rc.protocol_obj.eval_seeds(rc.cell.seed)
+    env = make_env()
+    try:
+        outs = evaluate(env, policy, seeds, progress)
+    finally:
+        env.close()
+    episodes = [o.to_record() for o in outs]
+    success = [o.success for o in outs]
+    final = curve_point(rc.cell.train_episodes, success,
+                        mean_return=sum(o.ret for o in outs) / len(outs))
+    record = {
+        "schema": SCHEMA, "status": "ok", **rc.to_dict(), "code": code_identity(),
+        "engine": {"name": rc.cell.backend, "version": engine_version(rc.cell.backend)},
+        "episodes": episodes, "success_rate": final["success_rate"],
+        "curve": [*curve, final], "extra": extra,
+        "wall_time_s": time.perf_counter() - wall_start, "created": now_utc(), "error": None,
+    }
+    return validate_record(record)
+
+
+def run_cell(cell: ResolvedCell | Cell, work_dir: Path | None = None,
+             progress: Progress | None = None, keep_policy: bool = False) -> dict:
+    """Train ``cell``'s method, score it under the protocol and return the record.
 
     ``work_dir`` is where a learning method may checkpoint (and resume from). Errors propagate;
     executors turn them into failed records. With ``keep_policy`` the returned dict carries the
     final policy under the non-JSON key ``"_policy"`` (the CLI uses it for ``--video``).
     """
-    cell = check_cell(cell)
-    spec = resolve(cell.task)
-    mspec = resolve_method(cell.method)
-    task_over = cell.overrides.get("task", {})
-    method = mspec.build(cell.overrides.get("method", {}))
-    _, task = make_task(spec.id, task_over)
-    task_cfg = task.config
-
-    ctx = RunContext(
-        make_env=lambda: TaskEnv(spec.id, cell.backend, task_over),
-        demos=lambda n, seed: demos_for(spec, task_cfg, n, seed),
-        seed=cell.seed, episodes=cell.episodes, max_episode_steps=task.max_episode_steps,
-        work_dir=work_dir, progress=progress or (lambda done, total, msg: None))
+    rc = cell if isinstance(cell, ResolvedCell) else resolve_cell(cell)
     t0 = time.perf_counter()
-    result: MethodResult = method.run(ctx)
-    wall = time.perf_counter() - t0
-
-    task_block = {"id": spec.id, "version": spec.version, "spec": spec.to_dict(),
-                  "config": to_dict(task_cfg)}
-    task_block["spec_hash"] = short_hash({"spec": task_block["spec"],
-                                          "config": task_block["config"]})
-    episodes = [e.to_record() for e in result.episodes]
-    record = {
-        "schema": SCHEMA,
-        "status": "ok",
-        "cell": cell.to_dict(),
-        "task": task_block,
-        "method": {"name": mspec.name, "learns": mspec.learns, "config": to_dict(method.config)},
-        "backend": {"name": cell.backend, "version": engine_version(cell.backend)},
-        "episodes": episodes,
-        "success_rate": sum(e["success"] for e in episodes) / len(episodes),
-        "curve": result.curve,
-        "extra": result.extra,
-        "versions": package_versions(),
-        "git_commit": git_commit(),
-        "wall_time_s": wall,
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "error": None,
-    }
-    validate_record(record)
+    spec, task_cfg = build_task_config(rc)
+    method = build_method(rc)
+    make_env = make_env_factory(rc)
+    protocol = rc.protocol_obj
+    probe = spec.load_class()(task_cfg)
+    ctx = RunContext(
+        make_env=make_env,
+        demos=lambda n, seed: demos_for(spec, task_cfg, n, seed),
+        seed=rc.cell.seed, train_episodes=rc.cell.train_episodes,
+        train_seeds=protocol.train_seeds(rc.cell.seed, rc.cell.train_episodes),
+        curve_budgets=protocol.curve_budgets(rc.cell.train_episodes),
+        curve_seeds=protocol.curve_seeds(rc.cell.seed),
+        max_episode_steps=probe.max_episode_steps, work_dir=work_dir,
+        progress=progress or (lambda done, total, msg: None))
+    trained: Trained = method.train(ctx)
+    extra = dict(trained.extra)
+    if trained.checkpoint is not None and method.policy_class is not None:
+        extra["checkpoint"] = str(trained.checkpoint)
+        write_json_atomic(Path(trained.checkpoint) / POLICY_SIDECAR, {
+            "format": 1, "policy_class": method.policy_class, "method": rc.method["name"],
+            "task": rc.task["id"], "trained_on": rc.cell.backend, "seed": rc.cell.seed,
+            "train_episodes": rc.cell.train_episodes, "spec_hash": rc.spec_hash,
+            "task_config": rc.task["config"]})
+    record = score_policy(rc, trained.policy, trained.curve, extra, make_env, t0, progress)
     if keep_policy:
-        record["_policy"] = result.policy
+        record["_policy"] = trained.policy
     return record

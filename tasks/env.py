@@ -18,7 +18,7 @@ def make_task(task_id: str, overrides: dict | None = None) -> tuple[TaskSpec, Ta
     spec = resolve(task_id)
     cls = spec.load_class()
     cfg = apply_overrides(cls.config_class(), spec.config, f"{spec.id} spec config")
-    cfg = apply_overrides(cfg, overrides, f"{spec.id} config")
+    cfg = apply_overrides(cfg, overrides, "task")
     return spec, cls(cfg)
 
 

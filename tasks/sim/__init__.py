@@ -48,6 +48,13 @@ def _resolve(name: str) -> tuple[str, str]:
         ) from None
 
 
+def check_engine_name(name: str) -> str:
+    """``name`` if it is an engine of :data:`ENGINES`, else ``UnknownEngineError`` with close
+    names (nothing is imported)."""
+    _resolve(name)
+    return name
+
+
 def engine_class(name: str) -> type[Engine]:
     """The :class:`Engine` subclass for ``name`` (imports that engine's module)."""
     entry, _ = _resolve(name)
@@ -80,6 +87,7 @@ __all__ = [
     "RenderUnavailable",
     "UnknownEngineError",
     "UnknownNameError",
+    "check_engine_name",
     "engine_class",
     "engine_version",
     "make_engine",

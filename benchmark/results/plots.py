@@ -2,8 +2,9 @@
 
 ``curve_summary`` does the maths (pure: records in, numbers out); ``plot_curves`` draws them.
 One panel per task, one line per (method, backend): the IQM across seeds at each curve point,
-with its stratified-bootstrap 95 % CI as a band. A method without a curve (non-learning, e.g.
-``promp``) is drawn as a dashed horizontal line at the IQM of its final success rate.
+with its stratified-bootstrap 95 % CI as a band. A fixed method (e.g. ``promp``) is drawn as a
+dashed horizontal line at the IQM of its score. Points below a learner's budget are evaluated on
+the protocol's curve subset; its last point is the score on the whole evaluation set.
 """
 
 from __future__ import annotations
@@ -15,8 +16,8 @@ from typing import Iterable
 import numpy as np
 from resbench.tasks.atomic import atomic_write
 
-from . import stats
-from .tables import group_records, seed_scores
+from resbench.results import stats
+from resbench.results.tables import group_records
 
 __all__ = ["Curve", "curve_summary", "plot_curves"]
 
@@ -45,24 +46,37 @@ class Curve:
         return self.x.size == 0
 
 
-def curve_summary(records: Iterable[dict], metric: str = "success_rate", rng_seed: int = 0,
-                  reps: int = 2000, confidence: float = 0.95) -> list[Curve]:
-    """IQM and CI across seeds at every curve point of each (task, method, backend).
+def _curve_scores(recs: list[dict], x: int) -> list[float]:
+    """Per-seed success rate at curve point ``x`` (seeds whose curve has that point)."""
+    out = []
+    for r in recs:
+        pts = [c["success_rate"] for c in r["curve"] if c["train_episodes"] == x]
+        if len(pts) > 1:
+            raise ValueError(f"{r['cell']['key_hash']} seed {r['cell']['seed']}: the curve lists "
+                             f"train_episodes={x} twice")
+        out.extend(pts)
+    return out
+
+
+def curve_summary(records: Iterable[dict], rng_seed: int = 0, reps: int = 2000,
+                  confidence: float = 0.95) -> list[Curve]:
+    """IQM and CI of the success rate across seeds at every curve point of each configuration.
 
     Points are the union of the seeds' ``train_episodes``; each point uses the seeds that have
-    it. Records of a non-learning method (empty curves) give one point: their ``metric``.
+    it (points below the budget are on the protocol's curve subset, the last one on the whole
+    evaluation set). A fixed method (``spec.method.learns`` false) gives one flat value: its
+    score.
     """
     out = []
-    for (task, method, backend), recs in sorted(group_records(records).items()):
-        learners = [r for r in recs if r["curve"]]
-        flat = not learners
-        xs = [None] if flat else sorted({c["train_episodes"] for r in learners
-                                         for c in r["curve"]})
+    for (task, method, backend, budget), recs in sorted(group_records(records).items()):
+        flat = not recs[0]["spec"]["method"]["learns"]
+        xs = [None] if flat else sorted({c["train_episodes"] for r in recs for c in r["curve"]})
         vals = []
         for x in xs:
-            s = seed_scores(recs if flat else learners, x, metric=metric)
-            a = np.array(list(s.values()))[:, None]
-            rng = np.random.default_rng(stats.derive_seed(rng_seed, "curve", task, method, backend, x))
+            s = [r["success_rate"] for r in recs] if flat else _curve_scores(recs, x)
+            a = np.array(s)[:, None]
+            rng = np.random.default_rng(stats.derive_seed(rng_seed, "curve", task, method,
+                                                          backend, budget, x))
             lo, hi = stats.stratified_bootstrap_ci(a, stats.iqm, rng, reps=reps,
                                                    confidence=confidence)
             vals.append((stats.iqm(a), lo, hi, len(s)))
@@ -74,9 +88,9 @@ def curve_summary(records: Iterable[dict], metric: str = "success_rate", rng_see
     return out
 
 
-def plot_curves(records: Iterable[dict], path: Path | str, metric: str = "success_rate",
-                rng_seed: int = 0, reps: int = 2000, confidence: float = 0.95) -> Path:
-    """Plot ``metric`` vs training episodes to a PNG at ``path``; return the path.
+def plot_curves(records: Iterable[dict], path: Path | str, rng_seed: int = 0, reps: int = 2000,
+                confidence: float = 0.95) -> Path:
+    """Plot the success rate vs training episodes to a PNG at ``path``; return the path.
 
     Raises ``ValueError`` when ``records`` is empty (there would be nothing to draw).
     """
@@ -84,8 +98,7 @@ def plot_curves(records: Iterable[dict], path: Path | str, metric: str = "succes
     if not records:
         raise ValueError("no records to plot: check the results directory (load_cells reports "
                          "the files it skipped)")
-    curves = curve_summary(records, metric=metric, rng_seed=rng_seed, reps=reps,
-                           confidence=confidence)
+    curves = curve_summary(records, rng_seed=rng_seed, reps=reps, confidence=confidence)
 
     # A bare Figure (no pyplot) renders through the Agg canvas: no display, no global state.
     from matplotlib.figure import Figure
@@ -108,9 +121,8 @@ def plot_curves(records: Iterable[dict], path: Path | str, metric: str = "succes
         ax.set_xlim(0, xmax)
         ax.set_title(task)
         ax.set_xlabel("training episodes")
-        ax.set_ylabel(f"{metric} (IQM, {100 * confidence:.0f}% CI)")
-        if metric == "success_rate":
-            ax.set_ylim(-0.02, 1.02)
+        ax.set_ylabel(f"success rate (IQM, {100 * confidence:.0f}% CI)")
+        ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
         ax.legend(fontsize="small")
     path = Path(path)

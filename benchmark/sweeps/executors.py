@@ -1,7 +1,7 @@
 """Executors: run sweep cells, each in its own fresh, killable worker process.
 
 Every cell runs through one function, ``run_isolated``: it starts a fresh Python interpreter
-(``python -m resbench.executors``) for the cell, waits for it with the per-cell timeout, and
+(``python -m resbench.sweeps.executors``) for the cell, waits for it with the per-cell timeout, and
 returns a ``CellOutcome``. The executors only decide *where* ``run_isolated`` is called:
 
 - ``LocalExecutor(workers)``: on this machine, at most ``workers`` cells at once (a thread per
@@ -9,7 +9,7 @@ returns a ``CellOutcome``. The executors only decide *where* ``run_isolated`` is
 - ``RayExecutor(address, num_cpus)``: as Ray remote tasks (one CPU each) on an existing cluster,
   or on a local one started for the sweep.
 
-Since both call the same function and the sweep driver (``resbench.sweep``) turns outcomes into
+Since both call the same function and the sweep driver (``resbench.sweeps.run``) turns outcomes into
 records the same way, the two executors give identical records for the same cells, up to the
 ``wall_time_s`` and ``created`` fields.
 
@@ -60,7 +60,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Protocol, Sequence
 
-from resbench.records import Cell
+from resbench.cell import ResolvedCell
 
 DEFAULT_CELL_FN = "resbench.runner:run_cell"
 """The cell function a sweep runs unless told otherwise."""
@@ -86,7 +86,7 @@ class ExecutorError(RuntimeError):
 class CellOutcome:
     """What running one cell produced, before the driver turns it into a record."""
 
-    cell: Cell
+    cell: ResolvedCell
     """The cell that was run."""
     record: dict | None
     """The record the cell function returned (JSON-decoded; may still hold NaN), or ``None``."""
@@ -101,7 +101,7 @@ class CellOutcome:
 class Executor(Protocol):
     """Runs cells and yields their outcomes as they finish (in any order)."""
 
-    def run(self, cells: Sequence[Cell], cell_fn: str,
+    def run(self, cells: Sequence[ResolvedCell], cell_fn: str,
             timeout_s: float | None) -> Iterator[CellOutcome]:
         """Yield one ``CellOutcome`` per cell. Closing the iterator stops the cells still running."""
         ...
@@ -215,13 +215,13 @@ def _error(type_: str, message: str, tb: str = "") -> dict:
     return {"type": type_, "message": message, "traceback": tb}
 
 
-def run_isolated(cell: Cell, cell_fn: str, timeout_s: float | None,
+def run_isolated(cell: ResolvedCell, cell_fn: str, timeout_s: float | None,
                  sys_path: Sequence[str] = (), running: _Running | None = None) -> CellOutcome:
     """Run ``cell_fn(cell)`` in a fresh interpreter; never raises for the cell's own failures.
 
     Args:
         cell: the cell to run.
-        cell_fn: ``"module:attr"`` of a function ``(Cell) -> dict`` returning a record.
+        cell_fn: ``"module:attr"`` of a function ``(ResolvedCell) -> dict`` returning a record.
         timeout_s: seconds before the cell is killed and recorded as timed out; ``None``: never.
         sys_path: entries appended to the child's ``sys.path`` (the driver's), so a cell
             function the driver can import is importable in the child too.
@@ -239,7 +239,7 @@ def run_isolated(cell: Cell, cell_fn: str, timeout_s: float | None,
     try:
         with open(log_path, "wb") as log:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "resbench.executors"], stdin=subprocess.PIPE,
+                [sys.executable, "-m", "resbench.sweeps.executors"], stdin=subprocess.PIPE,
                 stdout=log, stderr=subprocess.STDOUT, env=_worker_env(),
                 start_new_session=True, close_fds=True)
         if running is not None:
@@ -307,14 +307,14 @@ class LocalExecutor:
         self.workers: int = n
         """How many cells run at once."""
 
-    def run(self, cells: Sequence[Cell], cell_fn: str,
+    def run(self, cells: Sequence[ResolvedCell], cell_fn: str,
             timeout_s: float | None) -> Iterator[CellOutcome]:
         """Yield outcomes as cells finish; closing the iterator kills the running cells."""
         check_cell_fn(cell_fn)
         running = _Running()
         sys_path = list(sys.path)
 
-        def one(cell: Cell) -> CellOutcome:
+        def one(cell: ResolvedCell) -> CellOutcome:
             return run_isolated(cell, cell_fn, timeout_s, sys_path, running)
 
         pool = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="resbench-cell")
@@ -364,7 +364,7 @@ class RayExecutor:
         self.num_cpus: int | None = num_cpus
         """CPUs of the local Ray instance started for the sweep; ``None``: Ray's default."""
 
-    def run(self, cells: Sequence[Cell], cell_fn: str,
+    def run(self, cells: Sequence[ResolvedCell], cell_fn: str,
             timeout_s: float | None) -> Iterator[CellOutcome]:
         """Yield outcomes as cells finish; closing the iterator cancels the remaining tasks."""
         ray = _import_ray()
@@ -458,7 +458,7 @@ def _worker_main() -> None:
         for part in attr.split("."):
             fn = getattr(fn, part)
         _pin_torch_threads()
-        record = fn(Cell.from_dict(request["cell"]))
+        record = fn(ResolvedCell.from_dict(request["cell"]))
         result = {"ok": True, "record": json.loads(json.dumps(record, default=_to_builtin))}
     except BaseException as e:  # noqa: BLE001  (the cell's failure is its result)
         result = {"ok": False, "error": _error(type(e).__name__, str(e) or repr(e),

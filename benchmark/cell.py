@@ -1,0 +1,210 @@
+"""Cells: what a user asks for (``Cell``) and what will actually run (``ResolvedCell``).
+
+A ``Cell`` is a request — task name, method name, engine, root seed, training budget and the
+user's overrides — and names where its record lives (``Cell.key``). ``resolve_cell`` turns it,
+once, into a ``ResolvedCell``: the fully resolved task spec and config, method config and
+protocol, defaults included, as plain JSON data. The runner builds the env and the method from
+that data only, the record stores it, and its hash (``spec_hash``) is what a record is compared
+by: when a default changes, the same request resolves to another spec, and the record made under
+the old default is stale (``resbench.results.records.record_status``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import asdict, dataclass, field
+
+from resbench.protocol import Protocol, ProtocolError, check_root_seed
+from resbench.results.hashing import short_hash
+from resbench.tasks.config import ConfigError, apply_overrides, to_dict
+
+OVERRIDE_SECTIONS = ("task", "method", "protocol")
+"""Sections of ``--set SECTION.FIELD=VALUE`` and of a sweep's ``[overrides.SECTION]``."""
+
+
+class CellError(ValueError):
+    """A cell names something unknown or holds a value out of range."""
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One unit of work as requested: a method trained and evaluated on a task, one engine, one
+    seed."""
+
+    task: str
+    """Canonical versioned task id, e.g. ``block-insertion-v1`` (``resolve_cell`` resolves
+    aliases)."""
+    method: str
+    """Registered method name, e.g. ``promp``."""
+    backend: str
+    """Physics engine: ``pybullet`` or ``sapien``."""
+    seed: int
+    """Root seed: training resets, the evaluation set and the method's randomness derive from it."""
+    train_episodes: int = 0
+    """Training budget in episodes (0 for fixed methods, which ``resolve_cell`` enforces)."""
+    overrides: dict = field(default_factory=dict)
+    """``{"task": {...}, "method": {...}, "protocol": {...}}`` as the user gave them."""
+
+    @property
+    def key_hash(self) -> str:
+        """Hash of the request without the seed: the cells of one configuration share it."""
+        d = asdict(self)
+        d.pop("seed")
+        return short_hash(d)
+
+    @property
+    def key(self) -> str:
+        """``<task>/<method>/<backend>/seed<k>-<key_hash>``: the record's path under ``--out``."""
+        return f"{self.task}/{self.method}/{self.backend}/seed{self.seed}-{self.key_hash}"
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["key_hash"] = self.key_hash
+        return d
+
+    @staticmethod
+    def from_dict(d: object) -> "Cell":
+        """Rebuild a cell from ``to_dict`` output; ``CellError`` says what is malformed."""
+        types = {"task": str, "method": str, "backend": str, "seed": int,
+                 "train_episodes": int, "overrides": dict}
+        if not isinstance(d, dict):
+            raise CellError(f"a cell is a JSON object, got {type(d).__name__}")
+        extra = set(d) - set(types) - {"key_hash"}
+        if extra:
+            raise CellError(f"unknown cell fields {sorted(extra)}; expected {sorted(types)}")
+        missing = set(types) - set(d)
+        if missing:
+            raise CellError(f"cell lacks fields {sorted(missing)}")
+        for k, t in types.items():
+            if not isinstance(d[k], t) or isinstance(d[k], bool):
+                raise CellError(f"cell field {k!r} must be {t.__name__}, got {d[k]!r}")
+        cell = Cell(**{k: d[k] for k in types})
+        if "key_hash" in d and d["key_hash"] != cell.key_hash:
+            raise CellError(f"cell key_hash {d['key_hash']} does not match its contents "
+                            f"({cell.key_hash}): the record was edited")
+        return cell
+
+
+@dataclass(frozen=True)
+class ResolvedCell:
+    """A cell with everything resolved to plain data: what the runner builds and what a record
+    stores. Build one with ``resolve_cell``; ``from_dict`` checks the stored hash."""
+
+    cell: Cell
+    """The request."""
+    task: dict
+    """``{"id", "version", "spec": TaskSpec.to_dict(), "config": full task config}``."""
+    method: dict
+    """``{"name", "entry_point", "learns", "config": full method config}``."""
+    protocol: dict
+    """``Protocol.to_dict()``: name, version and settings."""
+
+    @property
+    def spec(self) -> dict:
+        """Everything that determines the result except the root seed (and the code)."""
+        return {"task": self.task, "method": self.method, "protocol": self.protocol,
+                "backend": self.cell.backend, "train_episodes": self.cell.train_episodes}
+
+    @property
+    def spec_hash(self) -> str:
+        return short_hash(self.spec)
+
+    @property
+    def protocol_obj(self) -> Protocol:
+        p = {k: v for k, v in self.protocol.items() if k not in ("name", "version")}
+        return Protocol(**p)
+
+    def to_dict(self) -> dict:
+        return {"cell": self.cell.to_dict(), "spec": self.spec, "spec_hash": self.spec_hash}
+
+    @staticmethod
+    def from_dict(d: dict) -> "ResolvedCell":
+        try:
+            cell = Cell.from_dict(d["cell"])
+            s = d["spec"]
+            rc = ResolvedCell(cell=cell, task=s["task"], method=s["method"],
+                              protocol=s["protocol"])
+        except (KeyError, TypeError) as e:
+            raise CellError(f"malformed resolved cell: missing or wrong {e}") from None
+        if s.get("backend") != cell.backend or s.get("train_episodes") != cell.train_episodes:
+            raise CellError("resolved spec's backend/train_episodes disagree with its cell")
+        if d.get("spec_hash") not in (None, rc.spec_hash):
+            raise CellError(f"spec_hash {d['spec_hash']} does not match the spec "
+                            f"({rc.spec_hash}): the record was edited")
+        return rc
+
+
+def _check_sections(overrides: object) -> dict:
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"overrides must be a table of sections {OVERRIDE_SECTIONS}, "
+                          f"got {overrides!r}")
+    unknown = sorted(set(overrides) - set(OVERRIDE_SECTIONS))
+    if unknown:
+        raise ConfigError(f"unknown override section(s) {unknown}; use "
+                          f"{', '.join(OVERRIDE_SECTIONS)} (e.g. task.clearance=0.003)")
+    for k, v in overrides.items():
+        if not isinstance(v, dict):
+            raise ConfigError(f"overrides.{k} must be a table of fields, got {v!r}")
+    try:
+        json.dumps(overrides, allow_nan=False)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"overrides must be plain JSON values (no NaN/inf): {e}") from None
+    return {k: v for k, v in overrides.items() if v}
+
+
+def resolve_protocol(overrides: dict | None) -> Protocol:
+    """The protocol with ``overrides`` applied; ``ConfigError`` names a bad field."""
+    try:
+        return apply_overrides(Protocol(), overrides or {}, "protocol")
+    except ProtocolError as e:
+        raise ConfigError(str(e)) from None
+
+
+def resolve_cell(cell: Cell, fixed_budget_zero: bool = False) -> ResolvedCell:
+    """Validate ``cell`` and resolve it, once, into a ``ResolvedCell`` (no engine is built).
+
+    Raises ``UnknownTaskError``, ``UnknownMethodError``, ``UnknownEngineError``, ``ConfigError``
+    or ``CellError``, each saying what was wrong and what is accepted. Aliases become the
+    versioned id; a fixed method's budget must be 0 (with ``fixed_budget_zero``, as in a sweep
+    that mixes fixed methods and learners, it is set to 0) and a learner's at least 1.
+    """
+    from resbench.baselines.methods import resolve_method
+    from resbench.tasks.env import make_task
+    from resbench.tasks.registry import resolve
+    from resbench.tasks.sim import check_engine_name
+
+    spec = resolve(cell.task)
+    mspec = resolve_method(cell.method)
+    check_engine_name(cell.backend)
+    if cell.backend not in spec.engines:
+        from resbench.tasks.sim import UnknownEngineError
+        raise UnknownEngineError(f"task {spec.id} does not support engine {cell.backend!r}; "
+                                 f"it supports {', '.join(spec.engines)}")
+    try:
+        check_root_seed(cell.seed)
+    except ProtocolError as e:
+        raise CellError(str(e)) from None
+    tb = cell.train_episodes
+    if isinstance(tb, bool) or not isinstance(tb, int) or tb < 0:
+        raise CellError(f"train_episodes = {tb!r}: must be an integer >= 0")
+    if not mspec.learns and fixed_budget_zero:
+        tb = 0
+    if not mspec.learns and tb != 0:
+        raise CellError(f"method {mspec.name} does not train; its budget is 0 training episodes "
+                        f"(got train_episodes = {tb}); leave --train-episodes out for it")
+    if mspec.learns and tb < 1:
+        raise CellError(f"method {mspec.name} learns: give it a budget, --train-episodes N with "
+                        f"N >= 1 (got {tb})")
+    overrides = _check_sections(cell.overrides)
+    _, task = make_task(spec.id, overrides.get("task"))
+    method_cfg = mspec.build_config(overrides.get("method"))
+    protocol = resolve_protocol(overrides.get("protocol"))
+    cell = dataclasses.replace(cell, task=spec.id, train_episodes=tb, overrides=overrides)
+    return ResolvedCell(
+        cell=cell,
+        task={"id": spec.id, "version": spec.version, "spec": spec.to_dict(),
+              "config": to_dict(task.config)},
+        method={"name": mspec.name, "entry_point": mspec.entry_point, "learns": mspec.learns,
+                "config": to_dict(method_cfg)},
+        protocol=protocol.to_dict())

@@ -1,0 +1,1 @@
+"""Results: records (one JSON file per cell), statistics, score tables and plots."""
