@@ -26,6 +26,13 @@ class DemoConfig:
     """Seed of the demonstration set (fixed: the benchmark's demonstrations are shared by all
     cells and methods, like a recorded dataset)."""
 
+    def __post_init__(self) -> None:
+        if not 2 <= self.n <= 10_000:
+            raise ValueError(f"demos.n = {self.n} must be in [2, 10000] (a ProMP needs at least "
+                             f"two demonstrations)")
+        if not 0 <= self.seed < 2 ** 32:
+            raise ValueError(f"demos.seed = {self.seed} must be in [0, 2^32)")
+
 
 @dataclass(frozen=True)
 class PrompMethodConfig:

@@ -159,6 +159,12 @@ class SacConfig:
                              f"{self.net_arch!r}")
         if not self.ent_coef > 0:
             raise ValueError(f"SacConfig.ent_coef must be > 0, got {self.ent_coef}")
+        for name in ("gate_radius", "gate_eps"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"SacConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("residual_position_scale", "residual_rotation_scale", "init_mean_scale"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"SacConfig.{name} must be >= 0, got {getattr(self, name)!r}")
 
     @property
     def scale(self) -> ResidualScale:

@@ -1,13 +1,18 @@
 """Kill test: SIGKILL a sweep at random moments, restart it, and check every cell's record.
 
-A sweep of >= 12 short cells is started as a subprocess (``python -m resbench.sweep run``),
+A sweep of >= 12 short cells is started as a subprocess (``python -m resbench sweep run``),
 killed with SIGKILL after a random delay, and restarted, ``--kills`` times; a last run then
-finishes it. At the end every cell must have exactly one valid ``ok`` record, and no temp files
-(partial writes) may remain. Prints what happened at each kill and the verdict; exits 1 if the
-check fails.
+finishes it. At the end every cell must have exactly one valid, current ``ok`` record (of this
+spec and code), and no temp files (partial writes) or stale records may remain. Prints what
+happened at each kill and the verdict; exits 1 if the check fails.
+
+The default sweep names a real task and method (the CLI resolves every cell with the
+registries) but runs the fake cell function ``fake_cells:cpu_cell``, which burns ``--cpu-s``
+seconds and builds no engine.
 
     python scripts/sweep_kill_test.py                       # 12 fake CPU cells of 1 s, 5 kills
-    python scripts/sweep_kill_test.py --spec sweep.toml --cell-fn resbench.runner:run_cell
+    python scripts/sweep_kill_test.py --spec sweeps/kill_test_promp.toml \
+        --cell-fn resbench.runner:run_cell                  # 12 real cells
 """
 
 from __future__ import annotations
@@ -23,17 +28,25 @@ import tempfile
 import time
 from pathlib import Path
 
-from resbench.records import Cell, RecordError, load_record
-from resbench.sweep import SweepSpec, expand
+from resbench.cell import Cell, CellError
+from resbench.results.records import RECORD_NAME_RE, RecordError, load_record
+from resbench.sweeps.plan import plan, resolve_all
+from resbench.sweeps.spec import SweepError, SweepSpec
+from resbench.tasks.registry import resolve
 
 REPO = Path(__file__).resolve().parent.parent
 FAKE_DIR = REPO / "tests" / "benchmark"
 
 
+def resolve_task(name: str) -> str:
+    return resolve(name).id
+
+
 def default_spec(path: Path, cells: int) -> None:
-    seeds = ", ".join(str(s) for s in range(cells))
-    path.write_text(f'tasks = ["fake-v1"]\nmethods = ["cpu"]\nbackends = ["none"]\n'
-                    f'seeds = [{seeds}]\nepisodes = 5\n')
+    """``cells`` cells of a fixed method (one per seed) with a 4-episode evaluation set."""
+    path.write_text(f'tasks = ["block-insertion-v1"]\nmethods = ["promp"]\n'
+                    f'backends = ["pybullet"]\nseeds = "0-{cells - 1}"\ntrain_episodes = 1\n\n'
+                    f'[overrides.protocol]\neval_episodes = 4\ncurve_episodes = 2\n')
 
 
 def count_records(out: Path) -> int:
@@ -41,30 +54,34 @@ def count_records(out: Path) -> int:
 
 
 def check(out: Path, spec: SweepSpec) -> list[str]:
-    """Problems found under ``out``: empty when every cell has exactly one valid ok record."""
+    """Problems found under ``out``: empty when every cell has exactly one valid, current ok
+    record and nothing else is left there."""
     problems = []
-    expected = {c.key: c for c in expand(spec)}
+    expected = {rc.cell.key for rc in resolve_all(spec, resolve_task=resolve_task)}
     seen: collections.Counter = collections.Counter()
     for p in sorted(out.rglob("*")):
         if not p.is_file() or p.name == ".sweep.lock":
             continue
-        if p.name.endswith(".tmp") or p.suffix != ".json":
+        if not RECORD_NAME_RE.match(p.name):  # temp files, kept stale records, ...
             problems.append(f"left-over file {p}")
             continue
         try:
             rec = load_record(p)
-        except RecordError as e:
+            cell = Cell.from_dict(rec["cell"])
+        except (RecordError, CellError) as e:
             problems.append(f"invalid record: {e}")
             continue
-        cell = Cell.from_dict(rec["cell"])
         seen[cell.key] += 1
         if rec["status"] != "ok":
             problems.append(f"{p}: status {rec['status']} ({rec['error']['message']})")
     for key in expected:
         if seen[key] != 1:
             problems.append(f"cell {key} has {seen[key]} records, expected exactly 1")
-    for key in set(seen) - set(expected):
+    for key in set(seen) - expected:
         problems.append(f"record of a cell not in the sweep: {key}")
+    for rc, status, detail in plan(spec, out, resolve_task=resolve_task):
+        if status != "done" and seen[rc.cell.key] == 1:
+            problems.append(f"cell {rc.cell.key}: record is {status} ({detail})")
     return problems
 
 
@@ -93,13 +110,16 @@ def main() -> int:
         if spec_path is None:
             spec_path = Path(tmp) / "sweep.toml"
             default_spec(spec_path, args.cells)
-        spec = SweepSpec.from_toml(spec_path)
-        n = len(expand(spec))
+        try:
+            spec = SweepSpec.from_toml(spec_path)
+            n = len(resolve_all(spec, resolve_task=resolve_task))
+        except SweepError as e:
+            ap.error(str(e))
         env = dict(os.environ, FAKE_CPU_S=str(args.cpu_s),
                    PYTHONPATH=os.pathsep.join(filter(None, [str(FAKE_DIR),
                                                             os.environ.get("PYTHONPATH")])))
-        cmd = [sys.executable, "-m", "resbench.sweep", "run", str(spec_path), "--out", str(out),
-               "--workers", str(args.workers), "--cell-fn", args.cell_fn]
+        cmd = [sys.executable, "-m", "resbench", "sweep", "run", str(spec_path),
+               "--out", str(out), "--workers", str(args.workers), "--cell-fn", args.cell_fn]
         max_delay = args.max_delay or max(1.0, n * args.cpu_s / args.workers / 2)
         print(f"kill test: {n} cells, {args.workers} workers, {args.kills} SIGKILLs at random "
               f"moments in [0.3, {max_delay:.1f}] s, cell fn {args.cell_fn}")

@@ -129,6 +129,30 @@ class BlockInsertionConfig:
     """Largest lateral (xy) tip error at success (m)."""
 
     def __post_init__(self):
+        positive = ("peg_mass", "grasp_depth", "target_half_width", "floor_thickness",
+                    "episode_seconds", "policy_hz", "physics_hz", "success_lateral_tol")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} = {getattr(self, name)!r} must be > 0")
+        if any(not h > 0 for h in self.peg_half_size):
+            raise ValueError(f"peg_half_size = {list(self.peg_half_size)} must be 3 lengths > 0")
+        if not self.peg_modelled_mass >= 0 or not self.friction >= 0:
+            raise ValueError(f"peg_modelled_mass ({self.peg_modelled_mass}) and friction "
+                             f"({self.friction}) must be >= 0")
+        for name in ("target_x", "target_y", "target_yaw_deg", "start_x", "start_y", "start_z",
+                     "start_yaw_deg"):
+            lo, hi = getattr(self, name)
+            if not lo <= hi:
+                raise ValueError(f"{name} = [{lo}, {hi}] must be a range [low, high] with "
+                                 f"low <= high")
+        if not 0 <= self.start_tilt_deg < 90:
+            raise ValueError(f"start_tilt_deg = {self.start_tilt_deg} must be in [0, 90)")
+        if not 0 < self.success_depth_fraction <= 1:
+            raise ValueError(f"success_depth_fraction = {self.success_depth_fraction} must be "
+                             f"in (0, 1]")
+        if self.episode_seconds * self.policy_hz < 1:
+            raise ValueError(f"episode_seconds * policy_hz = "
+                             f"{self.episode_seconds * self.policy_hz:g} must give >= 1 step")
         if not 0 < self.clearance < 0.02:
             raise ValueError(f"clearance {self.clearance} m must be in (0, 0.02)")
         if self.hole_depth <= 0 or self.hole_depth >= 2 * self.peg_half_size[2] - self.grasp_depth:

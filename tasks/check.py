@@ -13,15 +13,16 @@ from resbench.tasks.env import TaskEnv
 
 
 def _rollout(env: TaskEnv, seed: int, n_steps: int, action_seed: int):
+    """Observations (and rewards) of ``n_steps`` actions drawn from the action space with a
+    seeded generator: nothing about the task's observation or action layout is assumed."""
     obs, _ = env.reset(seed=seed)
-    rng = np.random.default_rng(action_seed)
-    # Actions near the start pose (random ones far away would only test the joint limits).
-    base = np.asarray(obs[:7], dtype=np.float64)
+    env.action_space.seed(action_seed)
     out = [obs]
     for _ in range(n_steps):
-        a = base + np.concatenate([rng.uniform(-0.02, 0.02, 3), rng.uniform(-0.05, 0.05, 4)])
-        obs, r, term, trunc, info = env.step(a.astype(np.float32))
-        out.append(np.concatenate([obs, [r]]))
+        obs, r, term, trunc, info = env.step(env.action_space.sample())
+        out.append(np.concatenate([np.ravel(obs), [r]]))
+        if term or trunc:
+            break
     return out
 
 

@@ -59,6 +59,14 @@ class ImpedanceGains:
     pinv_damping: float = 1e-4
     """λ of the damped pseudo-inverse in the null-space projector."""
 
+    def __post_init__(self) -> None:
+        for name in ("translational_stiffness", "rotational_stiffness", "damping_ratio"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"gains.{name} = {getattr(self, name)!r} must be > 0")
+        for name in ("nullspace_stiffness", "nullspace_damping", "pinv_damping"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"gains.{name} = {getattr(self, name)!r} must be >= 0")
+
 
 class CartesianImpedanceController:
     """τ = Jᵀ(K e − D ẋ) + N (k_n (q_n − q) − d_n q̇) + g(q), see the module docstring.
@@ -129,6 +137,16 @@ class JointFriction:
     """f_c, N·m, per joint."""
     stribeck_velocity: float = 0.01
     """v_s, rad/s: smoothing of the Coulomb term around zero velocity."""
+
+    def __post_init__(self) -> None:
+        for name in ("viscous", "coulomb"):
+            v = getattr(self, name)
+            if len(v) != 7 or any(not x >= 0 for x in v):
+                raise ValueError(f"joint_friction.{name} = {list(v)!r} must list 7 numbers >= 0 "
+                                 f"(one per Panda joint)")
+        if not self.stribeck_velocity > 0:
+            raise ValueError(f"joint_friction.stribeck_velocity = {self.stribeck_velocity!r} "
+                             f"must be > 0")
 
     def torque(self, qd: np.ndarray) -> np.ndarray:
         return -np.asarray(self.viscous) * qd - np.asarray(self.coulomb) * np.tanh(

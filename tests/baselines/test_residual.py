@@ -18,6 +18,7 @@ from resbench.baselines.residual import (
     FEATURE_DIM, ResidualComposer, ResidualEnv, ResidualScale, compose, make_gate,
     residual_policy)
 from resbench.tasks.geometry import quat_angle, yaw_quat
+from resbench.protocol import Protocol
 
 GOAL = np.array([0.0, 0.0, -0.04])
 BIAS = np.array([-0.010, 0.008, 0.0])
@@ -91,9 +92,15 @@ def fake_demos(n: int, seed: int, n_steps: int = 20) -> np.ndarray:
 
 
 def fake_context(episodes: int, seed: int = 0, work_dir=None, progress=None,
-                 n_steps: int = 20) -> RunContext:
+                 n_steps: int = 20, curve_every: int = 2, curve_episodes: int = 3) -> RunContext:
+    """A run context on the fake plant, with the protocol's seed streams."""
+    protocol = Protocol(eval_episodes=curve_episodes, curve_every=curve_every,
+                        curve_episodes=curve_episodes)
     return RunContext(make_env=lambda: FakeInsertionEnv(n_steps),
-                      demos=lambda n, s: fake_demos(n, s, n_steps), seed=seed, episodes=episodes,
+                      demos=lambda n, s: fake_demos(n, s, n_steps), seed=seed,
+                      train_episodes=episodes, train_seeds=protocol.train_seeds(seed, episodes),
+                      curve_budgets=protocol.curve_budgets(episodes),
+                      curve_seeds=protocol.curve_seeds(seed),
                       max_episode_steps=n_steps, work_dir=work_dir,
                       progress=progress or (lambda done, total, msg: None))
 

@@ -15,12 +15,19 @@ from resbench.baselines.promp import ProMPConfig
 from resbench.baselines.sac import (
     CHECKPOINT_JSON, CHECKPOINT_TENSORS, ResidualSacMethod, SacConfig, SmdpReplayBuffer)
 
+from resbench.baselines.base import evaluate
 from test_residual import fake_context
+
+
+def final_eval(trained, ctx):
+    """The runner's part: the trained policy on the evaluation seeds (here the curve subset)."""
+    env = ctx.make_env()
+    return [o.to_record() for o in evaluate(env, trained.policy, ctx.curve_seeds)]
 
 
 def tiny_config(**changes) -> SacConfig:
     base = dict(gate="distance", gate_radius=0.08, learning_starts=20, batch_size=32,
-                net_arch=(32, 32), eval_every=2, eval_episodes=3, buffer_size=5000,
+                net_arch=(32, 32), buffer_size=5000,
                 promp=ProMPConfig(n_basis=8))
     base.update(changes)
     return SacConfig(**base)
@@ -31,19 +38,30 @@ class Interrupted(Exception):
 
 
 def test_same_seed_gives_the_same_record():
-    a = ResidualSacMethod(tiny_config()).run(fake_context(4, seed=3))
-    b = ResidualSacMethod(tiny_config()).run(fake_context(4, seed=3))
+    ctx = fake_context(4, seed=3)
+    a = ResidualSacMethod(tiny_config()).train(ctx)
+    b = ResidualSacMethod(tiny_config()).train(fake_context(4, seed=3))
     assert a.curve == b.curve
-    assert [e.to_record() for e in a.episodes] == [e.to_record() for e in b.episodes]
+    assert final_eval(a, ctx) == final_eval(b, ctx)
     assert a.extra == b.extra
-    assert [p["train_episodes"] for p in a.curve] == [0, 2, 4]
+    # Curve points below the budget only; the runner scores the budget on the full set.
+    assert [p["train_episodes"] for p in a.curve] == [0, 2]
     assert a.extra["gradient_steps"] > 0, "the run must have trained for the test to mean much"
-    c = ResidualSacMethod(tiny_config()).run(fake_context(4, seed=4))
+    c = ResidualSacMethod(tiny_config()).train(fake_context(4, seed=4))
     assert c.curve != a.curve
 
 
+def test_training_resets_come_from_the_training_stream_only():
+    ctx = fake_context(3, seed=2)
+    assert not set(ctx.train_seeds) & set(ctx.curve_seeds)
+    from resbench.protocol import EVAL, TRAIN, episode_seed
+    assert ctx.train_seeds == [episode_seed(TRAIN, 2, i) for i in range(3)]
+    assert ctx.curve_seeds == [episode_seed(EVAL, 2, i) for i in range(3)]
+
+
 def test_resume_after_an_interruption_gives_the_uninterrupted_curve(tmp_path):
-    full = ResidualSacMethod(tiny_config()).run(fake_context(6, seed=1, work_dir=tmp_path / "a"))
+    ctx = fake_context(6, seed=1, work_dir=tmp_path / "a")
+    full = ResidualSacMethod(tiny_config()).train(ctx)
 
     def crash_at_5(done, total, msg):
         if done == 5:
@@ -51,14 +69,14 @@ def test_resume_after_an_interruption_gives_the_uninterrupted_curve(tmp_path):
 
     work = tmp_path / "b"
     with pytest.raises(Interrupted):
-        ResidualSacMethod(tiny_config()).run(fake_context(6, seed=1, work_dir=work,
-                                                          progress=crash_at_5))
+        ResidualSacMethod(tiny_config()).train(fake_context(6, seed=1, work_dir=work,
+                                                            progress=crash_at_5))
     meta = json.loads((work / CHECKPOINT_JSON).read_text())
-    assert meta["counters"]["episodes"] == 4          # the last checkpoint (eval at 4)
-    resumed = ResidualSacMethod(tiny_config()).run(fake_context(6, seed=1, work_dir=work))
+    assert meta["counters"]["episodes"] == 4          # the last checkpoint (curve point at 4)
+    resumed = ResidualSacMethod(tiny_config()).train(fake_context(6, seed=1, work_dir=work))
     assert resumed.extra["resumed_from_episode"] == 4
     assert resumed.curve == full.curve
-    assert [e.to_record() for e in resumed.episodes] == [e.to_record() for e in full.episodes]
+    assert final_eval(resumed, ctx) == final_eval(full, ctx)
     for key in ("decisions", "base_steps", "gradient_steps"):
         assert resumed.extra[key] == full.extra[key]
     # identical weights at the end, too
@@ -69,7 +87,7 @@ def test_resume_after_an_interruption_gives_the_uninterrupted_curve(tmp_path):
 
 def test_checkpoint_is_safetensors_and_json_and_guards_its_config(tmp_path):
     cfg = tiny_config(learning_starts=5)
-    ResidualSacMethod(cfg).run(fake_context(2, seed=0, work_dir=tmp_path))
+    ResidualSacMethod(cfg).train(fake_context(2, seed=0, work_dir=tmp_path))
     tensors = load_file(str(tmp_path / CHECKPOINT_TENSORS))
     assert any(k.startswith("policy.actor.") for k in tensors)
     assert any(k.startswith("policy.critic_target.") for k in tensors)
@@ -78,11 +96,12 @@ def test_checkpoint_is_safetensors_and_json_and_guards_its_config(tmp_path):
     meta = json.loads((tmp_path / CHECKPOINT_JSON).read_text())
     assert set(meta["rng"]) == {"numpy_global", "python", "torch", "explore"}
     # a completed run resumes to the same result without training again
-    again = ResidualSacMethod(cfg).run(fake_context(2, seed=0, work_dir=tmp_path))
-    assert again.extra["resumed_from_episode"] == 2 and len(again.curve) == 2
+    again = ResidualSacMethod(cfg).train(fake_context(2, seed=0, work_dir=tmp_path))
+    assert again.extra["resumed_from_episode"] == 2 and len(again.curve) == 1
+    assert again.extra["gradient_steps"] == meta["counters"]["updates"]   # no training again
     with pytest.raises(ValueError, match="another configuration"):
-        ResidualSacMethod(tiny_config(learning_starts=5, gamma=0.9)).run(fake_context(2, seed=0,
-                                                                  work_dir=tmp_path))
+        ResidualSacMethod(tiny_config(learning_starts=5, gamma=0.9)).train(
+            fake_context(2, seed=0, work_dir=tmp_path))
 
 
 def test_smdp_buffer_returns_per_transition_discounts():
@@ -121,14 +140,33 @@ def test_learning_raises_the_return_on_the_fake_plant():
     evaluation return: SAC optimises the return, which on this plant rewards reaching the goal
     early as much as ending on it. Measured over seeds 0–4 the return rose in all five
     (0.54–0.63 → 0.65–1.10); this deterministic run (seed 0) goes 0.60 → 0.81."""
-    r = ResidualSacMethod(tiny_config(gate="always", eval_every=20, eval_episodes=5,
-                                      gradient_steps=2)).run(fake_context(40, seed=0))
-    first, last = r.curve[0]["mean_return"], r.curve[-1]["mean_return"]
-    assert last > first + 0.1, r.curve
+    ctx = fake_context(40, seed=0, curve_every=20, curve_episodes=5)
+    r = ResidualSacMethod(tiny_config(gate="always", gradient_steps=2)).train(ctx)
+    first = r.curve[0]["mean_return"]
+    last = ctx.curve_point(ctx.make_env(), r.policy, 40)["mean_return"]
+    assert last > first + 0.1, (r.curve, last)
 
 
 def test_gate_none_gives_no_transitions_and_the_nominal():
-    r = ResidualSacMethod(tiny_config(gate="none")).run(fake_context(2, seed=0))
+    ctx = fake_context(2, seed=0, curve_every=1)
+    r = ResidualSacMethod(tiny_config(gate="none")).train(ctx)
     assert r.extra["decisions"] == 0 and r.extra["no_decision_episodes"] == 2
     assert r.extra["gradient_steps"] == 0
-    assert len({p["mean_return"] for p in r.curve}) == 1      # nothing changed the policy
+    final = ctx.curve_point(ctx.make_env(), r.policy, 2)
+    assert len({p["mean_return"] for p in [*r.curve, final]}) == 1  # nothing changed the policy
+
+
+def test_load_policy_rebuilds_the_trained_policy_from_its_checkpoint(tmp_path):
+    from resbench.baselines.sac import load_policy
+    ctx = fake_context(3, seed=0, work_dir=tmp_path)
+    trained = ResidualSacMethod(tiny_config(learning_starts=5)).train(ctx)
+    assert trained.checkpoint == tmp_path and trained.extra["gradient_steps"] > 0
+    policy, ident = load_policy(tmp_path, ctx.demos, ctx.max_episode_steps)
+    again = [o.to_record() for o in evaluate(ctx.make_env(), policy, ctx.curve_seeds)]
+    assert again == final_eval(trained, ctx)
+    assert ident["class"] == "residual-sac" and ident["counters"]["episodes"] == 3
+    with pytest.raises(ValueError, match="20-step episodes; the evaluation task has 21"):
+        load_policy(tmp_path, ctx.demos, 21)
+    (tmp_path / CHECKPOINT_TENSORS).write_bytes(b"not the tensors")
+    with pytest.raises(ValueError, match="does not match"):
+        load_policy(tmp_path, ctx.demos, ctx.max_episode_steps)

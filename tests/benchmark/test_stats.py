@@ -1,10 +1,10 @@
-"""Tests for resbench.stats: hand-computed values, rliable agreement, bootstrap behaviour."""
+"""Tests for resbench.results.stats: hand-computed values, rliable agreement, bootstrap behaviour."""
 
 import numpy as np
 import pytest
 import scipy.stats
 
-from resbench import stats
+from resbench.results import stats
 
 # ---------------------------------------------------------------------------------------------
 # Point estimates written out by hand

@@ -7,7 +7,7 @@ commands (``benchmark run``, ``scripts/run_study.py``), these tests only guard t
 import numpy as np
 import pytest
 
-from resbench.records import Cell
+from resbench.cell import Cell
 from resbench.runner import run_cell
 
 
@@ -19,8 +19,8 @@ def test_promp_alone_rarely_inserts_with_low_gains(backend):
     rates, lateral = [], []
     for seed in (0, 1, 2):
         rec = run_cell(Cell(task="block-insertion-v1", method="promp", backend=backend,
-                            seed=seed, episodes=20))
+                            seed=seed))                   # the protocol's 50 episodes
         rates.append(rec["success_rate"])
-        lateral += [e["final_lateral_mm"] for e in rec["episodes"]]
+        lateral += [e["metrics"]["lateral_mm"] for e in rec["episodes"]]
     assert np.mean(rates) <= 0.1, rates
     assert np.median(lateral) > 3.0, lateral   # the tracking error, not bad luck

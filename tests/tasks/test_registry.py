@@ -45,7 +45,7 @@ def test_config_overrides_are_strict():
     assert cfg.clearance == 0.001 and cfg.gains.translational_stiffness == 500.0
     with pytest.raises(ConfigError, match="Did you mean clearance"):
         apply_overrides(BlockInsertionConfig(), {"clearence": 0.001})
-    with pytest.raises(ConfigError, match="expected a number"):
+    with pytest.raises(ConfigError, match="expected a finite number"):
         apply_overrides(BlockInsertionConfig(), {"hole_depth": "deep"})
     with pytest.raises(ConfigError, match="expected 2 values"):
         apply_overrides(BlockInsertionConfig(), {"target_x": [0.5]})
