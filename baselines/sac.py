@@ -49,8 +49,10 @@ every state and continues from the checkpoint's episode; the continuation is bit
 the uninterrupted run (tested), because everything a run's future depends on — weights, optimizer
 moments, buffer, all four RNG streams, the counters — is restored exactly, and the env's reset
 restores the engine's post-build snapshot, so an episode does not depend on what ran before.
-``load_policy`` rebuilds the trained (deterministic) policy from such a checkpoint alone — the
-ProMP is refitted from the same demonstrations — for ``benchmark eval --policy DIR``.
+Each checkpoint also writes ``policy.safetensors`` (the actor alone); with the runner's
+``policy.json`` beside it, ``load_policy`` rebuilds the trained (deterministic) policy from
+those two files — the ProMP is refitted from the same demonstrations — for ``benchmark eval
+--policy DIR`` and leaderboard artifacts.
 """
 
 from __future__ import annotations
@@ -294,6 +296,7 @@ class ResidualSacMethod(Method):
             def checkpoint() -> None:
                 if work_dir is not None:
                     save_checkpoint(work_dir, self, ctx, model, explore, counters, curve)
+                    save_policy(work_dir, self, ctx, model)
 
             while True:
                 done_points = {p["train_episodes"] for p in curve}
@@ -488,41 +491,60 @@ class _DemoSource:
     demos: Callable[[int, int], np.ndarray]
 
 
+POLICY_TENSORS = "policy.safetensors"
+"""The saved policy alone (the actor's weights): what ``benchmark eval`` and a leaderboard
+artifact need, without the training state (critics, optimizers, replay buffer, RNGs)."""
+
+
+def save_policy(work_dir: Path, method: "ResidualSacMethod", ctx: RunContext, model: SAC) -> Path:
+    """Write the actor's weights to ``work_dir/policy.safetensors`` and what rebuilds the policy
+    (config, seed, episode length, files) to ``policy.json``, atomically, weights first; the
+    runner adds the run's provenance to ``policy.json``."""
+    work_dir = Path(work_dir)
+    tensors = {k: v.detach().clone().contiguous() for k, v in model.actor.state_dict().items()}
+    with atomic_write(work_dir / POLICY_TENSORS, "wb") as f:
+        f.write(save_tensors(tensors))
+    with atomic_write(work_dir / "policy.json") as f:
+        json.dump({"format": 1, "policy_class": method.policy_class,
+                   "config": to_dict(method.config), "seed": ctx.seed,
+                   "max_episode_steps": ctx.max_episode_steps, "files": [POLICY_TENSORS]}, f)
+    return work_dir / POLICY_TENSORS
+
+
 def load_policy(work_dir: Path, demos: Callable[[int, int], np.ndarray],
                 max_episode_steps: int) -> tuple[Callable[[np.ndarray, int], np.ndarray], dict]:
-    """The deterministic residual policy saved in ``work_dir`` and the checkpoint's identity.
+    """The deterministic residual policy saved in ``work_dir`` and its identity.
 
+    Reads only ``policy.json`` (``save_policy``: the method config, the seed and the episode
+    length of training) and ``policy.safetensors`` (the actor's weights);
     ``demos(n, seed)`` gives the task's demonstrations (the ProMP is refitted from them, as in
-    training). Raises ``ValueError`` if the checkpoint is missing, damaged or of another format,
-    or if the episode length differs from training's.
+    training). Raises ``ValueError`` if a file is missing or damaged, or if the episode length
+    differs from training's.
     """
     work_dir = Path(work_dir)
-    jpath, tpath = work_dir / CHECKPOINT_JSON, work_dir / CHECKPOINT_TENSORS
+    jpath, tpath = work_dir / "policy.json", work_dir / POLICY_TENSORS
     try:
         meta = json.loads(jpath.read_text())
-        blob = tpath.read_bytes()
-    except (OSError, json.JSONDecodeError) as e:
-        raise ValueError(f"{work_dir} holds no readable residual-SAC checkpoint ({e}); pass the "
-                         f"directory a training run printed (OUT/.work/...)") from None
-    if not isinstance(meta, dict) or meta.get("format") != _CHECKPOINT_FORMAT:
-        raise ValueError(f"{jpath}: checkpoint format {meta.get('format') if isinstance(meta, dict) else None!r}, "
-                         f"expected {_CHECKPOINT_FORMAT}")
-    if hashlib.sha256(blob).hexdigest() != meta.get("tensors_sha256"):
-        raise ValueError(f"{tpath} does not match {CHECKPOINT_JSON} (interrupted write?)")
-    ident = meta["identity"]
-    if ident["max_episode_steps"] != max_episode_steps:
-        raise ValueError(f"the policy in {work_dir} was trained with {ident['max_episode_steps']}"
+        tensors = load_file(str(tpath))
+    except (OSError, json.JSONDecodeError, Exception) as e:  # safetensors raises its own errors
+        raise ValueError(f"{work_dir} holds no readable residual-SAC policy ({type(e).__name__}: "
+                         f"{e}); pass the directory a training run printed (OUT/.work/...)") \
+            from None
+    if not isinstance(meta, dict) or meta.get("policy_class") != "residual-sac":
+        raise ValueError(f"{jpath}: not a residual-sac policy")
+    if meta.get("max_episode_steps") != max_episode_steps:
+        raise ValueError(f"the policy in {work_dir} was trained with {meta.get('max_episode_steps')}"
                          f"-step episodes; the evaluation task has {max_episode_steps}")
     from resbench.tasks.config import apply_overrides
-    method = ResidualSacMethod(apply_overrides(SacConfig(), ident["config"], "checkpoint config"))
+    method = ResidualSacMethod(apply_overrides(SacConfig(), meta["config"], "policy config"))
     c = method.config
-    model = method._build_model(ident["seed"])
-    tensors = load_file(str(tpath))
-    model.policy.load_state_dict({k[len("policy."):]: v for k, v in tensors.items()
-                                  if k.startswith("policy.")})
+    model = method._build_model(int(meta["seed"]))
+    try:
+        model.actor.load_state_dict(tensors)
+    except RuntimeError as e:
+        raise ValueError(f"{tpath}: the weights do not fit the policy's network ({e})") from None
     promp = fit_promp(_DemoSource(demos), c.demos, c.promp)
     gate = make_gate(c.gate, promp, max_episode_steps, radius=c.gate_radius, eps=c.gate_eps)
     composer = ResidualComposer(promp, gate, c.scale, max_episode_steps, c.last_action_feature)
     return residual_policy(composer, _deterministic_actor(model)), {
-        "class": "residual-sac", "format": _CHECKPOINT_FORMAT, "identity": ident,
-        "counters": meta["counters"], "tensors_sha256": meta["tensors_sha256"]}
+        "class": "residual-sac", "seed": meta["seed"], "config": meta["config"]}

@@ -135,7 +135,9 @@ class ResolvedCell:
         return rc
 
 
-def _check_sections(overrides: object) -> dict:
+def check_sections(overrides: object) -> dict:
+    """``overrides`` without empty sections, if it is a table of known sections of plain JSON
+    values; else ``ConfigError`` saying what is wrong."""
     if not isinstance(overrides, dict):
         raise ConfigError(f"overrides must be a table of sections {OVERRIDE_SECTIONS}, "
                           f"got {overrides!r}")
@@ -196,7 +198,7 @@ def resolve_cell(cell: Cell, fixed_budget_zero: bool = False) -> ResolvedCell:
     if mspec.learns and tb < 1:
         raise CellError(f"method {mspec.name} learns: give it a budget, --train-episodes N with "
                         f"N >= 1 (got {tb})")
-    overrides = _check_sections(cell.overrides)
+    overrides = check_sections(cell.overrides)
     _, task = make_task(spec.id, overrides.get("task"))
     method_cfg = mspec.build_config(overrides.get("method"))
     protocol = resolve_protocol(overrides.get("protocol"))

@@ -129,11 +129,6 @@ def _prepare(out: Path, rc, force: bool, reuse_stale: bool):
     return None
 
 
-def _work_dir(out: Path, rc) -> Path:
-    from resbench.provenance import source_hash
-    return out / ".work" / f"{rc.cell.key}-{rc.spec_hash}-{source_hash()[:8]}"
-
-
 def cmd_run(args) -> int:
     from resbench.cell import Cell, resolve_cell
     from resbench.results.records import record_path, write_json_atomic
@@ -144,14 +139,14 @@ def cmd_run(args) -> int:
     cells = [resolve_cell(Cell(task=args.task, method=args.method, backend=args.backend,
                                seed=s, train_episodes=args.train_episodes or 0,
                                overrides=overrides)) for s in seeds]   # all checked first
-    from resbench.runner import run_cell
+    from resbench.runner import run_cell, work_dir_for
     records = []
     for rc in cells:
         kept = None if args.video else _prepare(out, rc, args.force, args.reuse_stale)
         if kept is not None:
             records.append(kept)
             continue
-        work = _work_dir(out, rc)
+        work = work_dir_for(out, rc)
         if args.force and work.exists():
             shutil.rmtree(work)
         progress = _Progress(f"{rc.cell.method} {rc.cell.backend} seed {rc.cell.seed}")
@@ -352,6 +347,10 @@ def build_parser() -> argparse.ArgumentParser:
     from resbench.sweeps.cli import add_sweep_parser
     from resbench.tasks.registry import resolve
     add_sweep_parser(sub, resolve_task=lambda t: resolve(t).id)
+
+    from resbench.leaderboard.cli import add_leaderboard_parsers
+    from resbench.leaderboard.verify import add_verify_args
+    add_leaderboard_parsers(sub, verify_cmd=add_verify_args)
     return p
 
 

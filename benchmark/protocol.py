@@ -105,6 +105,11 @@ class Protocol:
         """The held-out evaluation set's reset seeds for ``root_seed``."""
         return [episode_seed(EVAL, root_seed, i) for i in range(self.eval_episodes)]
 
+    def hidden_seeds(self, hidden_root: int) -> list[int]:
+        """A hidden evaluation set (the leaderboard's): ``eval_episodes`` seeds of the HIDDEN
+        stream for a root that only the board operator can derive (``resbench.leaderboard``)."""
+        return [episode_seed(HIDDEN, hidden_root, i) for i in range(self.eval_episodes)]
+
     def curve_seeds(self, root_seed: int) -> list[int]:
         """The fixed subset the curve points below the budget use (first ``curve_episodes``)."""
         return self.eval_seeds(root_seed)[:self.curve_episodes]

@@ -3,7 +3,8 @@
 ``code_identity()`` is stored in every record::
 
     {"resbench": "0.1.0",               # package version
-     "source_hash": "…16 hex…",         # SHA-256 over the package's own .py files (path + bytes)
+     "source_hash": "…16 hex…",         # SHA-256 over the .py files of resbench, resbench.tasks
+                                        # and resbench.baselines (path + bytes)
      "git_commit": "…" | null,          # commit of the checkout, if there is one
      "git_dirty": true | false | null,  # uncommitted changes to tracked files (null: unknown)
      "versions": {package: version}}    # python, engines and the libraries that shape results
@@ -29,7 +30,8 @@ from resbench import __version__
 
 _VERSIONED = ("numpy", "scipy", "gymnasium", "pybullet", "sapien", "pin", "torch",
               "stable-baselines3", "rsl-rl-lib", "mani-skill", "scikit-learn")
-_PACKAGES = ("resbench", "resbench.tasks", "resbench.baselines", "resbench.leaderboard")
+_PACKAGES = ("resbench", "resbench.tasks", "resbench.baselines")
+"""The packages whose source makes a record (the leaderboard only reads records)."""
 
 
 def package_versions() -> dict[str, str | None]:

@@ -13,6 +13,7 @@ eval``.
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Callable
@@ -29,8 +30,16 @@ from resbench.tasks.sim import engine_version
 
 Progress = Callable[[int, int, str], None]
 POLICY_SIDECAR = "policy.json"
-"""Written beside a learner's checkpoint: which policy class, method, task and engine it is
-(``benchmark eval --policy DIR`` reads it)."""
+"""Beside a learner's saved policy: its policy class, config, seed and files (written by the
+method) and the run's provenance — method, task, engine, budget, spec hash, task config (added
+by the runner). ``benchmark eval --policy DIR`` and leaderboard artifacts read it."""
+
+
+def work_dir_for(out_dir: Path | str, rc: ResolvedCell) -> Path:
+    """Where a learner of ``rc`` checkpoints under ``out_dir``: ``OUT/.work/<cell key>-<spec
+    hash>-<source hash>``, so a checkpoint of another spec or other code is never resumed."""
+    from resbench.provenance import source_hash
+    return Path(out_dir) / ".work" / f"{rc.cell.key}-{rc.spec_hash}-{source_hash()[:8]}"
 
 
 def build_task_config(rc: ResolvedCell):
@@ -111,11 +120,15 @@ def run_cell(cell: ResolvedCell | Cell, work_dir: Path | None = None,
     extra = dict(trained.extra)
     if trained.checkpoint is not None and method.policy_class is not None:
         extra["checkpoint"] = str(trained.checkpoint)
-        write_json_atomic(Path(trained.checkpoint) / POLICY_SIDECAR, {
-            "format": 1, "policy_class": method.policy_class, "method": rc.method["name"],
-            "task": rc.task["id"], "trained_on": rc.cell.backend, "seed": rc.cell.seed,
-            "train_episodes": rc.cell.train_episodes, "spec_hash": rc.spec_hash,
-            "task_config": rc.task["config"]})
+        side = Path(trained.checkpoint) / POLICY_SIDECAR
+        meta = json.loads(side.read_text())      # the method's: class, config, files, ...
+        if meta.get("policy_class") != method.policy_class:
+            raise ValueError(f"{side} names policy class {meta.get('policy_class')!r}, not "
+                             f"{method.policy_class!r}")
+        meta.update({"method": rc.method["name"], "task": rc.task["id"],
+                     "trained_on": rc.cell.backend, "train_episodes": rc.cell.train_episodes,
+                     "spec_hash": rc.spec_hash, "task_config": rc.task["config"]})
+        write_json_atomic(side, meta)
     record = score_policy(rc, trained.policy, trained.curve, extra, make_env, t0, progress)
     if keep_policy:
         record["_policy"] = trained.policy

@@ -20,14 +20,17 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests" / "benchmark"))  # fake_cells, forwarded to the workers
 
-from resbench.executors import LocalExecutor  # noqa: E402
-from resbench.sweep import SweepSpec, run_sweep  # noqa: E402
+from fake_cells import fake_resolver  # noqa: E402
+from resbench.sweeps.executors import LocalExecutor  # noqa: E402
+from resbench.sweeps.plan import Resolver, resolve_all, sweep_resolver  # noqa: E402
+from resbench.sweeps.run import run_sweep  # noqa: E402
+from resbench.sweeps.spec import SweepSpec  # noqa: E402
 
 
-def timed_sweep(spec: SweepSpec, workers: int, cell_fn: str) -> float:
+def timed_sweep(spec: SweepSpec, workers: int, cell_fn: str, resolver: Resolver) -> float:
     with tempfile.TemporaryDirectory(prefix="resbench-scaling-") as out:
         t0 = time.perf_counter()
-        res = run_sweep(spec, out, LocalExecutor(workers), cell_fn=cell_fn)
+        res = run_sweep(spec, out, LocalExecutor(workers), cell_fn=cell_fn, resolver=resolver)
         wall = time.perf_counter() - t0
     if res.n_failed:
         raise SystemExit(f"{res.n_failed} cells failed; the timing is meaningless")
@@ -45,17 +48,19 @@ def main() -> int:
     if args.spec:
         spec = SweepSpec.from_toml(args.spec)
         cell_fn = args.cell_fn or "resbench.runner:run_cell"
-        print(f"{len(spec.seeds) * len(spec.methods) * len(spec.backends) * len(spec.tasks)} "
-              f"cells of {args.spec} on {os.cpu_count()} cores")
+        resolver: Resolver = sweep_resolver
+        n = len(resolve_all(spec, resolver))  # resolving maps aliases and drops duplicates
+        print(f"{n} cells of {args.spec} on {os.cpu_count()} cores")
     else:
         os.environ["FAKE_CPU_S"] = str(args.cpu_s)
         spec = SweepSpec(tasks=("fake-v1",), methods=("cpu",), backends=("none",),
-                         seeds=tuple(range(args.cells)), episodes=5)
+                         seeds=tuple(range(args.cells)), train_episodes=5)
         cell_fn = args.cell_fn or "fake_cells:cpu_cell"
+        resolver = fake_resolver  # fake names, which the registries do not know
         print(f"{args.cells} cells of {args.cpu_s:g} CPU-s each on {os.cpu_count()} cores")
-    t1 = timed_sweep(spec, 1, cell_fn)
+    t1 = timed_sweep(spec, 1, cell_fn, resolver)
     print(f"  1 worker : {t1:6.2f} s")
-    t2 = timed_sweep(spec, 2, cell_fn)
+    t2 = timed_sweep(spec, 2, cell_fn, resolver)
     print(f"  2 workers: {t2:6.2f} s")
     ratio = t1 / t2
     print(f"  speed-up : {ratio:.2f}x (target >= 1.7x) -> {'PASS' if ratio >= 1.7 else 'FAIL'}")

@@ -118,10 +118,14 @@ def add_sweep_parser(subparsers, resolve_task: Callable[[str], str]) -> argparse
     r.add_argument("--timeout", type=positive_float, default=None, metavar="S",
                    help="per-cell timeout in seconds (default: none)")
     r.add_argument("--cell-fn", default=DEFAULT_CELL_FN, metavar="MODULE:ATTR",
-                   help=f"function run for each cell (default: {DEFAULT_CELL_FN})")
+                   help=f"function run for each cell, fn(cell, work_dir=DIR), or fn(cell) with "
+                        f"--no-checkpoints (default: {DEFAULT_CELL_FN})")
     r.add_argument("--reuse-stale", action="store_true",
                    help="keep records made from another resolved spec or other code instead "
                         "of rerunning them")
+    r.add_argument("--no-checkpoints", action="store_true",
+                   help="do not keep learners' checkpoints under OUT/.work (then a killed cell "
+                        "restarts from scratch and no policy is saved for benchmark eval)")
     r.set_defaults(func=lambda args: cmd_sweep_run(args, resolve_task))
     return sweep
 
@@ -154,7 +158,8 @@ def cmd_sweep_run(args: argparse.Namespace, resolve_task: Callable[[str], str]) 
         raise UsageError(str(e)) from None
     result = run_sweep(spec, args.out, executor, cell_fn=args.cell_fn, timeout_s=args.timeout,
                        resolve_task=resolve_task, progress=Progress(),
-                       reuse_stale=args.reuse_stale)
+                       reuse_stale=args.reuse_stale,
+                       checkpoints=not args.no_checkpoints)
     say(f"sweep done: {result.cells} cells, {result.skipped} already done, {result.ran} run "
         f"({result.rerun_stale} stale), {result.ok} ok, {result.n_failed} failed; records in "
         f"{args.out}")

@@ -58,7 +58,7 @@ import traceback
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Protocol, Sequence
+from typing import Iterator, Mapping, Protocol, Sequence
 
 from resbench.cell import ResolvedCell
 
@@ -101,9 +101,10 @@ class CellOutcome:
 class Executor(Protocol):
     """Runs cells and yields their outcomes as they finish (in any order)."""
 
-    def run(self, cells: Sequence[ResolvedCell], cell_fn: str,
-            timeout_s: float | None) -> Iterator[CellOutcome]:
-        """Yield one ``CellOutcome`` per cell. Closing the iterator stops the cells still running."""
+    def run(self, cells: Sequence[ResolvedCell], cell_fn: str, timeout_s: float | None,
+            work_dirs: Mapping[str, str] | None = None) -> Iterator[CellOutcome]:
+        """Yield one ``CellOutcome`` per cell. Closing the iterator stops the cells still running.
+        ``work_dirs`` maps a cell's key to its checkpoint directory (see ``run_isolated``)."""
         ...
 
 
@@ -216,7 +217,8 @@ def _error(type_: str, message: str, tb: str = "") -> dict:
 
 
 def run_isolated(cell: ResolvedCell, cell_fn: str, timeout_s: float | None,
-                 sys_path: Sequence[str] = (), running: _Running | None = None) -> CellOutcome:
+                 sys_path: Sequence[str] = (), running: _Running | None = None,
+                 work_dir: str | None = None) -> CellOutcome:
     """Run ``cell_fn(cell)`` in a fresh interpreter; never raises for the cell's own failures.
 
     Args:
@@ -227,13 +229,15 @@ def run_isolated(cell: ResolvedCell, cell_fn: str, timeout_s: float | None,
             function the driver can import is importable in the child too.
         running: where the child is tracked while it runs, so that an executor can kill every
             running cell when the sweep is interrupted.
+        work_dir: if given, the cell function is called ``cell_fn(cell, work_dir=Path(work_dir))``
+            (where a learner checkpoints and resumes), else ``cell_fn(cell)``.
     """
     host = os.uname().nodename
     _remove_orphaned_scratch()
     scratch = Path(tempfile.mkdtemp(prefix=f"{_SCRATCH_PREFIX}{os.getpid()}-"))
     log_path, result_path = scratch / "log.txt", scratch / "result.json"
     request = {"cell": cell.to_dict(), "cell_fn": cell_fn, "sys_path": list(sys_path),
-               "result": str(result_path), "scratch": str(scratch)}
+               "result": str(result_path), "scratch": str(scratch), "work_dir": work_dir}
     t0 = time.monotonic()
     timed_out = False
     try:
@@ -307,15 +311,16 @@ class LocalExecutor:
         self.workers: int = n
         """How many cells run at once."""
 
-    def run(self, cells: Sequence[ResolvedCell], cell_fn: str,
-            timeout_s: float | None) -> Iterator[CellOutcome]:
+    def run(self, cells: Sequence[ResolvedCell], cell_fn: str, timeout_s: float | None,
+            work_dirs: Mapping[str, str] | None = None) -> Iterator[CellOutcome]:
         """Yield outcomes as cells finish; closing the iterator kills the running cells."""
         check_cell_fn(cell_fn)
         running = _Running()
         sys_path = list(sys.path)
 
         def one(cell: ResolvedCell) -> CellOutcome:
-            return run_isolated(cell, cell_fn, timeout_s, sys_path, running)
+            return run_isolated(cell, cell_fn, timeout_s, sys_path, running,
+                                (work_dirs or {}).get(cell.cell.key))
 
         pool = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="resbench-cell")
         try:
@@ -364,9 +369,10 @@ class RayExecutor:
         self.num_cpus: int | None = num_cpus
         """CPUs of the local Ray instance started for the sweep; ``None``: Ray's default."""
 
-    def run(self, cells: Sequence[ResolvedCell], cell_fn: str,
-            timeout_s: float | None) -> Iterator[CellOutcome]:
-        """Yield outcomes as cells finish; closing the iterator cancels the remaining tasks."""
+    def run(self, cells: Sequence[ResolvedCell], cell_fn: str, timeout_s: float | None,
+            work_dirs: Mapping[str, str] | None = None) -> Iterator[CellOutcome]:
+        """Yield outcomes as cells finish; closing the iterator cancels the remaining tasks.
+        Checkpoint directories are on the worker's file system (shared storage to resume)."""
         ray = _import_ray()
         check_cell_fn(cell_fn)
         started = False
@@ -378,7 +384,8 @@ class RayExecutor:
             started = True
         remote = ray.remote(num_cpus=1)(run_isolated)
         sys_path = list(sys.path)
-        refs = {remote.remote(c, cell_fn, timeout_s, sys_path): c for c in cells}
+        refs = {remote.remote(c, cell_fn, timeout_s, sys_path, None,
+                              (work_dirs or {}).get(c.cell.key)): c for c in cells}
         try:
             pending = list(refs)
             while pending:
@@ -458,7 +465,9 @@ def _worker_main() -> None:
         for part in attr.split("."):
             fn = getattr(fn, part)
         _pin_torch_threads()
-        record = fn(ResolvedCell.from_dict(request["cell"]))
+        rc = ResolvedCell.from_dict(request["cell"])
+        work = request.get("work_dir")
+        record = fn(rc) if work is None else fn(rc, work_dir=Path(work))
         result = {"ok": True, "record": json.loads(json.dumps(record, default=_to_builtin))}
     except BaseException as e:  # noqa: BLE001  (the cell's failure is its result)
         result = {"ok": False, "error": _error(type(e).__name__, str(e) or repr(e),

@@ -69,13 +69,3 @@ class Progress:
         if self._bar is not None:
             self._bar.close()
             self._bar = None
-
-
-class _Silent(Progress):
-    """Progress that prints nothing (the library default)."""
-
-    def __init__(self) -> None:
-        super().__init__(stream=sys.stderr, use_tqdm=False)
-
-    def note(self, msg: str) -> None:
-        pass

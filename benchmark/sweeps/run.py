@@ -30,7 +30,10 @@ from resbench.results.records import (RecordError, failed_record, keep_stale, re
                                       validate_record, write_json_atomic)
 from resbench.sweeps.executors import (DEFAULT_CELL_FN, CellOutcome, Executor, ExecutorError,
                                        check_cell_fn)
-from resbench.sweeps.plan import Resolver, plan, sweep_resolver
+from resbench.provenance import code_identity
+from resbench.results.records import record_status
+from resbench.runner import work_dir_for
+from resbench.sweeps.plan import Planned, Resolver, resolve_all, sweep_resolver
 from resbench.sweeps.progress import Progress
 from resbench.sweeps.spec import SweepError, SweepSpec
 from resbench.tasks.atomic import TEMP_PREFIX, TEMP_SUFFIX
@@ -160,7 +163,8 @@ def run_sweep(spec: SweepSpec, out_dir: Path | str, executor: Executor,
               cell_fn: str = DEFAULT_CELL_FN, timeout_s: float | None = None,
               resolver: Resolver = sweep_resolver,
               resolve_task: Callable[[str], str] = lambda t: t,
-              progress: Progress | None = None, reuse_stale: bool = False) -> SweepResult:
+              progress: Progress | None = None, reuse_stale: bool = False,
+              checkpoints: bool = False) -> SweepResult:
     """Run every cell of ``spec`` that lacks a current ok record under ``out_dir``.
 
     Raises ``SweepError`` if the spec or a cell is bad or another sweep holds ``out_dir``; a
@@ -176,6 +180,9 @@ def run_sweep(spec: SweepSpec, out_dir: Path | str, executor: Executor,
         resolve_task: maps task aliases to ids before cells are built.
         progress: where progress goes; ``None``: nowhere.
         reuse_stale: keep stale records (counted as done) instead of rerunning their cells.
+        checkpoints: give each cell a checkpoint directory ``runner.work_dir_for(out_dir, cell)``
+            (the cell function is then called ``cell_fn(cell, work_dir=DIR)``): learners save
+            their policy there (for ``benchmark eval``/``submit``) and resume a killed cell.
     """
     if timeout_s is not None and not timeout_s > 0:
         raise SweepError(f"--timeout must be a positive number of seconds, got {timeout_s!r}")
@@ -185,8 +192,10 @@ def run_sweep(spec: SweepSpec, out_dir: Path | str, executor: Executor,
         raise SweepError(str(e)) from None
     progress = progress if progress is not None else _Silent()
     out = Path(out_dir)
-    planned = plan(spec, out, resolver, resolve_task)
+    cells = resolve_all(spec, resolver, resolve_task)       # bad input fails before the lock
     with sweep_lock(out):
+        code = code_identity()                              # statuses are read under the lock
+        planned = [Planned(rc, *record_status(out, rc, code)) for rc in cells]
         for tmp in remove_stale_temp_files(out, [p.cell for p in planned]):
             progress.note(f"removed a partial write left by an interrupted sweep: {tmp}")
         todo: list[ResolvedCell] = []
@@ -214,7 +223,10 @@ def run_sweep(spec: SweepSpec, out_dir: Path | str, executor: Executor,
         progress.start(len(todo))
         failed: list[Cell] = []
         try:
-            with contextlib.closing(executor.run(todo, cell_fn, timeout_s)) as outcomes:
+            work_dirs = {rc.cell.key: str(work_dir_for(out, rc)) for rc in todo} \
+                if checkpoints else None
+            with contextlib.closing(executor.run(todo, cell_fn, timeout_s, work_dirs)) \
+                    as outcomes:
                 for outcome in outcomes:
                     rec = finalize(outcome)
                     write_json_atomic(record_path(out, outcome.cell.cell), rec)

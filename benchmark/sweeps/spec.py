@@ -27,7 +27,8 @@ from pathlib import Path
 from typing import Callable
 
 from resbench.args import UsageError, parse_seeds
-from resbench.cell import OVERRIDE_SECTIONS, Cell
+from resbench.cell import Cell, check_sections
+from resbench.tasks.config import ConfigError
 
 
 class SweepError(UsageError):
@@ -77,22 +78,10 @@ class SweepSpec:
         if isinstance(te, bool) or not isinstance(te, int) or te < 1:
             raise SweepError(f"train_episodes must be an integer >= 1 (the learners' budget), "
                              f"got {te!r}")
-        ov = self.overrides
-        if not isinstance(ov, dict):
-            raise SweepError(f"overrides must be a table of sections {list(OVERRIDE_SECTIONS)}, "
-                             f"got {ov!r}")
-        extra = sorted(set(ov) - set(OVERRIDE_SECTIONS))
-        if extra:
-            raise SweepError(f"unknown overrides section(s) {extra}; valid: "
-                             f"{', '.join(f'[overrides.{s}]' for s in OVERRIDE_SECTIONS)}")
-        for k, v in ov.items():
-            if not isinstance(v, dict):
-                raise SweepError(f"overrides.{k} must be a table of fields, got {v!r}")
         try:
-            json.dumps(ov, allow_nan=False)
-        except (TypeError, ValueError) as e:
-            raise SweepError(f"overrides must be plain values (no dates, no NaN/inf): {e}") \
-                from None
+            check_sections(self.overrides)
+        except ConfigError as e:
+            raise SweepError(f"[overrides]: {e}") from None
 
     @classmethod
     def from_dict(cls, d: object) -> "SweepSpec":

@@ -164,9 +164,14 @@ def test_load_policy_rebuilds_the_trained_policy_from_its_checkpoint(tmp_path):
     policy, ident = load_policy(tmp_path, ctx.demos, ctx.max_episode_steps)
     again = [o.to_record() for o in evaluate(ctx.make_env(), policy, ctx.curve_seeds)]
     assert again == final_eval(trained, ctx)
-    assert ident["class"] == "residual-sac" and ident["counters"]["episodes"] == 3
+    assert ident["class"] == "residual-sac" and ident["seed"] == 0
+    # The saved policy alone is enough: the training state can go.
+    (tmp_path / CHECKPOINT_TENSORS).unlink()
+    (tmp_path / CHECKPOINT_JSON).unlink()
+    policy, _ = load_policy(tmp_path, ctx.demos, ctx.max_episode_steps)
+    assert [o.to_record() for o in evaluate(ctx.make_env(), policy, ctx.curve_seeds)] == again
     with pytest.raises(ValueError, match="20-step episodes; the evaluation task has 21"):
         load_policy(tmp_path, ctx.demos, 21)
-    (tmp_path / CHECKPOINT_TENSORS).write_bytes(b"not the tensors")
-    with pytest.raises(ValueError, match="does not match"):
+    (tmp_path / "policy.safetensors").write_bytes(b"not the tensors")
+    with pytest.raises(ValueError, match="no readable residual-SAC policy"):
         load_policy(tmp_path, ctx.demos, ctx.max_episode_steps)

@@ -76,43 +76,43 @@ def make_record(rc: ResolvedCell, wall_time_s: float = 0.0) -> dict:
     }
 
 
-def ok_cell(rc: ResolvedCell) -> dict:
+def ok_cell(rc: ResolvedCell, work_dir=None) -> dict:
     """Returns a valid record at once."""
     return make_record(rc)
 
 
-def raising_cell(rc: ResolvedCell) -> dict:
+def raising_cell(rc: ResolvedCell, work_dir=None) -> dict:
     """Raises, as a cell whose env cannot be built would."""
     raise RuntimeError(f"fake failure in {rc.cell.key}")
 
 
-def nan_cell(rc: ResolvedCell) -> dict:
+def nan_cell(rc: ResolvedCell, work_dir=None) -> dict:
     """Returns a record with a NaN (a diverged run)."""
     rec = make_record(rc)
     rec["episodes"][0]["return"] = float("nan")
     return rec
 
 
-def sleeping_cell(rc: ResolvedCell) -> dict:
+def sleeping_cell(rc: ResolvedCell, work_dir=None) -> dict:
     """Sleeps 60 s: only a timeout ends it."""
     time.sleep(60)
     return make_record(rc)
 
 
-def crashing_cell(rc: ResolvedCell) -> dict:
+def crashing_cell(rc: ResolvedCell, work_dir=None) -> dict:
     """Kills its own process with SIGSEGV, as a crash in native code would."""
     os.kill(os.getpid(), signal.SIGSEGV)
     return make_record(rc)
 
 
-def invalid_cell(rc: ResolvedCell) -> dict:
+def invalid_cell(rc: ResolvedCell, work_dir=None) -> dict:
     """Returns a record that breaks the schema (success rate disagrees with the episodes)."""
     rec = make_record(rc)
     rec["success_rate"] = 2.0
     return rec
 
 
-def wrong_spec_cell(rc: ResolvedCell) -> dict:
+def wrong_spec_cell(rc: ResolvedCell, work_dir=None) -> dict:
     """Returns a valid record of another resolved spec than the one it was given (as a cell
     function that re-resolves its cell with other defaults would)."""
     other = ResolvedCell(cell=rc.cell, task={**rc.task, "config": {**rc.task["config"],
@@ -121,7 +121,7 @@ def wrong_spec_cell(rc: ResolvedCell) -> dict:
     return make_record(other)
 
 
-def cpu_cell(rc: ResolvedCell) -> dict:
+def cpu_cell(rc: ResolvedCell, work_dir=None) -> dict:
     """Burns one CPU for ``FAKE_CPU_S`` seconds (default 1.0), then returns a valid record."""
     seconds = float(os.environ.get("FAKE_CPU_S", "1.0"))
     t0 = time.perf_counter()
@@ -132,13 +132,13 @@ def cpu_cell(rc: ResolvedCell) -> dict:
     return make_record(rc, wall_time_s=time.perf_counter() - t0)
 
 
-def short_cell(rc: ResolvedCell) -> dict:
+def short_cell(rc: ResolvedCell, work_dir=None) -> dict:
     """Sleeps ``FAKE_SLEEP_S`` seconds (default 0.3), then returns a valid record."""
     time.sleep(float(os.environ.get("FAKE_SLEEP_S", "0.3")))
     return make_record(rc)
 
 
-def threads_cell(rc: ResolvedCell) -> dict:
+def threads_cell(rc: ResolvedCell, work_dir=None) -> dict:
     """A valid record whose ``extra`` reports the worker's thread-pinning variables."""
     rec = make_record(rc)
     rec["extra"]["env"] = {v: os.environ.get(v) for v in
@@ -152,6 +152,6 @@ BEHAVIOURS = {"ok": ok_cell, "raise": raising_cell, "nan": nan_cell, "sleep": sl
 """Method name -> fake cell function, for ``by_method``."""
 
 
-def by_method(rc: ResolvedCell) -> dict:
+def by_method(rc: ResolvedCell, work_dir=None) -> dict:
     """Behaves as ``BEHAVIOURS[rc.cell.method]``."""
     return BEHAVIOURS[rc.cell.method](rc)

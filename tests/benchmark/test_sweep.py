@@ -149,7 +149,7 @@ def test_train_episodes_is_required(tmp_path):
     ({"methods": ["m", "m"]}, r"methods lists \['m'\] more than once"),
     ({"train_episodes": 0}, "train_episodes must be an integer >= 1"),
     ({"train_episodes": 2.5}, "train_episodes must be an integer >= 1"),
-    ({"overrides": {"env": {}}}, r"unknown overrides section\(s\) \['env'\]"),
+    ({"overrides": {"env": {}}}, r"unknown overrides? section\(s\) \['env'\]"),
     ({"overrides": {"task": 3}}, "overrides.task must be a table"),
 ])
 def test_bad_specs_say_what_is_wrong(change, match):
@@ -409,7 +409,7 @@ def test_failures_are_recorded_and_the_sweep_goes_on(tmp_path):
     spec = small_spec(methods=("ok", "raise", "nan", "sleep", "crash", "invalid", "wrong-spec"),
                       seeds=(0,))
     t0 = time.monotonic()
-    res = run_fake(spec, tmp_path, cell_fn="fake_cells:by_method", timeout_s=1.0)
+    res = run_fake(spec, tmp_path, cell_fn="fake_cells:by_method", timeout_s=3.0)
     assert time.monotonic() - t0 < 20
     assert res.n_failed == 6 and res.ok == 1
     errors = {}

@@ -1,0 +1,461 @@
+"""Leaderboard submissions: the pydantic v2 models of ``resbench.submission/1``.
+
+A submission is data — what a researcher claims, in a form anyone can check: the task and its
+resolved spec (hashed), the protocol, per seed the per-episode outcomes on the protocol's held-out
+evaluation set and the learning curve, the code and package versions that produced them, and
+optionally a policy artifact (safetensors weights + JSON files naming one of the suite's policy
+classes) stored beside the submission JSON. Nothing in it is ever executed or unpickled.
+
+Layout (``schema_version = "resbench.submission/1"``)::
+
+    {
+      "schema_version": "resbench.submission/1",
+      "task": {"id": "block-insertion-v1", "version": 1, "spec_hash": "…12 hex…"},
+      "protocol": {"name": "resbench-eval/1", "version": 1, "eval_episodes": 50},
+      "method": {"name": "any text", "description": "…", "links": ["https://…"]},
+      "backend": {"name": "pybullet", "version": "3.2.7"},
+      "seeds": [{"seed": 0, "train_episodes": 200, "success_rate": 0.62,
+                 "episodes": [{"seed", "success", "return", "length"}, …],
+                 "curve": [{"train_episodes", "success_rate", "eval_episodes"}, …]}, …],
+      "versions": {"numpy": "2.4.6", "ray": null, …},
+      "code": {"source_hash": "…", "git_commit": "…" | null, "git_dirty": false},
+      "created": "2025-01-01T00:00:00Z",
+      "spec": {"task": {…}, "method": {…}, "protocol": {…}, "backend", "train_episodes"},
+      "artifact": null | {"policy_class": "residual-sac",
+                          "files": [{"name": "policy.json", "sha256": "…", "bytes": 1330}, …]}
+    }
+
+``spec`` is the records' resolved spec (task spec and config, method config, protocol, engine,
+budget) and ``task.spec_hash`` its hash (``resbench.results.hashing.short_hash``), the same as the
+records' ``spec_hash``: a verifier rebuilds the task from it, and an edited spec no longer matches.
+
+Every model forbids unknown fields; numbers are finite and bounded, strings and lists bounded
+(``MAX_*`` below); a submission holds at least ``MIN_SEEDS`` seeds. What one field cannot check,
+``resbench.leaderboard.consistency`` does: each seed's episodes are exactly the protocol's
+evaluation set for that seed (``Protocol.eval_seeds``), seeds are unique, success rates follow
+from the episodes, the curve ends at the score, the spec matches its hash and the summary fields.
+
+The JSON Schema of these models is committed as ``submission.schema.json`` beside this module and
+a test checks that it equals ``Submission.model_json_schema()``. After changing a model, regenerate
+it with::
+
+    .venv/bin/python -m resbench.leaderboard.schema
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import unicodedata
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import (AfterValidator, AwareDatetime, BaseModel, BeforeValidator, ConfigDict,
+                      Field, JsonValue,
+                      StrictBool, StrictInt, StrictStr, StringConstraints,
+                      model_validator)
+from pydantic_core import PydanticCustomError
+
+from resbench.leaderboard.consistency import consistency_problems
+from resbench.protocol import INDEX_LIMIT, ROOT_SEED_LIMIT
+
+SCHEMA_VERSION = "resbench.submission/1"
+SCHEMA_PATH = Path(__file__).with_name("submission.schema.json")
+"""The committed JSON Schema (regenerate: ``python -m resbench.leaderboard.schema``)."""
+
+MIN_SEEDS = 3
+"""Fewest seeds a submission may hold: an IQM and its bootstrap CI over 1–2 runs say nothing."""
+MAX_SEEDS = 100
+MAX_EPISODES = 10_000
+"""Most evaluation episodes per seed (the protocol's ``eval_episodes`` is bounded alike)."""
+MAX_CURVE_POINTS = 1_000
+MAX_LINKS = 10
+MAX_URL = 500
+MAX_NAME = 80
+MAX_DESCRIPTION = 1_000
+MAX_VERSIONS = 100
+MAX_FILES = 32
+MAX_FILE_NAME = 100
+MAX_ARTIFACT_BYTES = 512 * 2 ** 20
+"""Largest artifact file (bytes)."""
+MAX_ABS_RETURN = 1e15
+MAX_COUNT = 10 ** 9
+"""Bound of episode lengths and training-episode counts."""
+MAX_JSON_NODES = 5_000
+MAX_JSON_DEPTH = 16
+MAX_JSON_STRING = 1_000
+"""Bounds of the free-form parts of ``spec`` (task spec and config, method config)."""
+
+ARTIFACT_SUFFIXES = (".json", ".safetensors")
+"""The only artifact file types: JSON configs and safetensors weights (never pickles)."""
+POLICY_SIDECAR = "policy.json"
+"""The artifact file naming the policy class (``resbench.runner.POLICY_SIDECAR``)."""
+
+# Patterns are written for both pydantic's Rust regex engine and ECMA-262 (JSON Schema users).
+TASK_ID_PATTERN = r"^[a-z][a-z0-9]*(?:-[a-z0-9]+)*-v[0-9]+$"
+"""``resbench.tasks.registry.TASK_ID_RE`` without its named groups (a test keeps them equal)."""
+METHOD_ID_PATTERN = r"^[a-z0-9][a-z0-9@._+-]{0,79}$"
+"""A registered method's name, or ``benchmark eval``'s ``<method>@<engine>``."""
+FILE_NAME_PATTERN = r"^[A-Za-z0-9_-][A-Za-z0-9._-]{0,88}\.(json|safetensors)$"
+"""A plain file name beside the submission: no separator, no leading dot, ``..`` refused too."""
+
+
+_BIDI = set("\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069")
+
+
+def check_text(s: str, multiline: bool = False) -> str:
+    """``s`` if it is valid Unicode without control characters (newlines and tabs allowed when
+    ``multiline``) or bidirectional overrides; else a ``PydanticCustomError``."""
+    try:
+        s.encode("utf-8")
+    except UnicodeEncodeError:
+        raise PydanticCustomError("text_encoding",
+                                  "text must be valid Unicode (a lone surrogate escape?)")
+    for c in s:
+        if (unicodedata.category(c) == "Cc" and not (multiline and c in "\n\t")) or c in _BIDI:
+            raise PydanticCustomError("text_control",
+                                      "text must not hold control characters (found {c})",
+                                      {"c": ascii(c)})
+    return s
+
+
+def _clean_text(multiline: bool) -> AfterValidator:
+    return AfterValidator(lambda s: check_text(s, multiline))
+
+
+def _pattern(p: str, max_length: int) -> Any:
+    """A strict string type matching ``p`` (pydantic's Rust regex: ``$`` is the very end)."""
+    return Annotated[StrictStr, StringConstraints(pattern=p, max_length=max_length)]
+
+
+def _http_url(u: str) -> str:
+    from urllib.parse import urlsplit
+    try:
+        parts = urlsplit(u)
+    except ValueError as e:
+        raise PydanticCustomError("url", "not a URL ({e})", {"e": str(e)})
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        raise PydanticCustomError("url", "links must be http:// or https:// URLs with a host")
+    if any(c.isspace() for c in u) or not u.isascii():
+        raise PydanticCustomError("url", "a link must not hold spaces or non-ASCII characters "
+                                         "(percent-encode them)")
+    return u
+
+
+def _no_dotdot(name: str) -> str:
+    if ".." in name:
+        raise PydanticCustomError("file_name", "an artifact file name must not contain '..'")
+    return name
+
+
+def _bounded_json(obj: Any) -> Any:
+    """AfterValidator of free-form JSON: bounded depth, size and strings; finite numbers."""
+    nodes = 0
+    stack = [(obj, 0)]
+    while stack:
+        x, depth = stack.pop()
+        nodes += 1
+        if nodes > MAX_JSON_NODES or depth > MAX_JSON_DEPTH:
+            raise PydanticCustomError(
+                "json_bounds", "free-form JSON must hold at most {n} values nested at most {d} "
+                               "deep", {"n": MAX_JSON_NODES, "d": MAX_JSON_DEPTH})
+        if isinstance(x, float) and not math.isfinite(x):
+            raise PydanticCustomError("finite_number", "numbers must be finite")
+        if isinstance(x, int) and not isinstance(x, bool) and abs(x) >= 2 ** 63:
+            raise PydanticCustomError("json_bounds", "integers must lie in (-2**63, 2**63)")
+        if isinstance(x, str):
+            check_text(x, multiline=True)
+            if len(x) > MAX_JSON_STRING:
+                raise PydanticCustomError("json_bounds", "strings must be at most {n} characters",
+                                          {"n": MAX_JSON_STRING})
+        elif isinstance(x, dict):
+            for k, v in x.items():
+                check_text(k)
+                if len(k) > MAX_NAME:
+                    raise PydanticCustomError("json_bounds", "keys must be at most {n} characters",
+                                              {"n": MAX_NAME})
+                stack.append((v, depth + 1))
+        elif isinstance(x, list):
+            stack.extend((v, depth + 1) for v in x)
+    return obj
+
+
+FiniteFloat = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+Rate = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0.0, le=1.0)]
+Count = Annotated[StrictInt, Field(ge=0, le=MAX_COUNT)]
+RootSeed = Annotated[StrictInt, Field(ge=0, lt=ROOT_SEED_LIMIT)]
+Hex12 = _pattern(r"^[0-9a-f]{12}$", 12)
+Sha256 = _pattern(r"^[0-9a-f]{64}$", 64)
+Name = Annotated[StrictStr, StringConstraints(min_length=1, max_length=MAX_NAME),
+                 _clean_text(False)]
+Description = Annotated[StrictStr, StringConstraints(max_length=MAX_DESCRIPTION),
+                        _clean_text(True)]
+Url = Annotated[StrictStr, StringConstraints(min_length=8, max_length=MAX_URL),
+                AfterValidator(_http_url)]
+PackageName = _pattern(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,99}$", 100)
+Version = _pattern(r"^[A-Za-z0-9][A-Za-z0-9._+!-]{0,99}$", 100)
+EngineName = _pattern(r"^[a-z][a-z0-9_-]{0,39}$", 40)
+TaskId = _pattern(TASK_ID_PATTERN, MAX_NAME)
+MethodId = _pattern(METHOD_ID_PATTERN, MAX_NAME)
+ProtocolName = _pattern(r"^[a-z][a-z0-9-]{0,39}/[0-9]{1,6}$", 50)
+SourceHash = _pattern(r"^[0-9a-f]{8,64}$", 64)
+GitCommit = _pattern(r"^[0-9a-f]{7,64}$", 64)
+FileName = Annotated[_pattern(FILE_NAME_PATTERN, MAX_FILE_NAME), AfterValidator(_no_dotdot)]
+PolicyClass = _pattern(r"^[a-z][a-z0-9_-]{0,39}$", 40)
+PositiveVersion = Annotated[StrictInt, Field(ge=1, le=10 ** 6)]
+EpisodeCount = Annotated[StrictInt, Field(ge=1, le=MAX_EPISODES)]
+JsonObject = Annotated[dict[str, JsonValue], AfterValidator(_bounded_json)]
+
+
+def _iso_text(v: Any) -> Any:
+    """A date-time is written as ISO 8601 text; a bare number (a Unix time?) is refused."""
+    if not isinstance(v, str):
+        raise PydanticCustomError("datetime_text", "a date-time must be ISO 8601 text with a "
+                                  "time zone, e.g. 2026-01-01T00:00:00Z")
+    return v
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True)
+
+
+class TaskRef(_Model):
+    """Which task, and the hash of the resolved spec the submission was produced under."""
+
+    id: TaskId
+    """Versioned task id, e.g. ``block-insertion-v1``."""
+    version: PositiveVersion
+    """The task's version (the ``-vN`` of its id)."""
+    spec_hash: Hex12
+    """``short_hash(spec)``: the records' ``spec_hash`` (task, method, protocol, engine, budget)."""
+
+
+class ProtocolRef(_Model):
+    """The evaluation protocol the episodes were scored under (``resbench.protocol``)."""
+
+    name: ProtocolName
+    """Protocol name and version, e.g. ``resbench-eval/1``."""
+    version: PositiveVersion
+    """Protocol version."""
+    eval_episodes: EpisodeCount
+    """Episodes of the held-out evaluation set per seed."""
+
+
+class MethodInfo(_Model):
+    """How the method is shown on the board (free text, escaped when rendered)."""
+
+    name: Name
+    """Display name, 1–80 characters of text."""
+    description: Description = ""
+    """What the method is, at most 1000 characters."""
+    links: Annotated[list[Url], Field(max_length=MAX_LINKS)] = []
+    """Paper, code: http(s) URLs only."""
+
+
+class Backend(_Model):
+    """The physics engine the episodes ran on."""
+
+    name: EngineName
+    """Engine name, e.g. ``pybullet``."""
+    version: Version
+    """Engine version (``unknown`` when the records did not say)."""
+
+
+class Episode(_Model):
+    """Outcome of one evaluation episode."""
+
+    seed: Annotated[StrictInt, Field(ge=0, lt=2 ** 63)]
+    """Reset seed (``resbench.protocol.episode_seed``)."""
+    success: StrictBool
+    """Whether the task's success conditions held."""
+    return_: Annotated[FiniteFloat, Field(alias="return", ge=-MAX_ABS_RETURN,
+                                          le=MAX_ABS_RETURN)]
+    """Undiscounted episode return."""
+    length: Count
+    """Steps taken."""
+
+
+class CurvePoint(_Model):
+    """Success rate after ``train_episodes`` training episodes."""
+
+    train_episodes: Count
+    """Training episodes before this evaluation."""
+    success_rate: Rate
+    """Success rate on ``eval_episodes`` episodes of the evaluation set."""
+    eval_episodes: EpisodeCount
+    """Evaluation episodes of this point (the protocol's curve subset; the last: the full set)."""
+
+
+class SeedResult(_Model):
+    """One root seed: its evaluation episodes and learning curve."""
+
+    seed: RootSeed
+    """Root seed in [0, 2³²)."""
+    train_episodes: Count
+    """Training budget (0 for fixed methods)."""
+    success_rate: Rate
+    """Success rate over ``episodes``: the seed's score."""
+    episodes: Annotated[list[Episode], Field(min_length=1, max_length=MAX_EPISODES)]
+    """The protocol's evaluation set, in order."""
+    curve: Annotated[list[CurvePoint], Field(min_length=1, max_length=MAX_CURVE_POINTS)]
+    """Learning curve; its last point is the score at the budget."""
+
+
+class CodeRef(_Model):
+    """The code that produced the records (``resbench.provenance.code_identity``)."""
+
+    source_hash: SourceHash
+    """Hash of the suite's source files."""
+    git_commit: GitCommit | None = None
+    """Commit, or null outside a git checkout."""
+    git_dirty: StrictBool = False
+    """Whether the tree had uncommitted changes."""
+
+
+class ArtifactFile(_Model):
+    """One file of the policy artifact, stored beside the submission JSON."""
+
+    name: FileName
+    """Plain file name: ``[A-Za-z0-9._-]``, no leading dot, no ``..``, ending in ``.json`` or
+    ``.safetensors``."""
+    sha256: Sha256
+    """SHA-256 of the file's bytes, lowercase hex."""
+    bytes: Annotated[StrictInt, Field(ge=0, le=MAX_ARTIFACT_BYTES)]
+    """File size."""
+
+
+class Artifact(_Model):
+    """A saved policy: safetensors weights + JSON configs; ``policy.json`` names its class."""
+
+    policy_class: PolicyClass
+    """A key of ``resbench.baselines.methods.POLICY_LOADERS`` (``validate`` checks it)."""
+    files: Annotated[list[ArtifactFile], Field(min_length=1, max_length=MAX_FILES)]
+    """The files: ``policy.json``, other ``*.json`` configs, ``*.safetensors`` weights."""
+
+    @model_validator(mode="after")
+    def _files(self) -> "Artifact":
+        names = [f.name for f in self.files]
+        if len(set(names)) != len(names):
+            raise PydanticCustomError("artifact", "file names must be unique")
+        if POLICY_SIDECAR not in names or not any(n.endswith(".safetensors") for n in names):
+            raise PydanticCustomError("artifact", "an artifact holds policy.json and at least one "
+                                                  ".safetensors file")
+        return self
+
+
+class TaskSpec(_Model):
+    """The resolved task (``ResolvedCell.task``)."""
+
+    id: TaskId
+    """Versioned task id (equals ``task.id``)."""
+    version: PositiveVersion
+    """Task version (equals ``task.version``)."""
+    spec: JsonObject
+    """The registry's task spec (entry points, engines, summaries)."""
+    config: JsonObject
+    """The task config, defaults included."""
+
+
+class MethodSpec(_Model):
+    """The resolved method (``ResolvedCell.method``)."""
+
+    name: MethodId
+    """Registered method name (``promp`` is the board's baseline)."""
+    entry_point: Annotated[StrictStr, StringConstraints(min_length=1, max_length=200),
+                           _clean_text(False)]
+    """``module:attr`` of the method (recorded, never imported by the leaderboard)."""
+    learns: StrictBool
+    """Whether the method trains (has a learning curve)."""
+    config: JsonObject
+    """The method config, defaults included."""
+
+
+class ProtocolSpec(_Model):
+    """The full protocol (``Protocol.to_dict``)."""
+
+    name: ProtocolName
+    """``resbench-eval/<version>``."""
+    version: PositiveVersion
+    """Protocol version."""
+    eval_episodes: EpisodeCount
+    """Evaluation episodes per seed."""
+    curve_every: Annotated[StrictInt, Field(ge=1, lt=INDEX_LIMIT)]
+    """Training episodes between curve points (K)."""
+    curve_episodes: EpisodeCount
+    """Episodes of the curve subset (the first ones of the evaluation set)."""
+
+
+class ResolvedSpec(_Model):
+    """The records' resolved spec; ``short_hash`` of it is ``task.spec_hash``."""
+
+    task: TaskSpec
+    """Task id, version, registry spec and config."""
+    method: MethodSpec
+    """The method as the records ran it."""
+    protocol: ProtocolSpec
+    """The full protocol."""
+    backend: EngineName
+    """Engine (equals ``backend.name``)."""
+    train_episodes: Count
+    """Training budget per seed."""
+
+
+class Submission(_Model):
+    """A leaderboard submission (module docstring)."""
+
+    schema_version: Literal["resbench.submission/1"]
+    """Format of this file."""
+    task: TaskRef
+    """Task and spec hash."""
+    protocol: ProtocolRef
+    """Protocol summary (equals ``spec.protocol``'s fields)."""
+    method: MethodInfo
+    """Display name, description, links."""
+    backend: Backend
+    """Engine and its version."""
+    seeds: Annotated[list[SeedResult], Field(min_length=MIN_SEEDS, max_length=MAX_SEEDS)]
+    """Per root seed, sorted or not; each seed once."""
+    versions: Annotated[dict[PackageName, Version | None], Field(max_length=MAX_VERSIONS)]
+    """Package versions of the run (``code.versions`` of the records; null: not installed)."""
+    code: CodeRef
+    """Code identity of the records."""
+    created: Annotated[AwareDatetime, BeforeValidator(_iso_text)]
+    """When the submission was built (ISO 8601 with a time zone)."""
+    spec: ResolvedSpec
+    """The records' resolved spec (hashed into ``task.spec_hash``)."""
+    artifact: Artifact | None = None
+    """Optional saved policy, for re-evaluation by ``leaderboard verify``."""
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Submission":
+        problems = consistency_problems(self)
+        if problems:
+            shown = "; ".join(f"{p}: {m}" for p, m in problems[:5])
+            more = f" (and {len(problems) - 5} more)" if len(problems) > 5 else ""
+            raise PydanticCustomError("submission_inconsistent", "{summary}",
+                                      {"summary": shown + more,
+                                       "problems": [list(p) for p in problems]})
+        return self
+
+    def to_json_dict(self) -> dict:
+        """The submission as JSON-ready data (field aliases, ISO dates)."""
+        return self.model_dump(mode="json", by_alias=True)
+
+    @property
+    def scores(self) -> list[float]:
+        """Per-seed success rates, in ``seeds`` order."""
+        return [s.success_rate for s in self.seeds]
+
+
+def export_schema(path: Path | str = SCHEMA_PATH) -> Path:
+    """Write ``Submission.model_json_schema()`` to ``path`` (sorted keys, one trailing newline)."""
+    from resbench.tasks.atomic import atomic_write
+    text = json.dumps(Submission.model_json_schema(), indent=2, sort_keys=True,
+                      ensure_ascii=False) + "\n"
+    with atomic_write(path) as f:
+        f.write(text)
+    return Path(path)
+
+
+if __name__ == "__main__":
+    print(export_schema())

@@ -1,0 +1,320 @@
+"""Checking a submission file: ``validate_file(path) -> (Submission | None, problems)``.
+
+A submission comes from anyone, so it is read as hostile data, in this order, each step refusing
+with a ``(json_path, message)`` problem instead of raising:
+
+1. the file: a regular file of at most ``MAX_SUBMISSION_BYTES``, UTF-8 text;
+2. the JSON: well formed, no duplicate keys (``object_pairs_hook``), no ``NaN``/``Infinity``
+   tokens (``parse_constant``), no number that overflows to infinity or integer longer than
+   ``MAX_INT_DIGITS`` digits, nesting at most ``MAX_DEPTH`` deep (counted on the text before
+   parsing, so a deep document never reaches a recursive parser or pydantic), no string that is
+   not valid Unicode;
+3. the models (``resbench.leaderboard.schema``): every pydantic error with its JSON path, e.g.
+   ``seeds[2].episodes[4].success``, and the consistency checks;
+4. the artifact (only for a schema-valid submission): the policy class is a key of
+   ``POLICY_LOADERS``; every file is a regular file (not a symlink) directly in the submission's
+   folder, of the stated size and SHA-256; ``.safetensors`` files parse as safetensors (read with
+   ``safetensors.safe_open`` — nothing is unpickled or imported); ``.json`` files are JSON objects
+   read as in step 2; ``policy.json`` names the same class and, where it says, the same task and
+   spec hash.
+
+At most ``MAX_PROBLEMS`` problems are listed (then one saying how many more there were).
+``validate_file`` never writes anything.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import stat
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import ValidationError
+
+from resbench.leaderboard.problems import error_problems, json_path, safe_text
+from resbench.leaderboard.schema import POLICY_SIDECAR, Submission
+
+MAX_SUBMISSION_BYTES = 20 * 2 ** 20
+"""Largest submission file (20 MiB: 100 seeds × 1,000 episodes fit comfortably)."""
+MAX_SIDECAR_BYTES = 5 * 2 ** 20
+"""Largest JSON file of an artifact."""
+MAX_DEPTH = 24
+"""Deepest nesting of arrays/objects in a submission (a valid one needs about 8)."""
+MAX_INT_DIGITS = 20
+"""Longest integer literal (2⁶³ has 19 digits)."""
+MAX_PROBLEMS = 200
+"""Problems listed per file; the rest are counted."""
+
+Problem = tuple[str, str]
+"""``(json_path, message)``; ``$`` is the document (or the file) itself."""
+
+
+class JsonRefused(ValueError):
+    """JSON text that is refused (duplicate key, non-finite or oversized number, too deep)."""
+
+
+# A JSON string literal, unrolled (linear time, no backtracking blow-up).
+_STRING_RE = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"', re.S)
+_OPEN = np.frombuffer(b"[{", dtype=np.uint8)
+_CLOSE = np.frombuffer(b"]}", dtype=np.uint8)
+
+
+def nesting_depth(text: str) -> int:
+    """Deepest bracket nesting of JSON ``text``, strings ignored (an upper bound for invalid
+    text). Vectorised: string literals are blanked, then depth = max cumulative sum of +1 per
+    ``[``/``{`` and −1 per ``]``/``}``."""
+    raw = np.frombuffer(_STRING_RE.sub('""', text).encode("utf-8", "surrogatepass"),
+                        dtype=np.uint8)
+    if raw.size == 0:
+        return 0
+    step = np.isin(raw, _OPEN).astype(np.int32) - np.isin(raw, _CLOSE).astype(np.int32)
+    return int(max(np.cumsum(step).max(), 0))
+
+
+def _pairs(pairs: list[tuple[str, Any]]) -> dict:
+    out: dict = {}
+    for k, v in pairs:
+        if k in out:
+            raise JsonRefused(f"duplicate key {safe_text(json.dumps(k), 80)} in an object "
+                              f"(JSON keys must be unique)")
+        out[k] = v
+    return out
+
+
+def _constant(token: str) -> Any:
+    raise JsonRefused(f"{token} is not a JSON number; scores and returns must be finite")
+
+
+def _float(text: str) -> float:
+    x = float(text)
+    if x in (float("inf"), float("-inf")):
+        raise JsonRefused(f"number {safe_text(text, 40)} overflows to infinity")
+    return x
+
+
+def _int(text: str) -> int:
+    if len(text.lstrip("-")) > MAX_INT_DIGITS:
+        raise JsonRefused(f"integer literal of {len(text)} digits: at most {MAX_INT_DIGITS}")
+    return int(text)
+
+
+def _check_strings(obj: Any) -> list[Problem]:
+    """Problems for keys or strings that are not valid Unicode (lone surrogates from ``\\ud800``
+    escapes), which could not be printed or written later."""
+    stack: list[tuple[Any, tuple]] = [(obj, ())]
+    while stack:
+        x, loc = stack.pop()
+        if isinstance(x, str):
+            try:
+                x.encode("utf-8")
+            except UnicodeEncodeError:
+                return [(json_path(loc), "string is not valid Unicode (lone surrogate escape)")]
+        elif isinstance(x, dict):
+            for k, v in x.items():
+                try:
+                    k.encode("utf-8")
+                except UnicodeEncodeError:
+                    return [(json_path(loc), "a key is not valid Unicode (lone surrogate "
+                                             "escape)")]
+                stack.append((v, loc + (k,)))
+        elif isinstance(x, list):
+            stack.extend((v, loc + (i,)) for i, v in enumerate(x))
+    return []
+
+
+def parse_json_text(text: str, max_depth: int = MAX_DEPTH) -> tuple[Any, list[Problem]]:
+    """``(value, [])`` for acceptable JSON ``text``, else ``(None, problems)`` (steps 2 of the
+    module docstring)."""
+    depth = nesting_depth(text)
+    if depth > max_depth:
+        return None, [("$", f"JSON nested {depth} deep; at most {max_depth} levels are read")]
+    try:
+        obj = json.loads(text, object_pairs_hook=_pairs, parse_constant=_constant,
+                         parse_float=_float, parse_int=_int)
+    except JsonRefused as e:
+        return None, [("$", str(e))]
+    except json.JSONDecodeError as e:
+        return None, [("$", f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}")]
+    except (ValueError, RecursionError) as e:
+        return None, [("$", f"invalid JSON: {safe_text(str(e), 120)}")]
+    return obj, _check_strings(obj)
+
+
+def read_json_file(path: Path | str, max_bytes: int,
+                   max_depth: int = MAX_DEPTH) -> tuple[Any, list[Problem]]:
+    """Read ``path`` (a regular file of at most ``max_bytes``, UTF-8) and parse it as
+    ``parse_json_text`` does: ``(value, [])`` or ``(None, problems)``."""
+    path = Path(path)
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return None, [("$", f"no such file {safe_text(str(path))}")]
+    except OSError as e:
+        return None, [("$", f"cannot read {safe_text(str(path))}: {e.strerror}")]
+    if not stat.S_ISREG(st.st_mode):
+        return None, [("$", f"{safe_text(str(path))} is not a regular file")]
+    if st.st_size > max_bytes:
+        return None, [("$", f"file of {st.st_size} bytes; at most {max_bytes} are read")]
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(max_bytes + 1)
+    except OSError as e:
+        return None, [("$", f"cannot read {safe_text(str(path))}: {e.strerror}")]
+    if len(raw) > max_bytes:
+        return None, [("$", f"file larger than {max_bytes} bytes")]
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        return None, [("$", f"not UTF-8 text (byte {e.start}: {e.reason})")]
+    return parse_json_text(text, max_depth)
+
+
+def _cap(problems: list[Problem]) -> list[Problem]:
+    if len(problems) <= MAX_PROBLEMS + 1:
+        return problems
+    rest = len(problems) - MAX_PROBLEMS
+    return problems[:MAX_PROBLEMS] + [("$", f"{rest} more problems not listed")]
+
+
+def validate_file(path: Path | str) -> tuple[Submission | None, list[Problem]]:
+    """Check the submission at ``path`` and its artifact files (module docstring).
+
+    Returns ``(submission, [])`` when it is valid, else ``(None, problems)`` with every problem
+    found (at most ``MAX_PROBLEMS``), each ``(json_path, message)``.
+    """
+    path = Path(path)
+    obj, problems = read_json_file(path, MAX_SUBMISSION_BYTES)
+    if problems:
+        return None, problems
+    try:
+        sub = Submission.model_validate(obj)
+    except ValidationError as e:
+        return None, _cap(error_problems(e, limit=MAX_PROBLEMS))
+    problems = artifact_problems(sub, path.parent)
+    return (None, _cap(problems)) if problems else (sub, [])
+
+
+def sha256_of(fd: int) -> str:
+    """SHA-256 (hex) of everything readable from an open file descriptor."""
+    h = hashlib.sha256()
+    while chunk := os.read(fd, 1 << 20):
+        h.update(chunk)
+    return h.hexdigest()
+
+
+def _open_plain(path: Path) -> int:
+    """An fd of ``path`` opened without following a symlink; ``OSError`` if not a regular
+    file."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise OSError(f"{path.name} is not a regular file")
+    return fd
+
+
+def safetensors_problem(path: Path) -> str | None:
+    """Why ``path`` is not a safetensors file holding at least one tensor, or ``None``.
+    Only the header is parsed (``safe_open``); no tensor is loaded, nothing is unpickled."""
+    from safetensors import safe_open
+    try:
+        with safe_open(str(path), framework="np") as f:
+            n = len(list(f.keys()))
+    except Exception as e:  # noqa: BLE001 (any parse failure of untrusted bytes is a refusal)
+        return f"not a safetensors file ({safe_text(type(e).__name__ + ': ' + str(e), 120)})"
+    return None if n else "a safetensors file without tensors"
+
+
+def artifact_problems(sub: Submission, folder: Path | str) -> list[Problem]:
+    """Problems of ``sub.artifact``'s files in ``folder`` (step 4 of the module docstring)."""
+    art = sub.artifact
+    if art is None:
+        return []
+    from resbench.baselines.methods import POLICY_LOADERS
+    out: list[Problem] = []
+    if art.policy_class not in POLICY_LOADERS:
+        out.append(("artifact.policy_class", f"{art.policy_class!r} is not a registered policy "
+                    f"class; known: {', '.join(sorted(POLICY_LOADERS))}"))
+    folder = Path(folder)
+    real_folder = folder.resolve()
+    for i, f in enumerate(art.files):
+        where = f"artifact.files[{i}]"
+        p = folder / f.name
+        try:
+            st = os.lstat(p)
+        except FileNotFoundError:
+            out.append((f"{where}.name", f"no file {f.name} beside the submission (in "
+                        f"{safe_text(str(folder))})"))
+            continue
+        except OSError as e:
+            out.append((f"{where}.name", f"cannot read {f.name}: {e.strerror}"))
+            continue
+        if stat.S_ISLNK(st.st_mode) or not stat.S_ISREG(st.st_mode):
+            out.append((f"{where}.name", f"{f.name} is a symbolic link or not a regular file; "
+                        f"artifact files are plain files beside the submission"))
+            continue
+        if p.resolve().parent != real_folder:
+            out.append((f"{where}.name", f"{f.name} resolves outside the submission's folder"))
+            continue
+        if st.st_size != f.bytes:
+            out.append((f"{where}.bytes", f"{f.name} has {st.st_size} bytes, {f.bytes} stated"))
+            continue
+        try:
+            fd = _open_plain(p)
+        except OSError as e:
+            out.append((f"{where}.name", f"cannot open {f.name}: {safe_text(str(e), 120)}"))
+            continue
+        try:
+            digest = sha256_of(fd)
+        finally:
+            os.close(fd)
+        if digest != f.sha256:
+            out.append((f"{where}.sha256", f"{f.name} has SHA-256 {digest}, not the stated one"))
+            continue
+        if f.name.endswith(".safetensors"):
+            why = safetensors_problem(p)
+            if why:
+                out.append((f"{where}.name", f"{f.name}: {why}"))
+        else:
+            out.extend(_sidecar_problems(sub, p, where))
+    return out
+
+
+def accepted_policy_specs(sub: Submission) -> set[str]:
+    """Spec hashes a policy artifact of ``sub`` may come from: the records' own (a learner's
+    run) or, for records of ``benchmark eval``, the spec the evaluated policy was trained under
+    (``spec.method.config.policy.trained.spec_hash``)."""
+    out = {sub.task.spec_hash}
+    policy = sub.spec.method.config.get("policy")
+    trained = policy.get("trained") if isinstance(policy, dict) else None
+    if isinstance(trained, dict) and isinstance(trained.get("spec_hash"), str):
+        out.add(trained["spec_hash"])
+    return out
+
+
+def _sidecar_problems(sub: Submission, path: Path, where: str) -> list[Problem]:
+    obj, problems = read_json_file(path, MAX_SIDECAR_BYTES)
+    if problems:
+        return [(f"{where}.name", f"{path.name}: {m}") for _, m in problems]
+    if not isinstance(obj, dict):
+        return [(f"{where}.name", f"{path.name} must hold a JSON object")]
+    if path.name != POLICY_SIDECAR:
+        return []
+    out = []
+    art = sub.artifact
+    if obj.get("policy_class") != art.policy_class:
+        out.append((f"{where}.name", f"policy.json names policy class "
+                    f"{safe_text(repr(obj.get('policy_class')), 60)}, artifact.policy_class is "
+                    f"{art.policy_class!r}"))
+    if "task" in obj and obj["task"] != sub.task.id:
+        out.append((f"{where}.name", f"policy.json was trained on task "
+                    f"{safe_text(repr(obj['task']), 60)}, the submission is of {sub.task.id}"))
+    allowed = accepted_policy_specs(sub)
+    if "spec_hash" in obj and obj["spec_hash"] not in allowed:
+        out.append((f"{where}.name", f"policy.json comes from spec "
+                    f"{safe_text(repr(obj['spec_hash']), 40)}, not from this submission's records "
+                    f"({' or '.join(sorted(allowed))})"))
+    return out

@@ -1,0 +1,62 @@
+"""Builders for leaderboard tests: synthetic records, fake checkpoints, submission dicts."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+from safetensors.numpy import save_file
+
+from helpers import synthetic_record
+from resbench.leaderboard.submit import build_submission, write_submission
+
+
+def records(method: str, outcomes: Sequence[Sequence[int]], **kw) -> list[dict]:
+    """One ok record per seed 0, 1, ... with the given per-episode outcomes; learners get a
+    budget of 20 and curve points at 0 and 10."""
+    learns = method != "promp"
+    out = []
+    for seed, succ in enumerate(outcomes):
+        curve = [(0, 0.0), (10, float(succ[0]))] if learns else ()
+        out.append(synthetic_record(successes=[bool(s) for s in succ], curve=curve, method=method,
+                                    seed=seed, **kw))
+    return out
+
+
+def fake_checkpoint(folder: Path, rec: dict, policy_class: str = "residual-sac") -> Path:
+    """A checkpoint folder like a learner's: policy.json, the policy's weights, the training
+    state (residual_sac.*, not part of an artifact), and a pickle-like file the artifact must
+    not take."""
+    folder.mkdir(parents=True, exist_ok=True)
+    save_file({"policy.w": np.arange(6, dtype=np.float32).reshape(2, 3)},
+              str(folder / "policy.safetensors"))
+    save_file({"policy.w": np.zeros(3, dtype=np.float32)},
+              str(folder / "residual_sac.safetensors"))
+    (folder / "residual_sac.json").write_text(json.dumps({"format": 2, "identity": {}}))
+    (folder / "policy.json").write_text(json.dumps({
+        "format": 1, "policy_class": policy_class, "method": rec["cell"]["method"],
+        "task": rec["cell"]["task"], "trained_on": rec["cell"]["backend"],
+        "seed": rec["cell"]["seed"], "train_episodes": rec["cell"]["train_episodes"],
+        "spec_hash": rec["spec_hash"], "task_config": {}, "files": ["policy.safetensors"]}))
+    (folder / "replay.pkl").write_bytes(b"\x80\x04N.")
+    return folder
+
+
+def write_sub(folder: Path, recs: list[dict], name: str = "sub.json", method_name: str = "M",
+              artifact: Path | None = None, **kw) -> Path:
+    """Build and write a submission of ``recs`` into ``folder``; returns its path."""
+    sub = build_submission(recs, method_name, artifact_dir=artifact, **kw)
+    return write_submission(sub, folder / name, artifact_dir=artifact)
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def listing(root: Path) -> list[tuple[str, int]]:
+    """Every path under ``root`` (relative) with its size (directories -1)."""
+    return sorted((p.relative_to(root).as_posix(), p.stat().st_size if p.is_file() else -1)
+                  for p in Path(root).rglob("*"))

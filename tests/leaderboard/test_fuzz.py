@@ -1,0 +1,323 @@
+"""Hostile submissions generated with hypothesis: every one is refused with problems (never an
+exception), the validate command exits 2 listing them, and nothing is written anywhere.
+
+Each example starts from a valid submission with an artifact and applies one hostile change of a
+kind in ``KINDS``; every kind yields an invalid file by construction (e.g. a changed leaf takes a
+value of another JSON type, which the strict models or the spec hash refuse). The test counts the
+examples it ran and requires at least ``MIN_EXAMPLES``, each kind at least a few times.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import hashlib
+import io
+import json
+import os
+import pickle
+import shutil
+import string
+import struct
+import tempfile
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import leaderboard_helpers as lh
+from resbench.args import OneLineParser
+from resbench.leaderboard.board import build_board
+from resbench.leaderboard.cli import add_leaderboard_parsers
+from resbench.leaderboard.validate import validate_file
+
+MIN_EXAMPLES = 300
+EXAMPLES = 340
+KINDS = ("type", "nonfinite", "huge_number", "huge_string", "deep", "duplicate_key", "unknown",
+         "hash", "traversal", "symlink", "pickle", "truncated", "bytes", "consistency", "root")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _hypothesis_home(tmp_path_factory):
+    """Hypothesis keeps its caches in a temp folder, not in the working directory."""
+    from hypothesis.configuration import set_hypothesis_home_dir
+    set_hypothesis_home_dir(tmp_path_factory.mktemp("hypothesis-home"))
+    yield
+    set_hypothesis_home_dir(None)
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory) -> tuple[Path, dict, list[tuple]]:
+    """(folder with a valid submission + artifact, its JSON, its leaf paths)."""
+    folder = tmp_path_factory.mktemp("fuzz-base")
+    recs = lh.records("residual-always", [(1, 1, 0), (0, 1, 1), (1, 1, 1)])
+    ckpt = lh.fake_checkpoint(folder / "ckpt", recs[0])
+    path = lh.write_sub(folder / "sub", recs, artifact=ckpt, method_name="Base",
+                        links=["https://example.org/x"])
+    assert validate_file(path)[1] == []
+    data = json.loads(path.read_text())
+    return path.parent, data, _leaves(data)
+
+
+def _leaves(x, loc=()) -> list[tuple]:
+    if isinstance(x, dict):
+        return [p for k, v in x.items() for p in _leaves(v, loc + (k,))] or [loc]
+    if isinstance(x, list):
+        return [p for i, v in enumerate(x) for p in _leaves(v, loc + (i,))] or [loc]
+    return [loc]
+
+
+def _get(d, loc):
+    for k in loc:
+        d = d[k]
+    return d
+
+
+def _set(d, loc, value):
+    _get(d, loc[:-1])[loc[-1]] = value
+
+
+def _dumps_dup(x, target: tuple, loc=()) -> str:
+    """JSON text of ``x`` in which the object at ``target`` lists its first key twice."""
+    if isinstance(x, dict):
+        items = [f"{json.dumps(k)}: {_dumps_dup(v, target, loc + (k,))}" for k, v in x.items()]
+        if loc == target and items:
+            items.insert(0, items[0])
+        return "{" + ", ".join(items) + "}"
+    if isinstance(x, list):
+        return "[" + ", ".join(_dumps_dup(v, target, loc + (i,)) for i, v in enumerate(x)) + "]"
+    return json.dumps(x)
+
+
+def _objects(x, loc=()) -> list[tuple]:
+    """Paths of non-empty objects in ``x``."""
+    out = [loc] if isinstance(x, dict) and x else []
+    items = x.items() if isinstance(x, dict) else enumerate(x) if isinstance(x, list) else []
+    for k, v in items:
+        out.extend(_objects(v, loc + (k,)))
+    return out
+
+
+_JSON_TYPES = {"str": str, "int": int, "float": float, "bool": bool, "list": list, "dict": dict,
+               "none": type(None)}
+
+
+def _kind_of(v) -> str:
+    return next(n for n, t in _JSON_TYPES.items() if type(v) is t)
+
+
+_VALUES = {
+    "str": st.text(max_size=20), "int": st.integers(-10 ** 18, 10 ** 18),
+    "float": st.floats(allow_nan=False, allow_infinity=False), "bool": st.booleans(),
+    "none": st.none(), "list": st.lists(st.integers(), max_size=3),
+    "dict": st.dictionaries(st.text(max_size=5), st.integers(), max_size=3),
+}
+
+
+@st.composite
+def hostile(draw, base):
+    """``(kind, files)``: files to write into an empty folder (name -> bytes, or
+    ``("symlink", target)``), the submission being ``sub.json``."""
+    folder, data, leaves = base
+    d = copy.deepcopy(data)
+    files: dict[str, object] = {n: (folder / n).read_bytes()
+                                for n in ("policy.json", "policy.safetensors")}
+    kind = draw(st.sampled_from(KINDS))
+    text = None
+    if kind == "type":
+        loc = draw(st.sampled_from([p for p in leaves if _get(d, p) is not None]))
+        old = _kind_of(_get(d, loc))
+        # Another JSON type than the original; an int is a valid float, so not for floats.
+        others = [k for k in _VALUES if k != old and not (old == "float" and k == "int")
+                  and not (k == "none" and (loc == ("code", "git_commit")
+                                            or loc[0] == "versions"))]   # null is allowed
+        _set(d, loc, draw(_VALUES[draw(st.sampled_from(others))]))
+    elif kind == "nonfinite":
+        loc = draw(st.sampled_from([p for p in leaves if _kind_of(_get(d, p)) in ("int", "float")]))
+        _set(d, loc, "@@TOKEN@@")
+        token = draw(st.sampled_from(["NaN", "Infinity", "-Infinity", "1e400", "-1e999",
+                                      "1" + "0" * 400 + ".0"]))
+        text = json.dumps(d).replace('"@@TOKEN@@"', token)
+    elif kind == "huge_number":
+        loc = draw(st.sampled_from([p for p in leaves if _kind_of(_get(d, p)) in ("int", "float")]))
+        _set(d, loc, "@@TOKEN@@")
+        token = draw(st.sampled_from(["1e300", "-1e300", "9" * 25, "-" + "9" * 25,
+                                      "1" + "0" * 5000, "18446744073709551616"]))
+        text = json.dumps(d).replace('"@@TOKEN@@"', token)
+    elif kind == "huge_string":
+        loc = draw(st.sampled_from([p for p in leaves if isinstance(_get(d, p), str)]))
+        size = draw(st.sampled_from([1_001, 100_000, 3_000_000]))
+        _set(d, loc, draw(st.sampled_from(string.ascii_letters)) * size)
+    elif kind == "deep":
+        loc = draw(st.sampled_from(leaves))
+        depth = draw(st.integers(25, 3000))
+        opener = draw(st.sampled_from(["[", '{"k": ']))
+        closer = "]" if opener == "[" else "}"
+        _set(d, loc, "@@TOKEN@@")
+        text = json.dumps(d).replace('"@@TOKEN@@"', opener * depth + "1" + closer * depth)
+    elif kind == "duplicate_key":
+        text = _dumps_dup(d, draw(st.sampled_from(_objects(d))))
+    elif kind == "unknown":
+        # Objects of the models (not inside free-form spec parts, where the spec hash refuses).
+        loc = draw(st.sampled_from([p for p in _objects(d)]))
+        key = draw(st.text(min_size=1, max_size=12))
+        obj = _get(d, loc)
+        if key in obj:
+            key = key + "_extra"
+        obj[key] = draw(_VALUES["int"])
+    elif kind == "hash":
+        where = draw(st.sampled_from(["spec_hash", "sha256", "spec"]))
+        if where == "spec_hash":
+            d["task"]["spec_hash"] = draw(st.text("0123456789abcdef", min_size=12, max_size=12)
+                                          .filter(lambda h: h != data["task"]["spec_hash"]))
+        elif where == "sha256":
+            i = draw(st.integers(0, len(d["artifact"]["files"]) - 1))
+            d["artifact"]["files"][i]["sha256"] = draw(
+                st.text("0123456789abcdef", min_size=64, max_size=64)
+                .filter(lambda h: h != data["artifact"]["files"][i]["sha256"]))
+        else:
+            d["spec"]["task"]["config"]["clearance"] = draw(
+                st.floats(0.0, 1.0).filter(lambda x: x != 0.002))
+    elif kind == "traversal":
+        name = draw(st.sampled_from(["../x.json", "/etc/passwd", "a/b.json", "..", "../../.bashrc",
+                                     "..\\x.json", "./policy.json", ".policy.json",
+                                     "policy.json/../../etc/passwd", "x.json\x00", "x.pkl",
+                                     "C:\\x.json", "%2e%2e%2fx.json", "w.safetensors ",
+                                     "p\u00f6licy.json", "x" * 200 + ".json", "",
+                                     "~/.ssh/id_rsa", "CON.json\n"]))
+        d["artifact"]["files"][draw(st.integers(0, 1))]["name"] = name
+    elif kind == "symlink":
+        i = draw(st.integers(0, 1))
+        name = d["artifact"]["files"][i]["name"]
+        files[name] = ("symlink", draw(st.sampled_from(["/etc/passwd", "../sub.json",
+                                                        str(folder / name)])))
+    elif kind == "pickle":
+        payload = draw(st.sampled_from([
+            pickle.dumps({"w": [1.0, 2.0]}),
+            b"cos\nsystem\n(S'echo never run'\ntR.",                       # never unpickled
+            b"\xff" * 8 + b"{}",                                          # header length 2^64-1
+            struct.pack("<Q", 2) + b"{}",                                  # no tensors
+            struct.pack("<Q", 40) + b'{"w": {"dtype": "F32", "shape": [9',  # truncated header
+            b"PK\x03\x04" + bytes(60),                                     # a zip (torch.save)
+        ]))
+        files["policy.safetensors"] = payload
+        f = next(f for f in d["artifact"]["files"] if f["name"] == "policy.safetensors")
+        f["sha256"], f["bytes"] = hashlib.sha256(payload).hexdigest(), len(payload)
+    elif kind == "truncated":
+        full = json.dumps(d)
+        text = full[:draw(st.integers(0, len(full) - 1))]
+    elif kind == "bytes":
+        raw = json.dumps(d).encode()
+        at = draw(st.integers(0, len(raw)))
+        files["sub.json"] = raw[:at] + draw(st.sampled_from([b"\xff", b"\xc3\x28", b"\xed\xa0\x80",
+                                                             b"\xfe\xff"])) + raw[at:]
+        return kind, files
+    elif kind == "consistency":
+        s = draw(st.integers(0, len(d["seeds"]) - 1))
+        e = draw(st.integers(0, len(d["seeds"][s]["episodes"]) - 1))
+        what = draw(st.sampled_from(["flip", "episode_seed", "seed", "dup_seed", "budget"]))
+        if what == "flip":
+            ep = d["seeds"][s]["episodes"][e]
+            ep["success"] = not ep["success"]
+        elif what == "episode_seed":
+            d["seeds"][s]["episodes"][e]["seed"] += draw(st.integers(1, 10))
+        elif what == "seed":
+            d["seeds"][s]["seed"] = draw(st.integers(3, 2 ** 32 - 1))
+        elif what == "dup_seed":
+            d["seeds"][(s + 1) % 3] = copy.deepcopy(d["seeds"][s])
+        else:
+            d["seeds"][s]["train_episodes"] += 1
+    elif kind == "root":
+        text = draw(st.sampled_from(["[]", "null", "1", '"x"', "true", "{}",
+                                     "[" + json.dumps(d) + "]"]))
+    files["sub.json"] = (text if text is not None else json.dumps(d)).encode("utf-8",
+                                                                             "surrogatepass")
+    return kind, files
+
+
+def _materialize(folder: Path, files: dict) -> None:
+    folder.mkdir()
+    for name, content in files.items():
+        if isinstance(content, tuple):
+            os.symlink(content[1], folder / name)
+        else:
+            (folder / name).write_bytes(content)
+
+
+def _state(root: Path) -> list:
+    return sorted((str(p.relative_to(root)), p.is_symlink(), os.lstat(p).st_size,
+                   os.lstat(p).st_mtime_ns) for p in root.rglob("*"))
+
+
+def test_hostile_submissions(base, tmp_path):
+    parser = OneLineParser(prog="benchmark")
+    add_leaderboard_parsers(parser.add_subparsers(dest="command", required=True,
+                                                  parser_class=OneLineParser))
+    seen: Counter = Counter()
+    work = Path(tempfile.mkdtemp(dir=tmp_path))
+    top_before = sorted(os.listdir(tmp_path))
+    base_before = _state(base[0].parent)
+
+    @settings(max_examples=EXAMPLES, deadline=None, database=None, derandomize=True,
+              suppress_health_check=list(HealthCheck))
+    @given(case=hostile(base))
+    def check(case):
+        kind, files = case
+        folder = work / f"case{sum(seen.values())}"
+        _materialize(folder, files)
+        before = _state(folder)
+        sub, problems = validate_file(folder / "sub.json")
+        assert sub is None, f"{kind}: accepted"
+        assert problems and all(isinstance(p, str) and isinstance(m, str) and m
+                                for p, m in problems), (kind, problems)
+        args = parser.parse_args(["leaderboard", "validate", str(folder / "sub.json")])
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            assert args.func(args) == 2, kind
+        lines = err.getvalue().splitlines()
+        assert len(lines) == len(problems) + 1 and lines[-1].endswith("problem" + "s" * (
+            len(problems) != 1) + ")"), (kind, lines)
+        err.getvalue().encode("utf-8")                          # printable output only
+        assert _state(folder) == before, f"{kind}: validate wrote into the folder"
+        shutil.rmtree(folder)
+        seen[kind] += 1
+
+    check()
+    total = sum(seen.values())
+    print(f"hostile submissions: {total} examples, 0 crashes, all refused: {dict(seen)}")
+    assert total >= MIN_EXAMPLES, seen
+    assert set(seen) == set(KINDS) and min(seen.values()) >= 5, seen
+    assert os.listdir(work) == []
+    assert sorted(os.listdir(tmp_path)) == top_before
+    assert _state(base[0].parent) == base_before
+
+
+def test_hostile_folder_builds_a_board_of_skipped_files(base, tmp_path):
+    """A folder of hostile files (and one valid submission) builds, listing the hostile ones as
+    skipped, and writes nothing outside the output folder."""
+    subs = tmp_path / "subs"
+    shutil.copytree(base[0], subs)
+    ok = json.loads((subs / "sub.json").read_text())
+    hostile_texts = {
+        "nan.json": '{"a": NaN}', "dup.json": '{"a": 1, "a": 1}', "deep.json": "[" * 50000,
+        "trunc.json": json.dumps(ok)[:500], "huge.json": '{"x": "' + "y" * 100_000 + '"}',
+        "types.json": json.dumps({**ok, "seeds": "three"}),
+        "evil.json": json.dumps({**ok, "method": {**ok["method"],
+                                                  "name": "<img src=x onerror=alert(1)>",
+                                                  "links": ["javascript:alert(1)"]}}),
+    }
+    for n, t in hostile_texts.items():
+        (subs / n).write_text(t)
+    (subs / "bin.json").write_bytes(b"\x80\x04\x95")
+    os.symlink("/etc/passwd", subs / "link.json")
+    before = _state(subs)
+    top = sorted(os.listdir(tmp_path))
+    out = build_board(subs, tmp_path / "site", reps=20)
+    board = json.loads((out / "board.json").read_text())
+    assert [r["file"] for r in board["rows"]] == ["sub.json"]
+    assert {s["file"] for s in board["skipped"]} == set(hostile_texts) | {"bin.json", "link.json"}
+    assert "<img src=x" not in (out / "index.html").read_text()
+    assert _state(subs) == before
+    assert sorted(os.listdir(tmp_path)) == sorted(top + ["site"])

@@ -1,0 +1,171 @@
+"""Building submissions from records: one configuration only, artifacts copied with their
+SHA-256, atomic writes. One test runs a real (short) ``benchmark run`` end to end."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from safetensors.numpy import save_file
+
+import leaderboard_helpers as lh
+from helpers import synthetic_record
+from resbench.leaderboard.schema import MIN_SEEDS
+from resbench.leaderboard.submit import (SubmissionError, artifact_dir_of, build_submission,
+                                         write_submission)
+from resbench.leaderboard.validate import validate_file
+
+
+def test_submission_holds_the_records_outcomes(promp_records):
+    sub = build_submission(promp_records, "ProMP <b>", "prior", ["https://example.org/p"])
+    assert [s.seed for s in sub.seeds] == [0, 1, 2, 3]
+    assert sub.scores == [r["success_rate"] for r in promp_records]
+    assert sub.task.spec_hash == promp_records[0]["spec_hash"]
+    assert sub.seeds[1].episodes[1].success is True
+    assert sub.seeds[1].episodes[1].seed == promp_records[1]["episodes"][1]["seed"]
+    assert sub.method.name == "ProMP <b>" and sub.artifact is None
+    assert sub.versions == promp_records[0]["code"]["versions"]
+
+
+def test_seed_order_of_the_records_does_not_matter(promp_records):
+    a = build_submission(promp_records, "M", created=None).to_json_dict()
+    b = build_submission(promp_records[::-1], "M").to_json_dict()
+    a.pop("created"), b.pop("created")
+    assert a == b
+
+
+@pytest.mark.parametrize("change, words", [
+    (dict(task="peg-insertion-v1"), "tasks"),
+    (dict(method="residual-always"), "methods"),
+    (dict(backend="sapien"), "engines"),
+    (dict(successes=(True, False, True)), "protocols"),
+    (dict(task_config={"clearance": 0.003}), "resolved specs"),
+    (dict(git_commit="fedcba9876543210"), "code identities"),
+])
+def test_mixed_records_are_refused(promp_records, change, words):
+    kw = dict(successes=(True, False, True, False), method="promp", seed=7)
+    kw.update(change)
+    odd = synthetic_record(**kw)
+    with pytest.raises(SubmissionError, match=words):
+        build_submission(promp_records + [odd], "M")
+
+
+def test_spec_difference_is_named(promp_records):
+    odd = synthetic_record(successes=(True,) * 4, seed=9, task_config={"clearance": 0.003})
+    with pytest.raises(SubmissionError, match=r"task\.config\.clearance"):
+        build_submission(promp_records + [odd], "M")
+
+
+def test_failed_duplicate_and_too_few_seeds_are_refused(promp_records):
+    failed = synthetic_record(status="failed", seed=5, successes=(True,) * 4)
+    with pytest.raises(SubmissionError, match="failed run"):
+        build_submission(promp_records + [failed], "M")
+    with pytest.raises(SubmissionError, match=r"seed\(s\) \[1\]"):
+        build_submission(promp_records + [promp_records[1]], "M")
+    with pytest.raises(SubmissionError, match=f"at least {MIN_SEEDS}"):
+        build_submission(promp_records[:MIN_SEEDS - 1], "M")
+    with pytest.raises(SubmissionError, match="no records"):
+        build_submission([], "M")
+
+
+def test_bad_display_fields_are_refused_with_their_path(promp_records):
+    with pytest.raises(SubmissionError, match=r"method\.links\[0\]"):
+        build_submission(promp_records, "M", links=["ftp://x.org/a"])
+    with pytest.raises(SubmissionError, match=r"method\.name"):
+        build_submission(promp_records, "")
+
+
+def test_artifact_is_copied_with_hashes_and_no_pickle(tmp_path, learner_records, checkpoint):
+    out = lh.write_sub(tmp_path / "site", learner_records, artifact=checkpoint)
+    sub, problems = validate_file(out)
+    assert problems == []
+    names = sorted(f.name for f in sub.artifact.files)
+    assert names == ["policy.json", "policy.safetensors"]    # the policy, not the training state
+    assert sorted(p.name for p in out.parent.iterdir()) == names + ["sub.json"]  # no replay.pkl
+    for f in sub.artifact.files:
+        assert f.sha256 == lh.sha256(checkpoint / f.name) == lh.sha256(out.parent / f.name)
+        assert f.bytes == (checkpoint / f.name).stat().st_size
+    assert sub.artifact.policy_class == "residual-sac"
+
+
+def test_artifact_may_be_named_by_its_record(tmp_path, learner_records, checkpoint):
+    rec = dict(learner_records[0], extra={"checkpoint": str(checkpoint)})
+    lh_path = tmp_path / "seed0.json"
+    lh_path.write_text(json.dumps(rec))
+    assert artifact_dir_of(lh_path) == checkpoint
+    assert artifact_dir_of(checkpoint) == checkpoint
+    with pytest.raises(SubmissionError, match="names no saved policy"):
+        p = tmp_path / "promp.json"
+        p.write_text(json.dumps(synthetic_record()))
+        artifact_dir_of(p)
+
+
+def test_artifact_of_another_configuration_or_class_is_refused(tmp_path, learner_records,
+                                                                promp_records):
+    other = lh.fake_checkpoint(tmp_path / "other", promp_records[0])     # another spec hash
+    with pytest.raises(SubmissionError, match="not by these records' runs"):
+        build_submission(learner_records, "M", artifact_dir=other)
+    alien = lh.fake_checkpoint(tmp_path / "alien", learner_records[0], policy_class="pickled")
+    with pytest.raises(SubmissionError, match="not registered"):
+        build_submission(learner_records, "M", artifact_dir=alien)
+    broken = lh.fake_checkpoint(tmp_path / "broken", learner_records[0])
+    (broken / "policy.safetensors").write_bytes(b"\x80\x04\x95garbage pickle")
+    with pytest.raises(SubmissionError, match="not a safetensors file"):
+        build_submission(learner_records, "M", artifact_dir=broken)
+
+
+def test_write_refuses_to_overwrite_another_artifact(tmp_path, learner_records, checkpoint):
+    folder = tmp_path / "subs"
+    lh.write_sub(folder, learner_records, name="a.json", artifact=checkpoint)
+    lh.write_sub(folder, learner_records, name="b.json", artifact=checkpoint)   # same files: ok
+    save_file({"policy.w": np.ones(2, dtype=np.float32)}, str(checkpoint / "policy.safetensors"))
+    with pytest.raises(SubmissionError, match="its own folder"):
+        lh.write_sub(folder, learner_records, name="c.json", artifact=checkpoint)
+    assert not (folder / "c.json").exists()
+    with pytest.raises(SubmissionError, match="name of an artifact file"):
+        lh.write_sub(tmp_path / "x", learner_records, name="policy.json", artifact=checkpoint)
+
+
+def test_write_checks_the_artifact_again(tmp_path, learner_records, checkpoint):
+    sub = build_submission(learner_records, "M", artifact_dir=checkpoint)
+    save_file({"policy.w": np.full(2, 7.0, dtype=np.float32)},
+              str(checkpoint / "policy.safetensors"))
+    with pytest.raises(SubmissionError, match="changed since"):
+        write_submission(sub, tmp_path / "out" / "s.json", artifact_dir=checkpoint)
+    assert not (tmp_path / "out" / "s.json").exists()
+    assert [p.name for p in (tmp_path / "out").iterdir() if p.name.endswith(".tmp")] == []
+    with pytest.raises(SubmissionError, match="pass the checkpoint directory"):
+        write_submission(sub, tmp_path / "out" / "s.json")
+    with pytest.raises(SubmissionError, match=r"\.json file"):
+        write_submission(sub, tmp_path / "out" / "s.txt", artifact_dir=checkpoint)
+
+
+@pytest.fixture(scope="module")
+def real_runs(tmp_path_factory):
+    """Three seeds of a real (1-second, 3-episode) promp run."""
+    from resbench.cli import main
+    out = tmp_path_factory.mktemp("runs")
+    rc = main(["run", "block-insertion", "promp", "--seeds", "0-2", "--out", str(out),
+               "--set", "task.episode_seconds=1.0", "--set", "method.demos.n=4",
+               "--set", "protocol.eval_episodes=3", "--set", "protocol.curve_episodes=1"])
+    assert rc == 0
+    return out
+
+
+def test_real_records_make_a_valid_submission(real_runs, tmp_path):
+    from resbench.results.records import iter_records
+    recs = [r for _, r in iter_records(real_runs)]
+    out = lh.write_sub(tmp_path, recs, method_name="ProMP (real run)")
+    sub, problems = validate_file(out)
+    assert problems == [], problems
+    assert sub.task.id == "block-insertion-v1" and len(sub.seeds) == 3
+    assert sub.spec.task.config["episode_seconds"] == 1.0
+    assert sub.task.spec_hash == recs[0]["spec_hash"]
+    assert sub.backend.version == recs[0]["engine"]["version"]
+
+
+def test_a_package_that_is_not_installed_is_recorded_as_null(promp_records):
+    recs = [dict(r, code=dict(r["code"], versions=dict(r["code"]["versions"], ray=None)))
+            for r in promp_records]
+    assert build_submission(recs, "M").versions["ray"] is None

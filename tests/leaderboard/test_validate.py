@@ -1,0 +1,163 @@
+"""``validate_file``: hostile files are refused with JSON paths, never with an exception."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pickle
+
+import pytest
+
+import leaderboard_helpers as lh
+from resbench.leaderboard import validate as v
+from resbench.leaderboard.validate import nesting_depth, validate_file
+
+
+@pytest.fixture
+def with_artifact(tmp_path, learner_records, checkpoint):
+    """A valid submission with an artifact: (path, its JSON data)."""
+    path = lh.write_sub(tmp_path / "sub", learner_records, artifact=checkpoint)
+    return path, json.loads(path.read_text())
+
+
+def rewrite(path, data) -> None:
+    path.write_text(json.dumps(data))
+
+
+def only_paths(path) -> set[str]:
+    sub, problems = validate_file(path)
+    assert sub is None and problems
+    assert all(isinstance(p, str) and isinstance(m, str) and m for p, m in problems)
+    return {p for p, _ in problems}
+
+
+def test_valid_file_validates(with_artifact):
+    sub, problems = validate_file(with_artifact[0])
+    assert problems == [] and sub.artifact is not None
+
+
+@pytest.mark.parametrize("text, words", [
+    ('{"a": NaN}', "NaN is not a JSON number"),
+    ('{"a": -Infinity}', "-Infinity is not a JSON number"),
+    ('{"a": 1e999}', "overflows to infinity"),
+    ('{"a": ' + "9" * 30 + "}", "integer literal of 30 digits"),
+    ('{"a": 1, "b": {"c": 1, "c": 2}}', 'duplicate key "c"'),
+    ('{"a": [1, 2', "invalid JSON at line 1"),
+    ("", "invalid JSON"),
+    ('"\\udc00"', "not valid Unicode"),
+    ('{"\\ud800": 1}', "not valid Unicode"),
+    ("[" * 25 + "]" * 25, "nested 25 deep"),
+    ("[" * 100_000, "nested 100000 deep"),
+])
+def test_json_reading_refusals(tmp_path, text, words):
+    p = tmp_path / "s.json"
+    p.write_text(text)
+    sub, problems = validate_file(p)
+    assert sub is None and problems[0][0] == "$" and words in problems[0][1], problems
+
+
+def test_depth_ignores_brackets_inside_strings():
+    assert nesting_depth('{"a": "[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[["}') == 1
+    assert nesting_depth('{"a": "\\"[[[[", "b": [[]]}') == 3
+    assert nesting_depth("") == 0
+
+
+def test_file_level_refusals(tmp_path, monkeypatch, with_artifact):
+    p = tmp_path / "b.json"
+    p.write_bytes(b'{"schema_version": "\xff\xfe"}')
+    assert "not UTF-8" in validate_file(p)[1][0][1]
+    assert "no such file" in validate_file(tmp_path / "none.json")[1][0][1]
+    assert "not a regular file" in validate_file(tmp_path)[1][0][1]
+    monkeypatch.setattr(v, "MAX_SUBMISSION_BYTES", 100)
+    assert "at most 100 are read" in validate_file(with_artifact[0])[1][0][1]
+
+
+def test_every_model_error_is_listed_with_its_path(with_artifact):
+    path, data = with_artifact
+    data["seeds"][2]["episodes"][3]["success"] = "yes"
+    data["seeds"][0]["episodes"][1]["return"] = None
+    data["method"]["links"] = ["javascript:alert(1)"]
+    data["extra_field"] = {}
+    rewrite(path, data)
+    assert only_paths(path) == {"seeds[2].episodes[3].success", "seeds[0].episodes[1].return",
+                                "method.links[0]", "extra_field"}
+
+
+def test_problems_are_capped(monkeypatch, with_artifact):
+    monkeypatch.setattr(v, "MAX_PROBLEMS", 50)
+    path, data = with_artifact
+    for s in data["seeds"]:
+        for e in s["episodes"]:
+            e["success"] = "no"
+            e["length"] = -1
+    data["versions"] = {f"bad key {i}": "1" for i in range(100)}
+    rewrite(path, data)
+    problems = validate_file(path)[1]
+    assert len(problems) == 51 and problems[-1] == ("$", "82 more problems not listed")
+
+
+def test_root_that_is_not_an_object(tmp_path):
+    for text in ("[]", "null", "1", '"x"'):
+        p = tmp_path / "r.json"
+        p.write_text(text)
+        assert only_paths(p) == {"$"}
+
+
+def test_missing_artifact_file(with_artifact):
+    path, _ = with_artifact
+    (path.parent / "policy.safetensors").unlink()
+    assert only_paths(path) == {"artifact.files[1].name"}
+
+
+def test_artifact_symlink_is_refused_even_to_an_identical_file(tmp_path, with_artifact):
+    path, _ = with_artifact
+    target = tmp_path / "elsewhere.safetensors"
+    os.replace(path.parent / "policy.safetensors", target)
+    os.symlink(target, path.parent / "policy.safetensors")
+    sub, problems = validate_file(path)
+    assert sub is None and "symbolic link" in problems[0][1]
+
+
+def test_artifact_hash_and_size_must_match(with_artifact):
+    path, data = with_artifact
+    weights = path.parent / "policy.safetensors"
+    raw = bytearray(weights.read_bytes())
+    raw[-1] ^= 1
+    weights.write_bytes(bytes(raw))
+    assert only_paths(path) == {"artifact.files[1].sha256"}
+    weights.write_bytes(bytes(raw) + b"x")
+    assert only_paths(path) == {"artifact.files[1].bytes"}
+
+
+def test_a_pickle_is_not_safetensors(with_artifact):
+    path, data = with_artifact
+    evil = pickle.dumps({"w": [1.0, 2.0]}) + b"cos\nsystem\n(S'echo never run'\ntR."
+    weights = path.parent / "policy.safetensors"
+    weights.write_bytes(evil)
+    f = data["artifact"]["files"][1]
+    f["sha256"], f["bytes"] = hashlib.sha256(evil).hexdigest(), len(evil)
+    rewrite(path, data)
+    sub, problems = validate_file(path)
+    assert sub is None and problems[0][0] == "artifact.files[1].name"
+    assert "not a safetensors file" in problems[0][1]
+
+
+def test_policy_class_must_be_registered_and_agree(with_artifact):
+    path, data = with_artifact
+    data["artifact"]["policy_class"] = "pickle-loader"
+    rewrite(path, data)
+    msgs = dict(validate_file(path)[1])
+    assert "not a registered policy class" in msgs["artifact.policy_class"]
+    assert "policy.json names policy class" in msgs["artifact.files[0].name"]
+
+
+def test_json_artifact_files_are_read_as_hostile_json(with_artifact):
+    path, data = with_artifact
+    side = path.parent / "policy.json"
+    side.write_text('{"a": NaN}')
+    f = data["artifact"]["files"][0]
+    f["sha256"], f["bytes"] = lh.sha256(side), side.stat().st_size
+    rewrite(path, data)
+    sub, problems = validate_file(path)
+    assert sub is None and "NaN" in problems[0][1] and problems[0][0] == "artifact.files[0].name"
