@@ -3,13 +3,18 @@
 # user and needs no network at run time.
 #
 #   docker build -f docker/Dockerfile --build-arg RESBENCH_GIT_COMMIT="$(git rev-parse HEAD)" -t resbench .
-#   docker run --rm --network none -v "$PWD/sub:/sub" resbench leaderboard verify /sub/submission.json
-#   mkdir -p runs && docker run --rm --network none -v "$PWD/runs:/work/runs" resbench run block-insertion promp --seeds 0 1 2
+#   docker run --rm --network none -v "$PWD/sub:/sub" -e RESBENCH_BOARD_SECRET resbench \
+#       leaderboard verify /sub/submission.json --out /sub/verifications.json
+#   docker run --rm --network none -v "$PWD/runs:/work/runs" resbench \
+#       run block-insertion promp --seeds 0 1 2
 #
-# Build from a clean checkout: RESBENCH_GIT_COMMIT is what the records call the commit (their
-# source_hash says what the code is either way). The user is uid 1000; a mounted output folder
-# must be writable by it (or add --user "$(id -u):$(id -g)"; runs of non-default task configs then
-# also need a writable RESBENCH_CACHE, e.g. -e RESBENCH_CACHE=/work/runs/cache).
+# verify re-runs the policy artifact lying beside submission.json on hidden seeds derived from the
+# operator's secret (-e passes the host's RESBENCH_BOARD_SECRET without printing it; or mount a
+# file and add --secret-file). Build from a clean checkout: RESBENCH_GIT_COMMIT is what the records
+# call the commit (their source_hash says what the code is either way). The user is uid 1000: a
+# mounted folder it writes to (sub/, runs/) must be writable by it (or add
+# --user "$(id -u):$(id -g)"; runs of non-default task configs then also need a writable cache,
+# e.g. -e RESBENCH_CACHE=/work/runs/cache, as they build new cache entries).
 # The install steps are scripts/install.sh's runtime mode (tests/test_docker.py checks it), and
 # docker/rootfs_smoke.sh runs them in a Debian bookworm chroot where no Docker engine exists.
 # Layers go from the least to the most often changed: system packages, the locked dependencies

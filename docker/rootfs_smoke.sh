@@ -3,8 +3,9 @@
 # system (debootstrap), the image's files copied in as docker/Dockerfile's COPY lines name them, the
 # image's install steps (scripts/install.sh's runtime mode, the same commands as the Dockerfile's
 # RUN lines; tests/test_docker.py checks that) and docker/warm_caches.py run in a chroot as an
-# unprivileged user, then one `benchmark run` and (when the CLI has it) one
-# `benchmark leaderboard verify`, both without network (unshare --net, like --network none).
+# unprivileged user, then one `benchmark run`, a check that a default-config run finds every cache
+# entry, and (when the CLI has it) a submission and its `benchmark leaderboard verify`, all without
+# network (unshare --net, like --network none).
 # Each step is timed; a summary is printed at the end, also when a step fails.
 #
 #   sudo nice bash docker/rootfs_smoke.sh [ROOTFS_DIR]     # default /var/tmp/resbench-rootfs
@@ -170,14 +171,34 @@ cache_hit_run() {
       || { echo 'the run above wrote to the cache: warm_caches.py missed an entry' >&2; exit 1; }
     echo 'default-config run: every cache entry was there (nothing written to $CACHE)'"
 }
-leaderboard_verify() {
+# A submission needs >= 3 seeds and, to be verified, a policy artifact on the default task config:
+# residual SAC with a 1-episode budget (a smoke, not a result), seed 0's checkpoint as the artifact.
+HAVE_VERIFY=""
+submission() {
   if ! as_user "benchmark leaderboard verify --help >/dev/null 2>&1"; then
     RESULT="skipped: this checkout's CLI has no 'benchmark leaderboard verify' yet"
     echo "$RESULT"
     return 0
   fi
-  as_user "cd /work && mkdir -p sub && benchmark submit runs --method-name promp-smoke --out sub/submission.json"
-  as_user --no-net "cd /work && benchmark leaderboard verify sub/submission.json ${RESBENCH_SMOKE_VERIFY_ARGS:-}"
+  HAVE_VERIFY=1
+  as_user --no-net "cd /work && benchmark run block-insertion residual-variance-gate \
+      --train-episodes 1 --seeds 0 1 2 --out runs-sub \
+      --set protocol.eval_episodes=3 --set protocol.curve_episodes=1
+    rec=\$(find runs-sub -name 'seed0-*.json' -not -path '*/.work/*')
+    mkdir -p sub
+    benchmark submit \"\$(dirname \"\$rec\")\" --method-name rootfs-smoke --artifact \"\$rec\" \
+      --out sub/submission.json
+    benchmark leaderboard validate sub/submission.json"
+}
+leaderboard_verify() {
+  if [ -z "$HAVE_VERIFY" ]; then
+    RESULT="skipped (no verify command)"
+    return 0
+  fi
+  # The operator's secret: made here, kept outside the submission's folder.
+  as_user --no-net "head -c 32 /dev/urandom | base64 > \$HOME/board-secret
+    cd /work && benchmark leaderboard verify sub/submission.json --secret-file \$HOME/board-secret \
+      --hidden-sets 1 --out sub/verifications.json ${RESBENCH_SMOKE_VERIFY_ARGS:-}"
 }
 
 if [ "${RESBENCH_SMOKE_REUSE:-0}" = 1 ] && [ -x "$DIR/usr/bin/python3" ]; then
@@ -194,4 +215,5 @@ step "install.sh runtime --only package" install_package
 step "warm_caches.py" warm_caches
 step "benchmark run (no network)" benchmark_run
 step "default-config run: cache hit" cache_hit_run
+step "submission: SAC 3 seeds, submit" submission
 step "leaderboard verify (no network)" leaderboard_verify

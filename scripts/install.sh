@@ -5,7 +5,8 @@
 #       dev (the README's set-up, CI's .ci/run): into ./.venv (created if missing), the package
 #       editable with the `test` extra, versions from requirements-test.lock.
 #       RESBENCH_NO_VENV=1 installs into the current Python instead; RESBENCH_EXTRAS picks the
-#       extras (default `test`; extras not in the lock resolve freely).
+#       extras (default `test`; extras not in the lock resolve freely). As root with apt it also
+#       installs Debian's chromium for the board's browser test (RESBENCH_NO_BROWSER=1: not).
 #
 #   bash scripts/install.sh runtime --lock requirements.lock [--only deps|package]
 #       the Docker image (docker/Dockerfile) and docker/rootfs_smoke.sh: into the current Python
@@ -64,9 +65,27 @@ install_deps() {
   pip_install ${TORCH_INDEX_URL:+--index-url "$TORCH_INDEX_URL"} --no-deps "${PIN[@]}" torch==2.13.0
 }
 
+install_browser() {
+  # The leaderboard's browser test drives Debian's Chromium (playwright cannot download its
+  # own browsers here). Best effort: as root with apt, unless RESBENCH_NO_BROWSER=1; without
+  # it that test is skipped with the reason.
+  command -v chromium >/dev/null && return 0
+  [ "${RESBENCH_NO_BROWSER:-0}" != 1 ] || return 0
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "install.sh: installing Debian's chromium for the board's browser test" >&2
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+        --no-install-recommends chromium >/dev/null; } \
+      || echo "install.sh: could not install chromium; the browser test will be skipped" >&2
+  else
+    echo "install.sh: no chromium (install it as root: apt-get install chromium); the" \
+         "browser test will be skipped" >&2
+  fi
+}
+
 if [ "$MODE" = dev ]; then
   install_deps
   pip_install "${PIN[@]}" -e ".[${RESBENCH_EXTRAS:-test}]"
+  install_browser
 else
   if [ "$ONLY" != package ]; then
     install_deps

@@ -5,7 +5,8 @@
   (no other pip call), dependencies before sources, every package folder copied;
 - it runs as a non-root user, records the commit, enters through ``benchmark``;
 - the locks pin every package with ``==`` (torch==2.13.0 included) and agree with setup.cfg;
-- ``docker/rootfs_smoke.sh`` runs the same install commands as the image.
+- ``docker/rootfs_smoke.sh`` runs the same install commands as the image;
+- the documented ``docker run`` commands parse with the CLI and write into their mounts.
 """
 
 from __future__ import annotations
@@ -76,7 +77,10 @@ def read_lock(path: Path) -> dict[str, str]:
 def setup_requirements() -> tuple[list[Requirement], dict[str, list[Requirement]]]:
     cfg = configparser.ConfigParser()
     cfg.read(ROOT / "setup.cfg")
-    lines = lambda text: [Requirement(x) for x in text.strip().splitlines() if x.strip()]
+
+    def lines(text: str) -> list[Requirement]:
+        return [Requirement(x) for x in text.strip().splitlines() if x.strip()]
+
     extras = {k: lines(v) for k, v in cfg["options.extras_require"].items()}
     return lines(cfg["options"]["install_requires"]), extras
 
@@ -140,11 +144,44 @@ def test_runs_as_non_root_records_the_commit_and_enters_through_benchmark():
 
 
 def test_rootfs_smoke_runs_the_images_install_commands():
-    image = sorted(" ".join(c) for _, a in instructions() if _ == "RUN" for c in install_calls(a))
+    image = sorted(" ".join(c) for kind, args in instructions() if kind == "RUN"
+                   for c in install_calls(args))
     smoke = sorted(" ".join(c) for c in install_calls(
         "\n".join(re.findall(r"bash scripts/install\.sh[^\"\n]*",
                              (ROOT / "docker" / "rootfs_smoke.sh").read_text()))))
     assert smoke == image, f"rootfs_smoke.sh runs {smoke}, the Dockerfile {image}"
+
+
+def documented_docker_runs() -> list[list[str]]:
+    """The ``docker run ...`` commands in the Dockerfile's header comment, as argument lists."""
+    lines, buf = [], ""
+    for raw in DOCKERFILE.read_text().splitlines():
+        if not raw.startswith("#"):
+            break
+        line = raw.lstrip("#").strip()
+        if line.endswith("\\"):
+            buf += line[:-1] + " "
+            continue
+        lines.append(buf + line)
+        buf = ""
+    return [shlex.split(line) for line in lines if line.startswith("docker run ")]
+
+
+def test_documented_docker_commands_parse_with_the_cli_and_write_to_mounts():
+    from resbench.cli import build_parser
+
+    runs = documented_docker_runs()
+    assert {r[r.index("resbench") + 1] for r in runs} == {"leaderboard", "run"}, runs
+    workdir = [a for k, a in instructions() if k == "WORKDIR"][-1]
+    for words in runs:
+        assert "--network" in words and words[words.index("--network") + 1] == "none", words
+        mounts = [words[i + 1].split(":")[1] for i, w in enumerate(words) if w == "-v"]
+        try:
+            args = build_parser().parse_args(words[words.index("resbench") + 1:])
+        except SystemExit:
+            pytest.fail(f"the documented command does not parse with the CLI: {' '.join(words)}")
+        out = Path(workdir, args.out)  # relative outputs land under the final WORKDIR
+        assert any(out == Path(m) or Path(m) in out.parents for m in mounts), (out, mounts)
 
 
 # -- the locks -------------------------------------------------------------------------------------

@@ -22,10 +22,11 @@ TINY_SAC = ["--set", "method.learning_starts=2", "--set", "method.batch_size=4",
 def test_wilson_interval_against_hand_values():
     # 0 of 100: [0, z²/(n + z²)] = [0, 3.8415/103.8415] = [0, 0.0370]
     lo, hi = wilson_interval(0, 100)
-    assert lo == pytest.approx(0.0, abs=1e-12) and hi == pytest.approx(3.8415 / 103.8415, abs=1e-4)
+    assert lo == 0.0 and hi == pytest.approx(3.8415 / 103.8415, abs=1e-4)
     # 50 of 100: centre 0.5, half = 1.96·√(0.0025 + 0.96/10⁴)/1.0384 = 0.0962
     lo, hi = wilson_interval(50, 100)
     assert (lo, hi) == pytest.approx((0.5 - 0.0962, 0.5 + 0.0962), abs=2e-4)
+    assert wilson_interval(3, 3)[1] == 1.0        # a claim of exactly 1 (or 0) can be inside
     with pytest.raises(ValueError):
         wilson_interval(3, 2)
 
