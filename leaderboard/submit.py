@@ -98,8 +98,10 @@ def build_submission(records: Iterable[dict], method_name: str, description: str
         raise SubmissionError(f"the records mix {len(hashes)} resolved specs "
                               f"({', '.join(hashes)}): {spec_difference(a['spec'], b['spec'])}; "
                               f"rerun them with the same settings")
-    _one(recs, "code identitie", lambda r: [r["code"].get(k) for k in
-                                            ("source_hash", "git_commit", "git_dirty")],
+    # One code: the source hash and versions (``provenance.same_code``); records of one source
+    # made at two commits (a commit that did not touch the package) are the same code.
+    _one(recs, "code identitie", lambda r: [r["code"].get("source_hash"),
+                                            r["code"].get("versions")],
          "rerun the seeds made by older code (benchmark run reruns stale records)")
     _one(recs, "engine version", lambda r: r["engine"].get("version"), "rerun them on one "
          "engine version")
@@ -114,6 +116,8 @@ def build_submission(records: Iterable[dict], method_name: str, description: str
     recs.sort(key=lambda r: r["cell"]["seed"])
     first = recs[0]
     code = first["code"]
+    commits = {r["code"].get("git_commit") for r in recs}
+    newest = max(recs, key=lambda r: r["created"])["code"]   # the commit named, if several
     data = {
         "schema_version": SCHEMA_VERSION,
         "task": {"id": first["spec"]["task"]["id"], "version": first["spec"]["task"]["version"],
@@ -125,8 +129,10 @@ def build_submission(records: Iterable[dict], method_name: str, description: str
                     "version": str(first["engine"].get("version") or "unknown")},
         "seeds": [_seed_entry(r) for r in recs],
         "versions": dict(code.get("versions") or {}),
-        "code": {"source_hash": code["source_hash"], "git_commit": code.get("git_commit"),
-                 "git_dirty": bool(code.get("git_dirty"))},
+        "code": {"source_hash": code["source_hash"],
+                 "git_commit": newest.get("git_commit") if len(commits) > 1 else
+                 code.get("git_commit"),
+                 "git_dirty": any(bool(r["code"].get("git_dirty")) for r in recs)},
         "created": (created or dt.datetime.now(dt.timezone.utc)).isoformat(),
         "spec": first["spec"],
         "artifact": None,

@@ -41,7 +41,6 @@ def test_seed_order_of_the_records_does_not_matter(promp_records):
     (dict(backend="sapien"), "engines"),
     (dict(successes=(True, False, True)), "protocols"),
     (dict(task_config={"clearance": 0.003}), "resolved specs"),
-    (dict(git_commit="fedcba9876543210"), "code identities"),
 ])
 def test_mixed_records_are_refused(promp_records, change, words):
     kw = dict(successes=(True, False, True, False), method="promp", seed=7)
@@ -49,6 +48,18 @@ def test_mixed_records_are_refused(promp_records, change, words):
     odd = synthetic_record(**kw)
     with pytest.raises(SubmissionError, match=words):
         build_submission(promp_records + [odd], "M")
+
+
+def test_other_code_is_refused_but_another_commit_of_the_same_code_is_not(promp_records):
+    odd = synthetic_record(successes=(True, False, True, False), seed=7)
+    odd["code"] = dict(odd["code"], source_hash="f" * 16)
+    with pytest.raises(SubmissionError, match="code identities"):
+        build_submission(promp_records + [odd], "M")
+    later = synthetic_record(successes=(True, False, True, False), seed=7,
+                             git_commit="fedcba9876543210")
+    later["created"] = "2030-01-01T00:00:00Z"
+    sub = build_submission(promp_records + [later], "M")
+    assert sub.code.git_commit == "fedcba9876543210" and len(sub.seeds) == 5
 
 
 def test_spec_difference_is_named(promp_records):
