@@ -20,7 +20,8 @@ SHORT = ["--set", "task.episode_seconds=1.0", "--set", "method.demos.n=4",
 TINY_SAC = ["--set", "method.learning_starts=2", "--set", "method.batch_size=4",
             "--set", "method.net_arch=[16,16]"]
 SUBCOMMANDS = [["list"], ["info"], ["run"], ["eval"], ["demos"], ["table"], ["plot"],
-               ["sweep"], ["sweep", "plan"], ["sweep", "run"]]
+               ["sweep"], ["sweep", "plan"], ["sweep", "run"], ["submit"], ["leaderboard"],
+               ["leaderboard", "validate"], ["leaderboard", "build"], ["leaderboard", "verify"]]
 
 
 def _cli(args, cwd, timeout=120):
