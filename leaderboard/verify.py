@@ -34,6 +34,7 @@ import os
 from pathlib import Path
 
 from resbench.args import UsageError
+from resbench.leaderboard.schema import POLICY_SIDECAR
 from resbench.leaderboard.validate import validate_file
 
 SECRET_ENV = "RESBENCH_BOARD_SECRET"
@@ -125,9 +126,10 @@ def verify_submission(path: Path | str, secret: bytes, hidden_sets: int = 2,
     _standard_task(sub)
     folder = path.parent
     from resbench.leaderboard.validate import MAX_SIDECAR_BYTES, read_json_file
-    meta, problems = read_json_file(folder / "policy.json", MAX_SIDECAR_BYTES)
+    side = folder / POLICY_SIDECAR
+    meta, problems = read_json_file(side, MAX_SIDECAR_BYTES)
     if problems or not isinstance(meta, dict):
-        raise VerifyError(f"{folder / 'policy.json'}: {problems[:1] or 'not a JSON object'}")
+        raise VerifyError(f"{side}: {problems[:1] or 'not a JSON object'}")
     seed = meta.get("seed")
     claimed = {s.seed: s.success_rate for s in sub.seeds}
     if seed not in claimed:
