@@ -45,11 +45,6 @@ class EpisodeOutcome:
         return {"index": self.index, "seed": self.seed, "success": self.success,
                 "return": self.ret, "length": self.length, "metrics": dict(self.metrics)}
 
-    @staticmethod
-    def from_record(e: dict) -> "EpisodeOutcome":
-        return EpisodeOutcome(index=e["index"], seed=e["seed"], success=e["success"],
-                              ret=e["return"], length=e["length"], metrics=dict(e["metrics"]))
-
 
 @dataclass
 class Trained:

@@ -163,6 +163,29 @@ def resolve_protocol(overrides: dict | None) -> Protocol:
         raise ConfigError(str(e)) from None
 
 
+def check_placement(spec, backend: str, seed: object) -> None:
+    """That ``backend`` is an engine the task ``spec`` supports and ``seed`` a valid root seed
+    (``UnknownEngineError`` / ``CellError`` otherwise)."""
+    from resbench.tasks.sim import UnknownEngineError, check_engine_name
+    check_engine_name(backend)
+    if backend not in spec.engines:
+        raise UnknownEngineError(f"task {spec.id} does not support engine {backend!r}; it "
+                                 f"supports {', '.join(spec.engines)}")
+    try:
+        check_root_seed(seed)
+    except ProtocolError as e:
+        raise CellError(str(e)) from None
+
+
+def resolved_task(spec, overrides: dict | None) -> dict:
+    """The resolved task block of a cell: ``{"id", "version", "spec", "config"}`` with the
+    task's full config (class defaults, the spec's config, then ``overrides``)."""
+    from resbench.tasks.env import make_task
+    _, task = make_task(spec.id, overrides)
+    return {"id": spec.id, "version": spec.version, "spec": spec.to_dict(),
+            "config": to_dict(task.config)}
+
+
 def resolve_cell(cell: Cell, fixed_budget_zero: bool = False) -> ResolvedCell:
     """Validate ``cell`` and resolve it, once, into a ``ResolvedCell`` (no engine is built).
 
@@ -172,21 +195,11 @@ def resolve_cell(cell: Cell, fixed_budget_zero: bool = False) -> ResolvedCell:
     that mixes fixed methods and learners, it is set to 0) and a learner's at least 1.
     """
     from resbench.baselines.methods import resolve_method
-    from resbench.tasks.env import make_task
     from resbench.tasks.registry import resolve
-    from resbench.tasks.sim import check_engine_name
 
     spec = resolve(cell.task)
     mspec = resolve_method(cell.method)
-    check_engine_name(cell.backend)
-    if cell.backend not in spec.engines:
-        from resbench.tasks.sim import UnknownEngineError
-        raise UnknownEngineError(f"task {spec.id} does not support engine {cell.backend!r}; "
-                                 f"it supports {', '.join(spec.engines)}")
-    try:
-        check_root_seed(cell.seed)
-    except ProtocolError as e:
-        raise CellError(str(e)) from None
+    check_placement(spec, cell.backend, cell.seed)
     tb = cell.train_episodes
     if isinstance(tb, bool) or not isinstance(tb, int) or tb < 0:
         raise CellError(f"train_episodes = {tb!r}: must be an integer >= 0")
@@ -199,14 +212,13 @@ def resolve_cell(cell: Cell, fixed_budget_zero: bool = False) -> ResolvedCell:
         raise CellError(f"method {mspec.name} learns: give it a budget, --train-episodes N with "
                         f"N >= 1 (got {tb})")
     overrides = check_sections(cell.overrides)
-    _, task = make_task(spec.id, overrides.get("task"))
+    task = resolved_task(spec, overrides.get("task"))
     method_cfg = mspec.build_config(overrides.get("method"))
     protocol = resolve_protocol(overrides.get("protocol"))
     cell = dataclasses.replace(cell, task=spec.id, train_episodes=tb, overrides=overrides)
     return ResolvedCell(
         cell=cell,
-        task={"id": spec.id, "version": spec.version, "spec": spec.to_dict(),
-              "config": to_dict(task.config)},
+        task=task,
         method={"name": mspec.name, "entry_point": mspec.entry_point, "learns": mspec.learns,
                 "config": to_dict(method_cfg)},
         protocol=protocol.to_dict())

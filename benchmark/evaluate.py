@@ -28,8 +28,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from resbench.cell import Cell, CellError, ResolvedCell, resolve_protocol
-from resbench.protocol import ProtocolError, check_root_seed
+from resbench.cell import (Cell, CellError, ResolvedCell, check_placement, resolve_protocol,
+                           resolved_task)
 from resbench.results.records import RecordError, load_record
 
 NAME_RE = re.compile(r"^[a-z0-9][a-z0-9@._+-]{0,79}$")
@@ -54,19 +54,25 @@ class PolicyRef:
     """Method name of the record unless ``--name`` is given."""
 
 
+def checkpoint_of_record(path: Path, flag: str) -> Path:
+    """The saved-policy directory a learner's record names (``extra.checkpoint``);
+    ``PolicyError`` (message starting with ``flag``) if the record is invalid or names none."""
+    try:
+        rec = load_record(path)
+    except RecordError as e:
+        raise PolicyError(f"{flag} {path}: {e}") from None
+    ckpt = (rec.get("extra") or {}).get("checkpoint")
+    if not ckpt:
+        raise PolicyError(f"{flag} {path}: this record names no saved policy (fixed methods, "
+                          f"and runs without --out, save none)")
+    return Path(ckpt)
+
+
 def locate_policy(text: str) -> PolicyRef:
     """Find ``--policy TEXT`` (a checkpoint dir, a record of a learner's run, or module:attr)."""
     path = Path(text)
     if path.suffix == ".json" and path.is_file():
-        try:
-            rec = load_record(path)
-        except RecordError as e:
-            raise PolicyError(f"--policy {text}: {e}") from None
-        ckpt = (rec.get("extra") or {}).get("checkpoint")
-        if not ckpt:
-            raise PolicyError(f"--policy {text}: this record names no saved policy (fixed "
-                              f"methods and runs without --out save none)")
-        path = Path(ckpt)
+        path = checkpoint_of_record(path, "--policy")
     if path.is_dir():
         from resbench.baselines.methods import POLICY_LOADERS
         from resbench.runner import POLICY_SIDECAR
@@ -112,20 +118,10 @@ def locate_policy(text: str) -> PolicyRef:
 def resolve_eval_cell(task: str, backend: str, seed: int, ref: PolicyRef, name: str | None,
                       overrides: dict) -> ResolvedCell:
     """The resolved cell of evaluating ``ref`` (budget 0; ``overrides``: task and protocol)."""
-    from resbench.tasks.env import make_task
     from resbench.tasks.registry import resolve
-    from resbench.tasks.sim import UnknownEngineError, check_engine_name
-    from resbench.tasks.config import to_dict
 
     spec = resolve(task)
-    check_engine_name(backend)
-    if backend not in spec.engines:
-        raise UnknownEngineError(f"task {spec.id} does not support engine {backend!r}; it "
-                                 f"supports {', '.join(spec.engines)}")
-    try:
-        check_root_seed(seed)
-    except ProtocolError as e:
-        raise CellError(str(e)) from None
+    check_placement(spec, backend, seed)
     unknown = sorted(set(overrides) - {"task", "protocol"})
     if unknown:
         raise CellError(f"--set {unknown[0]}.*: eval takes task and protocol overrides only "
@@ -134,14 +130,13 @@ def resolve_eval_cell(task: str, backend: str, seed: int, ref: PolicyRef, name: 
     if not NAME_RE.match(label):
         raise CellError(f"--name {label!r}: use lowercase letters, digits and . _ + - @ "
                         f"(at most 80 characters)")
-    _, t = make_task(spec.id, overrides.get("task"))
+    task_block = resolved_task(spec, overrides.get("task"))
     protocol = resolve_protocol(overrides.get("protocol"))
     cell = Cell(task=spec.id, method=label, backend=backend, seed=seed, train_episodes=0,
                 overrides={k: v for k, v in overrides.items() if v})
     return ResolvedCell(
         cell=cell,
-        task={"id": spec.id, "version": spec.version, "spec": spec.to_dict(),
-              "config": to_dict(t.config)},
+        task=task_block,
         method={"name": label, "entry_point": f"policy:{ref.kind}", "learns": False,
                 "config": {"policy": ref.identity}},
         protocol=protocol.to_dict())

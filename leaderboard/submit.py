@@ -39,7 +39,7 @@ from resbench.leaderboard.schema import (ARTIFACT_SUFFIXES, FILE_NAME_PATTERN, M
                                          Submission)
 from resbench.leaderboard.validate import (MAX_SIDECAR_BYTES, accepted_policy_specs,
                                            read_json_file, safetensors_problem)
-from resbench.results.records import RecordError, load_record, spec_difference, validate_record
+from resbench.results.records import RecordError, spec_difference, validate_record
 from resbench.tasks.atomic import atomic_write
 
 _FILE_NAME_RE = re.compile(FILE_NAME_PATTERN)
@@ -174,15 +174,11 @@ def artifact_dir_of(path: Path | str) -> Path:
     ``extra.checkpoint``."""
     path = Path(path)
     if path.is_file() and path.suffix == ".json" and path.name != POLICY_SIDECAR:
+        from resbench.evaluate import PolicyError, checkpoint_of_record
         try:
-            rec = load_record(path)
-        except RecordError as e:
-            raise SubmissionError(f"--artifact {path}: {e}") from None
-        ckpt = (rec.get("extra") or {}).get("checkpoint")
-        if not ckpt:
-            raise SubmissionError(f"--artifact {path}: this record names no saved policy (fixed "
-                                  f"methods, and runs without --out, save none)")
-        path = Path(ckpt)
+            path = checkpoint_of_record(path, "--artifact")
+        except PolicyError as e:
+            raise SubmissionError(str(e)) from None
     if not path.is_dir():
         raise SubmissionError(f"--artifact {path}: not a checkpoint directory or a record of a "
                               f"learner's run (see its extra.checkpoint)")
