@@ -13,12 +13,22 @@ Conventions (see ``tasks/geometry.py``):
 
 Modelling shared by all engines (so a difference between engines is physics, not set-up):
 
-- gravity on; no self-collision inside an articulation;
+- gravity on; no self-collision inside an articulation unless ``load_urdf(self_collision=True)``
+  (then every pair of links not joined directly collides, on both engines);
 - every link/body linear and angular damping is 0 (PyBullet's default is 0.04, PhysX's 0.05);
-- no joint friction, joint damping or armature from the engine; engine joint motors/drives off;
-- actuation is an explicit joint torque ``tau = tau_ff + clip(kp (q* - q) - kd qd, ±force_limit)``
-  computed here in Python from the engine's state before every physics step and applied as a pure
-  joint torque, so torque control and PD targets mean the same thing on every engine;
+- no joint friction, joint damping or armature from the engine; engine joint motors/drives off
+  until :meth:`Engine.set_joint_drives` turns them on;
+- two kinds of joint actuation, which add:
+  * explicit (``set_joint_torques``, ``set_joint_pd_targets``): a joint torque
+    ``tau = tau_ff + clip(kp (q* - q) - kd qd, ±force_limit)`` computed here in Python from the
+    engine's state before every physics step, so torque control and PD targets mean the same thing
+    on every engine (the Panda's 1 kHz impedance loop uses it);
+  * implicit drives (``set_joint_drives`` + ``set_joint_drive_targets``): a spring-damper
+    ``tau = K (q* - q_next) - D qd_next`` integrated implicitly, stable for light links at large
+    ``dt`` (the hands use it). SAPIEN: PhysX's own articulation joint drives (force mode, SI gains
+    as given). PyBullet: its motors are hard velocity constraints (they push with the force limit
+    when blocked, not with ``K e``), so the drive is stable PD (Tan, Liu & Turk 2011) computed from
+    PyBullet's mass matrix before every step; see ``pybullet_engine.py``;
 - restitution 0; sleeping disabled; solver iterations set explicitly by each engine module.
 """
 
@@ -147,6 +157,42 @@ def make_pd_command(n: int, q_target, kp, kd, force_limit) -> PdCommand:
 
 
 @dataclass
+class DriveCommand:
+    """Implicit joint drives of one articulation (all arrays (n,) in joint order)."""
+
+    kp: np.ndarray
+    """Stiffness, N·m/rad or N/m."""
+    kd: np.ndarray
+    """Damping, N·m·s/rad or N·s/m."""
+    force_limit: np.ndarray
+    """Absolute limit of the drive torque/force (``inf`` = unlimited)."""
+    q_target: np.ndarray | None = None
+    """Position targets, rad | m (the joint positions when the drives were turned on, until the
+    first ``set_joint_drive_targets``)."""
+
+    def copy(self) -> "DriveCommand":
+        """A copy whose target array is not shared (for snapshots)."""
+        return DriveCommand(self.kp, self.kd, self.force_limit,
+                            None if self.q_target is None else self.q_target.copy())
+
+
+def make_drive_command(n: int, kp, kd, force_limit) -> DriveCommand:
+    """Validate and broadcast the arguments of :meth:`Engine.set_joint_drives`."""
+    pd = make_pd_command(n, np.zeros(n), kp, kd, force_limit)
+    return DriveCommand(pd.kp, pd.kd, pd.force_limit)
+
+
+def check_drive_targets(name: str, drive: "DriveCommand | None", n: int, q_target) -> np.ndarray:
+    """``q_target`` as a finite (n,) array, or a ValueError saying what is wrong."""
+    if drive is None:
+        raise ValueError(f"articulation {name!r} has no joint drives; call set_joint_drives first")
+    q = np.asarray(q_target, dtype=float).reshape(-1)
+    if q.shape != (n,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"{name!r}: drive targets must be {n} finite numbers, got shape {q.shape}")
+    return q
+
+
+@dataclass
 class ArticulationActuation:
     """The actuation state of one articulation, shared by the engine modules."""
 
@@ -156,6 +202,8 @@ class ArticulationActuation:
     """(n,) feed-forward joint torque held until replaced, N·m (or N)."""
     pd: PdCommand | None = None
     """Active PD targets, or None."""
+    drive: DriveCommand | None = None
+    """Implicit joint drives, or None."""
 
     def __post_init__(self) -> None:
         if self.tau_ff is None:
@@ -245,11 +293,21 @@ class Engine(ABC):
         """
 
     @abstractmethod
-    def load_urdf(self, name: str, path: str | Path, base_pose: Pose, fixed_base: bool = True) -> None:
-        """Load an articulation from a URDF file (inertias from the file, no self-collision).
+    def load_urdf(self, name: str, path: str | Path, base_pose: Pose, fixed_base: bool = True,
+                  self_collision: bool = False) -> None:
+        """Load an articulation from a URDF file (inertias from the file).
 
         Floating hands use dummy root joints in the URDF; ``fixed_base=False`` gives a free root.
+        ``self_collision=True`` makes every pair of links that are not parent and child collide
+        (PyBullet ``URDF_USE_SELF_COLLISION_EXCLUDE_PARENT``; PhysX's articulation rule); by
+        default links of one articulation never collide with each other.
         """
+
+    @abstractmethod
+    def set_friction(self, address: str, friction: float) -> None:
+        """Set the Coulomb friction coefficient of a body, of every link of an articulation, or
+        of one link (``"articulation/link"``). Two surfaces combine as described by the engine
+        module (equal coefficients give that coefficient on both engines)."""
 
     # ------------------------------------------------------------------------------ queries
     @abstractmethod
@@ -291,6 +349,26 @@ class Engine(ABC):
         """Remove the PD targets of articulation ``name`` (feed-forward torques stay)."""
 
     @abstractmethod
+    def set_joint_drives(self, name: str, kp, kd, force_limit=None) -> None:
+        """Turn on implicit joint drives on every movable joint of articulation ``name``.
+
+        Args:
+            kp: scalar or (n,) stiffness, N·m/rad (revolute) or N/m (prismatic); 0 = undriven.
+            kd: scalar or (n,) damping, N·m·s/rad or N·s/m.
+            force_limit: scalar or (n,) absolute limit of the drive torque/force, or None.
+
+        The drive pulls the joint to the target of :meth:`set_joint_drive_targets` (the current
+        position when none was set yet) as ``tau = K (q* - q) - D qd`` evaluated implicitly (at
+        the end of the step), so it stays stable for any ``dt`` and link inertia. Explicit
+        torques and PD targets still add to it.
+        """
+
+    @abstractmethod
+    def set_joint_drive_targets(self, name: str, q_target) -> None:
+        """Set the drives' position targets ``q_target`` (n,), rad | m, held until replaced
+        (target velocity 0). Needs :meth:`set_joint_drives` first."""
+
+    @abstractmethod
     def get_link_pose(self, name: str, link: str) -> Pose:
         """World pose of the URDF link frame (not the inertial frame)."""
 
@@ -326,6 +404,15 @@ class Engine(ABC):
         ``a``/``b``: a body name, an articulation name (any of its links) or
         ``"articulation/link"``. Normals point from ``b`` to ``a``.
         """
+
+    def net_contact_force(self, a: str, b: str) -> np.ndarray:
+        """(3,) sum of the **normal** contact forces on ``a`` from ``b`` over the last step,
+        world frame, N (zero when they do not touch). Friction forces are left out on every
+        engine alike: PhysX's CPU contact reports carry normal impulses only."""
+        total = np.zeros(3)
+        for c in self.contacts(a, b):
+            total += c.normal_force * c.normal
+        return total
 
     @abstractmethod
     def snapshot(self) -> object:

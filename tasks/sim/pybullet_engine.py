@@ -8,7 +8,32 @@ Modelling choices (see ``base.py`` for the ones shared by all engines):
 - ``numSolverIterations = 50`` (PyBullet's default, written out), ``numSubSteps = 0``, one
   ``stepSimulation`` per ``dt``; deterministic overlapping pairs on.
 - URDFs load with ``URDF_USE_INERTIA_FROM_FILE`` (otherwise PyBullet recomputes inertias from
-  the collision shapes) and without ``URDF_USE_SELF_COLLISION``.
+  the collision shapes) and without ``URDF_USE_SELF_COLLISION`` unless ``self_collision=True``
+  (then with ``URDF_USE_SELF_COLLISION_EXCLUDE_PARENT``, PhysX's rule).
+- Implicit drives (``set_joint_drives``). PyBullet's own position motors are hard velocity
+  constraints per joint (``v* = kp_pb e / dt + (1 - kd_pb) v``): mapped from SI gains they ignore
+  the coupling between links, and whatever the mapping, against a contact they push with their
+  force limit, not with the spring's ``K e``. Stable PD as a joint torque (Tan, Liu & Turk 2011)
+  is coupled, but blind to contacts: blocked, it pushes with ``K e · m / (m + dt D)``, a small
+  fraction of ``K e`` for a light finger. So the drive here is both: a backward-Euler PD step of
+  the whole articulation predicts the next joint velocities, and PyBullet's velocity motors are
+  told to reach them, each bounded by the drive force, solved together with the contacts::
+
+      e    = q* - q
+      qdd  = (M(q) + dt² K + dt D)^-1 (K (e - dt qd) - D qd - c(q, qd) + tau_other)
+      v*   = qd + dt qdd                                   # VELOCITY_CONTROL target
+      tau  = K (e - dt qd - dt² qdd) - D (qd + dt qdd)     # the implicit drive force
+      bound = min(force_limit, max(1.05 |tau|, |K e - D qd|))
+
+  with ``M`` PyBullet's joint-space mass matrix, ``c`` its bias forces (Coriolis + gravity,
+  inverse dynamics at zero acceleration) and ``tau_other`` the explicit torques of the same step.
+  In free motion the motors reach ``v*`` (coupled backward Euler, stable for any gains); blocked
+  by a contact they saturate at ``|K e|``, the spring's force (tested). Backward Euler damps a
+  little more than PhysX's drives, which track the continuous-time response closely: measured on
+  a two-link finger-like chain at ``dt = 1/240 s`` the overshoot is 5 % lower at ``ω dt ≈ 0.03``,
+  8–10 % lower at ``ω dt ≈ 0.05`` and 16–21 % lower at ``ω dt ≈ 0.1`` (rise times within 2–7 %);
+  the hands' drives are overdamped (``τ = D / K`` ≫ dt), where the two agree within 10 %.
+  Fixed-base articulations only (the hands' floating wrist is six URDF joints).
 - Joint motors are disabled once at load (``VELOCITY_CONTROL`` with force 0); actuation is then
   ``TORQUE_CONTROL``, re-sent before every ``stepSimulation`` (PyBullet clears it after each).
 - Link damping 0 (PyBullet's default is 0.04), joint damping 0, restitution 0.
@@ -45,6 +70,8 @@ from resbench.tasks.sim.base import (
     box_inertia,
     compound_box_inertia,
     principal_axes,
+    check_drive_targets,
+    make_drive_command,
     split_link_address,
     unknown_name,
     urdf_movable_joints,
@@ -86,13 +113,19 @@ class _Articulation:
     link_index: dict[str, int]
     base_inertial: Pose
     act: ArticulationActuation
+    fixed_base: bool
+    dof_order: np.ndarray
+    """URDF-order joint arrays to PyBullet's dof order (increasing joint index):
+    ``q_pybullet = q[dof_order]``."""
+    dof_inverse: np.ndarray
+    """The inverse permutation: ``q = q_pybullet[dof_inverse]``."""
     tau_list: list[float] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
 class _Snapshot:
     state_id: int
-    actuation: dict[str, tuple[np.ndarray, object]]
+    actuation: dict[str, tuple[np.ndarray, object, object]]
 
 
 class PyBulletEngine(EngineCommon, Engine):
@@ -207,15 +240,18 @@ class PyBulletEngine(EngineCommon, Engine):
             com, inertia = hull.center_mass, hull.moment_inertia
         self._create_rigid(name, col, vis, pose, mass, com, inertia, friction)
 
-    def load_urdf(self, name: str, path, base_pose: Pose, fixed_base: bool = True) -> None:
+    def load_urdf(self, name: str, path, base_pose: Pose, fixed_base: bool = True,
+                  self_collision: bool = False) -> None:
         self._check_new(name)
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"URDF not found: {path}")
         cid = self._cid
+        flags = p.URDF_USE_INERTIA_FROM_FILE
+        if self_collision:
+            flags |= p.URDF_USE_SELF_COLLISION | p.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
         uid = p.loadURDF(str(path), [float(x) for x in base_pose.p], _xyzw(base_pose.q),
-                         useFixedBase=bool(fixed_base), flags=p.URDF_USE_INERTIA_FROM_FILE,
-                         physicsClientId=cid)
+                         useFixedBase=bool(fixed_base), flags=flags, physicsClientId=cid)
         by_name: dict[str, int] = {}
         link_index: dict[str, int] = {p.getBodyInfo(uid, physicsClientId=cid)[0].decode(): -1}
         for j in range(p.getNumJoints(uid, physicsClientId=cid)):
@@ -238,7 +274,58 @@ class PyBulletEngine(EngineCommon, Engine):
         info = p.getDynamicsInfo(uid, -1, physicsClientId=cid)
         base_inertial = Pose(np.array(info[3]), _wxyz(info[4]))
         self._arts[name] = _Articulation(uid, names, indices, link_index, base_inertial,
-                                         ArticulationActuation(len(indices)))
+                                         ArticulationActuation(len(indices)), bool(fixed_base),
+                                         np.argsort(indices), np.argsort(np.argsort(indices)))
+
+    def set_friction(self, address: str, friction: float) -> None:
+        uid, link = self._resolve_contact(address)
+        links = [link] if link is not None else (
+            list(self._arts[address].link_index.values()) if address in self._arts else [-1])
+        mu = _surface_friction(friction)
+        for index in links:
+            p.changeDynamics(uid, index, lateralFriction=mu, physicsClientId=self._cid)
+
+    def set_joint_drives(self, name: str, kp, kd, force_limit=None) -> None:
+        art = self._art(name)
+        if not art.fixed_base:
+            raise ValueError(f"{name!r}: joint drives need a fixed-base articulation on PyBullet "
+                             "(give a floating robot URDF root joints instead)")
+        drive = make_drive_command(art.act.n, kp, kd, force_limit)
+        drive.q_target = self._joint_state(art)[0]
+        art.act.drive = drive
+        if art not in self._actuated:
+            self._actuated.append(art)
+
+    def set_joint_drive_targets(self, name: str, q_target) -> None:
+        art = self._arts.get(name) or self._art(name)
+        targets = check_drive_targets(name, art.act.drive, art.act.n, q_target)
+        art.act.drive.q_target = targets
+
+    def _drive_motors(self, art: _Articulation, q: np.ndarray, qd: np.ndarray,
+                      tau_other: np.ndarray) -> None:
+        """Command the velocity motors that realise the implicit drive (module docstring)."""
+        d, dt, cid = art.act.drive, self.dt, self._cid
+        order = art.dof_order
+        qp, qdp = q[order].tolist(), qd[order].tolist()
+        mass = np.array(p.calculateMassMatrix(art.uid, qp, physicsClientId=cid))
+        bias = np.array(p.calculateInverseDynamics(art.uid, qp, qdp, [0.0] * len(qp),
+                                                   physicsClientId=cid))
+        mass, bias = mass[np.ix_(art.dof_inverse, art.dof_inverse)], bias[art.dof_inverse]
+        K, D = d.kp, d.kd
+        e = d.q_target - q
+        qdd = np.linalg.solve(mass + np.diag(dt * dt * K + dt * D),
+                              K * (e - dt * qd) - D * qd - bias + tau_other)
+        v_next = qd + dt * qdd
+        tau = K * (e - dt * qd - dt * dt * qdd) - D * v_next
+        bound = np.minimum(d.force_limit, np.maximum(1.05 * np.abs(tau), np.abs(K * e - D * qd)))
+        bound[(K == 0) & (D == 0)] = 0.0
+        p.setJointMotorControlArray(art.uid, art.joint_indices, p.VELOCITY_CONTROL,
+                                    targetVelocities=v_next.tolist(), forces=bound.tolist(),
+                                    physicsClientId=cid)
+
+    def _motors_off(self, art: _Articulation) -> None:
+        p.setJointMotorControlArray(art.uid, art.joint_indices, p.VELOCITY_CONTROL,
+                                    forces=[0.0] * len(art.joint_indices), physicsClientId=self._cid)
 
     # ------------------------------------------------------------------------------ queries
     def joint_names(self, name: str) -> list[str]:
@@ -343,12 +430,15 @@ class PyBulletEngine(EngineCommon, Engine):
         actuated = self._actuated
         for _ in range(n):
             for art in actuated:
-                pd = art.act.pd
-                if pd is None:
+                pd, drive = art.act.pd, art.act.drive
+                if pd is None and drive is None:
                     tau = art.tau_list
                 else:
                     q, qd = self._joint_state(art)
-                    tau = (art.act.tau_ff + pd.torque(q, qd)).tolist()
+                    tau = art.act.tau_ff if pd is None else art.act.tau_ff + pd.torque(q, qd)
+                    if drive is not None:
+                        self._drive_motors(art, q, qd, tau)
+                    tau = tau.tolist()
                 p.setJointMotorControlArray(art.uid, art.joint_indices, p.TORQUE_CONTROL,
                                             forces=tau, physicsClientId=cid)
             p.stepSimulation(physicsClientId=cid)
@@ -376,11 +466,21 @@ class PyBulletEngine(EngineCommon, Engine):
             kw["linkIndexB"] = lb
         points = p.getContactPoints(ua, ub, physicsClientId=self._cid, **kw)
         # (flag, A, B, linkA, linkB, posOnA, posOnB, normalOnB (B -> A), distance, normalForce, ...)
-        return [Contact(np.array(c[6]), np.array(c[7]), float(c[9]), float(c[8])) for c in points]
+        out = [Contact(np.array(c[6]), np.array(c[7]), float(c[9]), float(c[8])) for c in points]
+        if ua == ub and la != lb:
+            # two links of one articulation (self-collision): PyBullet reports each pair once,
+            # in its own link order, so look for the swapped pair too and turn it around
+            swapped = p.getContactPoints(ua, ua, linkIndexA=-2 if lb is None else lb,
+                                         linkIndexB=-2 if la is None else la,
+                                         physicsClientId=self._cid)
+            out += [Contact(np.array(c[5]), -np.array(c[7]), float(c[9]), float(c[8]))
+                    for c in swapped if (c[3], c[4]) != (c[4], c[3])]
+        return out
 
     def snapshot(self) -> object:
         state_id = p.saveState(physicsClientId=self._cid)
-        actuation = {n: (a.act.tau_ff.copy(), a.act.pd) for n, a in self._arts.items()}
+        actuation = {n: (a.act.tau_ff.copy(), a.act.pd, (a.act.drive and a.act.drive.copy()))
+                     for n, a in self._arts.items()}
         snap = _Snapshot(state_id, actuation)
         cid = self._cid
         # free the in-memory state when the snapshot is garbage-collected
@@ -394,11 +494,13 @@ class PyBulletEngine(EngineCommon, Engine):
             raise TypeError(f"restore() needs a snapshot from PyBulletEngine.snapshot(), got {type(snap)}")
         p.restoreState(stateId=snap.state_id, physicsClientId=self._cid)
         self._actuated = []
-        for name, (tau, pd) in snap.actuation.items():
+        for name, (tau, pd, drive) in snap.actuation.items():
             art = self._arts[name]
-            art.act.tau_ff, art.act.pd = tau.copy(), pd
+            if drive is None and art.act.drive is not None:
+                self._motors_off(art)
+            art.act.tau_ff, art.act.pd, art.act.drive = tau.copy(), pd, (drive and drive.copy())
             art.tau_list = tau.tolist()
-            if np.any(tau != 0) or pd is not None:
+            if np.any(tau != 0) or pd is not None or drive is not None:
                 self._actuated.append(art)
 
     def render(self, camera: Camera) -> np.ndarray:
@@ -428,6 +530,7 @@ class PyBulletEngine(EngineCommon, Engine):
             self.close()
         except Exception:
             pass
+
 
 
 def _remove_state(cid: int, state_id: int) -> None:

@@ -15,9 +15,13 @@ Modelling choices (see ``base.py`` for the ones shared by all engines):
   ``SOLVER_POSITION_ITERATIONS`` / ``SOLVER_VELOCITY_ITERATIONS`` on every body and articulation.
 - Link/body linear and angular damping 0 (PhysX's default is 0.05); sleeping disabled
   (sleep threshold 0); joint drives stiffness = damping = 0, joint friction 0, armature 0.
-- No self-collision inside an articulation (collision group word 2 bit 30 + a per-articulation
-  id in word 3, SAPIEN's collision-filter rule); mimic joints are not built (the controller
-  couples them, as on PyBullet, which has none).
+- No self-collision inside an articulation unless ``self_collision=True`` (collision group word
+  2 bit 30 + a per-articulation id in word 3, SAPIEN's collision-filter rule; PhysX never collides
+  a link with its parent); mimic joints are not built (the controller couples them, as on
+  PyBullet, which has none).
+- Implicit drives (``set_joint_drives``) are PhysX's articulation joint drives in force mode:
+  stiffness, damping and force limit in SI units as given, solved implicitly with the
+  articulation. An unlimited force is PhysX's largest float.
 - Materials: static = dynamic friction = ``mu``, restitution 0. PhysX averages the two
   surfaces' coefficients (see ``pybullet_engine.py`` for how PyBullet is matched to it).
 - PhysX state is float32: joint states read back are float32 values widened to float64.
@@ -51,6 +55,8 @@ from resbench.tasks.sim.base import (
     box_inertia,
     compound_box_inertia,
     principal_axes,
+    check_drive_targets,
+    make_drive_command,
     split_link_address,
     unknown_name,
     urdf_movable_joints,
@@ -63,6 +69,8 @@ SOLVER_POSITION_ITERATIONS = 20
 SOLVER_VELOCITY_ITERATIONS = 1
 #: Collision-group word-2 bit that, with equal word 3, disables collision between two shapes.
 _NO_SELF_COLLISION_BIT = 1 << 30
+#: PhysX's "no limit" for drive forces.
+_PX_MAX_FORCE = 3.4e38
 
 
 class _URDFLoader(URDFLoader):
@@ -123,7 +131,7 @@ class _Articulation:
 @dataclass(frozen=True)
 class _Snapshot:
     state: bytes
-    actuation: dict[str, tuple[np.ndarray, object]]
+    actuation: dict[str, tuple[np.ndarray, object, object]]
 
 
 class SapienEngine(EngineCommon, Engine):
@@ -244,7 +252,8 @@ class SapienEngine(EngineCommon, Engine):
             com, inertia = hull.center_mass, hull.moment_inertia
         self._build_rigid(name, b, pose, mass, com, inertia)
 
-    def load_urdf(self, name: str, path, base_pose: Pose, fixed_base: bool = True) -> None:
+    def load_urdf(self, name: str, path, base_pose: Pose, fixed_base: bool = True,
+                  self_collision: bool = False) -> None:
         self._check_new(name)
         path = Path(path)
         if not path.is_file():
@@ -268,6 +277,8 @@ class SapienEngine(EngineCommon, Engine):
             links[link.name] = link
             link.set_linear_damping(0.0)
             link.set_angular_damping(0.0)
+            if self_collision:
+                continue
             for shape in link.get_collision_shapes():
                 g = list(shape.get_collision_groups())
                 g[2] |= _NO_SELF_COLLISION_BIT
@@ -290,6 +301,42 @@ class SapienEngine(EngineCommon, Engine):
         self._arts[name] = _Articulation(art, names, None if identity else perm,
                                          None if identity else inv_perm, links,
                                          ArticulationActuation(n), np.zeros(n, dtype=np.float32))
+
+    def set_friction(self, address: str, friction: float) -> None:
+        material = _material(friction)
+        for comp in self._components(address):
+            for shape in comp.get_collision_shapes():
+                shape.set_physical_material(material)
+
+    def set_joint_drives(self, name: str, kp, kd, force_limit=None) -> None:
+        art = self._art(name)
+        drive = make_drive_command(art.act.n, kp, kd, force_limit)
+        drive.q_target = self._joint_state(art)[0]
+        art.act.drive = drive
+        self._apply_drive(art)
+
+    def set_joint_drive_targets(self, name: str, q_target) -> None:
+        art = self._arts.get(name) or self._art(name)
+        targets = check_drive_targets(name, art.act.drive, art.act.n, q_target)
+        art.act.drive.q_target = targets
+        if art.inv_perm is not None:
+            targets = targets[art.inv_perm]
+        for joint, t in zip(art.handle.get_active_joints(), targets.tolist()):
+            joint.set_drive_target(t)
+
+    def _apply_drive(self, art: _Articulation) -> None:
+        """Write ``art.act.drive`` (gains and targets, URDF order) into the PhysX joints."""
+        d = art.act.drive
+        order = np.arange(art.act.n) if art.perm is None else art.perm
+        joints = art.handle.get_active_joints()
+        for i_urdf, i_sapien in enumerate(order.tolist()):
+            joint = joints[i_sapien]
+            if d is None:
+                joint.set_drive_properties(0.0, 0.0, mode="force")
+                continue
+            limit = float(min(d.force_limit[i_urdf], _PX_MAX_FORCE))
+            joint.set_drive_properties(float(d.kp[i_urdf]), float(d.kd[i_urdf]), limit, mode="force")
+            joint.set_drive_target(float(d.q_target[i_urdf]))
 
     # ------------------------------------------------------------------------------ queries
     def joint_names(self, name: str) -> list[str]:
@@ -423,7 +470,8 @@ class SapienEngine(EngineCommon, Engine):
         later). Re-loading the packed state here makes the continuing trajectory and every
         trajectory after :meth:`restore` identical, bit for bit.
         """
-        actuation = {n: (a.act.tau_ff.copy(), a.act.pd) for n, a in self._arts.items()}
+        actuation = {n: (a.act.tau_ff.copy(), a.act.pd, (a.act.drive and a.act.drive.copy()))
+                     for n, a in self._arts.items()}
         state = self._system.pack()
         self._system.unpack(state)
         return _Snapshot(state, actuation)
@@ -433,11 +481,14 @@ class SapienEngine(EngineCommon, Engine):
             raise TypeError(f"restore() needs a snapshot from SapienEngine.snapshot(), got {type(snap)}")
         self._system.unpack(snap.state)
         self._actuated = []
-        for name, (tau, pd) in snap.actuation.items():
+        for name, (tau, pd, drive) in snap.actuation.items():
             art = self._arts[name]
             art.act.pd = pd
             art.act.tau_ff = tau.copy()
             art.qf = (tau if art.inv_perm is None else tau[art.inv_perm]).astype(np.float32)
+            if drive is not None or art.act.drive is not None:
+                art.act.drive = (drive and drive.copy())
+                self._apply_drive(art)
             if np.any(tau != 0) or pd is not None:
                 self._actuated.append(art)
 
