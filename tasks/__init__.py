@@ -15,4 +15,18 @@ register(TaskSpec(
     demos_entry_point="resbench.tasks.demos.block_insertion:generate_demos",
 ))
 
+register(TaskSpec(
+    id="trigger-lever-v1",
+    entry_point="resbench.tasks.trigger_lever:TriggerLeverTask",
+    engines=("pybullet", "sapien"),
+    summary="floating Allegro hand pulls a spring-loaded lever through a reference angle profile "
+            "and releases it (contact only)",
+    action_summary="(22,) joint position targets: wrist x y z roll pitch yaw (mount frame) + 16 "
+                   "finger joints, 20 Hz; engine joint drives at 240 Hz",
+    observation_summary="(55,) hand joint positions and velocities, palm pose in the lever frame, "
+                        "lever angle and velocity, phase, reference angle",
+    max_episode_steps=60,
+    teacher_entry_point="resbench.tasks.demos.trigger_lever:make_teacher",
+))
+
 __all__ = ["TaskSpec", "aliases", "register", "registry", "resolve"]

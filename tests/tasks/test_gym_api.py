@@ -14,8 +14,16 @@ import resbench  # noqa: F401  (registers the gym ids)
 from resbench.tasks import aliases, registry
 from resbench.tasks.gym_registration import ENTRY_POINT, gym_id, register_gym_envs
 
-SHORT = {"episode_seconds": 1.0}  # 10 policy steps per episode
 EPISODE_STEPS = 10
+SHORTS = {  # per task: overrides that make 10-step episodes
+    "block-insertion-v1": {"episode_seconds": 1.0},
+    "trigger-lever-v1": {"episode_seconds": 0.5, "profile_times": [0.1, 0.2, 0.3, 0.4]},
+}
+SHORT = SHORTS["block-insertion-v1"]
+HOLDS = {  # per task: the action that holds the start configuration, from the first observation
+    "block-insertion-v1": lambda env, obs: obs[:7].copy(),     # the tip's start pose
+    "trigger-lever-v1": lambda env, obs: env.unwrapped.task.robot.rest_action(obs[:6]),
+}
 
 TASKS_ENGINES = [(t, e) for t, s in sorted(registry.items()) for e in s.engines]
 
@@ -24,9 +32,14 @@ TASKS_ENGINES = [(t, e) for t, s in sorted(registry.items()) for e in s.engines]
 def made(request):
     """``gym.make`` of one registered task on one of its engines, 10-step episodes."""
     task_id, backend = request.param
-    env = gym.make(gym_id(task_id), backend=backend, overrides=SHORT)
+    env = gym.make(gym_id(task_id), backend=backend, overrides=SHORTS[task_id])
+    env.task_id = task_id
     yield env
     env.close()
+
+
+def test_every_registered_task_has_short_episode_settings_here():
+    assert sorted(SHORTS) == sorted(registry) == sorted(HOLDS), "add the new task to SHORTS/HOLDS"
 
 
 def test_every_task_is_registered_once_and_registration_is_idempotent():
@@ -46,7 +59,7 @@ def test_unversioned_alias_makes_the_latest_version():
     for name, task_id in aliases().items():
         assert gym_id(name) not in gym.registry
         with pytest.warns(UserWarning, match=f"latest versioned environment `{gym_id(task_id)}`"):
-            env = gym.make(gym_id(name), backend="sapien", overrides=SHORT)
+            env = gym.make(gym_id(name), backend="sapien", overrides=SHORTS[task_id])
         try:
             assert env.spec.id == gym_id(task_id)
             assert env.unwrapped.task_spec.id == task_id
@@ -66,7 +79,7 @@ def test_taskenv_alone_truncates_at_the_configured_episode_length(made):
     # No gymnasium TimeLimit: a fixed one would disagree with `episode_seconds` overrides.
     assert not any(isinstance(w, gym.wrappers.TimeLimit) for w in _wrappers(made))
     obs, _ = made.reset(seed=0)
-    hold = obs[:7].copy()  # command the start pose: nothing fails, only the clock can end it
+    hold = HOLDS[made.task_id](made, obs)  # nothing fails, only the clock can end it
     for k in range(1, EPISODE_STEPS + 1):
         obs, reward, terminated, truncated, info = made.step(hold)
         assert np.all(np.isfinite(obs)) and np.isfinite(reward)
@@ -88,13 +101,14 @@ def test_explicit_max_episode_steps_still_cuts_shorter():
 @pytest.mark.parametrize("task_id,backend", TASKS_ENGINES)
 def test_make_vec_steps_two_envs_with_batched_obs(task_id, backend):
     envs = gym.make_vec(gym_id(task_id), num_envs=2, vectorization_mode="sync",
-                        backend=backend, overrides=SHORT)
+                        backend=backend, overrides=SHORTS[task_id])
     try:
         obs_dim = envs.single_observation_space.shape[0]
         obs, _ = envs.reset(seed=[0, 1])
         assert obs.shape == (2, obs_dim)
         assert not np.array_equal(obs[0], obs[1])  # two seeds, two episodes
-        actions = obs[:, :7]
+        hold = HOLDS[task_id]
+        actions = np.stack([hold(env, o) for env, o in zip(envs.envs, obs)]).astype(np.float32)
         assert actions.shape == envs.action_space.shape == (2,) + envs.single_action_space.shape
         for k in range(1, EPISODE_STEPS + 1):
             obs, reward, terminated, truncated, _ = envs.step(actions)
