@@ -1,7 +1,8 @@
 """What every method gets and gives: the run context in, episode outcomes and a curve out.
 
 Methods see the task only through the gymnasium API (``ctx.make_env()``) and the task's public
-demonstration data (``ctx.demos(n, seed)``); they never import an engine.
+demonstration data (``ctx.demos(n, seed)``; ``ctx.teacher_dataset(n, noise)`` for tasks with a
+scripted teacher); they never import an engine.
 """
 
 from __future__ import annotations
@@ -15,6 +16,14 @@ import gymnasium as gym
 import numpy as np
 
 from resbench.tasks.geometry import Pose
+
+
+def no_teacher_dataset(n: int, noise: float) -> Path:
+    """``RunContext.teacher_dataset`` of a task without a scripted teacher: always an error."""
+    raise ValueError("this task has no scripted teacher (its TaskSpec.teacher_entry_point is "
+                     "empty), so there are no teacher datasets; methods that learn from teacher "
+                     "demonstrations (e.g. bc) run on the tasks that have one, or take a "
+                     "dataset file (bc: method.dataset=PATH)")
 
 
 Policy = Callable[[np.ndarray, int], np.ndarray]
@@ -85,6 +94,12 @@ class RunContext:
     """Policy steps per episode of the task."""
     work_dir: Path | None = None
     """Where a method may keep checkpoints to resume from (None: no checkpoints)."""
+    teacher_dataset: Callable[[int, float], Path] = no_teacher_dataset
+    """``teacher_dataset(n, noise)`` → path of an HDF5 dataset (``resbench.tasks.demos.dataset``)
+    of ``n`` scripted-teacher episodes of the cell's task, engine and task config at action-noise
+    std ``noise``, reset from the protocol's training seeds of the cell's root seed (disjoint
+    from the evaluation set); collected on first use, then cached. Raises ``ValueError`` for a
+    task without a teacher."""
     progress: Callable[[int, int, str], None] = lambda done, total, msg: None
     """``progress(done, total, message)`` for the CLI's progress display."""
 
@@ -160,7 +175,10 @@ _STANDARD_INFO = {"success", "fail"}
 
 def final_metrics(info: dict) -> dict:
     """The numeric entries of a task's info beyond ``success`` and ``fail``, as finite floats
-    (a non-finite value, e.g. of a diverged simulation, is left out)."""
+    (a non-finite value, e.g. of a diverged simulation, is left out). Keys starting with ``_``
+    are the task's private per-step values (e.g. the reference it passes to its reward), not
+    end-of-episode metrics, and are left out too."""
     return {k: float(v) for k, v in info.items()
-            if k not in _STANDARD_INFO and isinstance(v, (int, float, np.floating))
+            if k not in _STANDARD_INFO and not k.startswith("_")
+            and isinstance(v, (int, float, np.floating))
             and not isinstance(v, bool) and np.isfinite(v)}

@@ -10,12 +10,21 @@ Given transitions (o_i, a_i), i < N, of a demonstration dataset (``resbench.task
    them, a ``val_fraction`` of the transitions;
 2. normalize: μ, σ of the training observations (σ = 1 where a feature is constant,
    σ < 1e-6); the network sees (o − μ) / σ; μ, σ are buffers of the policy and are saved with it;
-3. fit: minimise the mean squared error  L = 1/(B·A) Σ_b ‖π(o_b) − a_b‖²  over minibatches of
+3. fit: minimise the mean squared error  L = 1/(B·A) Σ_b ‖π̃(o_b) − ã_b‖²  (ã: the target
+   standardised per action entry with the training set's μ_a, σ_a, also buffers, when
+   ``normalize_targets``; π = σ_a π̃ + μ_a)  over minibatches of
    ``batch_size`` (a fresh permutation every epoch) with AdamW (decoupled weight decay
    ``weight_decay``; 0 gives Adam) for ``epochs`` epochs.
 
 The action output is unbounded (actions are joint or pose targets, not normalized commands);
 ``BcPolicy.act`` optionally clips it to ``[action_low, action_high]``.
+
+Relative targets (``hold_index``): with joint position targets as actions and joint positions in
+the observation, an absolute fit is dominated by "target ≈ current position" (the copycat
+solution: it explains almost all of the action's variance and never moves the robot). Given
+``hold_index`` (act_dim,), the observation entries that, taken as an action, hold the robot
+still (−1: none for that action entry), the network fits ``a − o[hold_index]`` and ``act``
+returns ``o[hold_index] + π(o)``.
 
 Randomness comes from the ``rng`` argument only: the split draws from it directly, and two
 ``torch.Generator``s seeded from it (``int(rng.integers(2**31))``) initialise the weights and
@@ -83,6 +92,10 @@ class BcConfig:
     """Epochs (1-based, increasing) after which a checkpoint is written besides the final one."""
     normalize_obs: bool = True
     """Standardise observations with the training set's mean and std (stored in the policy)."""
+    normalize_targets: bool = True
+    """Fit the targets standardised per action entry (training set's mean and std, stored in
+    the policy), so that every joint weighs the same in the loss (robomimic's action
+    normalisation); otherwise the entries with the largest motions dominate it."""
 
     def __post_init__(self) -> None:
         if not self.hidden_sizes or any(isinstance(h, bool) or not isinstance(h, int) or h < 1
@@ -135,9 +148,32 @@ class BcPolicy(torch.nn.Module):
         self.register_buffer("obs_std", torch.ones(self.obs_dim))
         self.register_buffer("action_low", torch.full((self.act_dim,), -math.inf))
         self.register_buffer("action_high", torch.full((self.act_dim,), math.inf))
+        self.register_buffer("hold_index", torch.full((self.act_dim,), -1, dtype=torch.int64))
+        self.register_buffer("target_mean", torch.zeros(self.act_dim))
+        self.register_buffer("target_std", torch.ones(self.act_dim))
+
+    def set_hold_index(self, hold_index: np.ndarray | None) -> None:
+        """Fit and act relative to ``obs[hold_index]`` (module docstring); None: absolute."""
+        idx = np.full(self.act_dim, -1) if hold_index is None else np.asarray(hold_index)
+        if idx.shape != (self.act_dim,) or np.any(idx < -1) or np.any(idx >= self.obs_dim) \
+                or not np.issubdtype(idx.dtype, np.integer):
+            raise ValueError(f"hold_index must be {self.act_dim} integers in [-1, "
+                             f"{self.obs_dim}), got {hold_index!r}")
+        self.hold_index.copy_(torch.as_tensor(idx, dtype=torch.int64))
+
+    def hold(self, obs: torch.Tensor) -> torch.Tensor:
+        """(B, act_dim) ``obs[:, hold_index]`` where ``hold_index >= 0``, else 0."""
+        idx = self.hold_index
+        gathered = obs[:, idx.clamp(min=0)]
+        return torch.where(idx >= 0, gathered, torch.zeros_like(gathered))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """(B, obs_dim) → (B, act_dim), unclipped (what training fits)."""
+        """(B, obs_dim) → (B, act_dim), unclipped: the target (the action, or its offset from
+        ``hold(obs)`` with relative targets), de-standardised."""
+        return self.normalized(obs) * self.target_std + self.target_mean
+
+    def normalized(self, obs: torch.Tensor) -> torch.Tensor:
+        """The network's raw output: the standardised target (what the loss compares)."""
         return self.net((obs - self.obs_mean) / self.obs_std)
 
     def set_action_bounds(self, low: np.ndarray | None, high: np.ndarray | None) -> None:
@@ -160,7 +196,8 @@ class BcPolicy(torch.nn.Module):
         if o.ndim not in (1, 2) or o.shape[-1] != self.obs_dim:
             raise ValueError(f"obs must have shape ({self.obs_dim},) or (B, {self.obs_dim}), "
                              f"got {o.shape}")
-        a = self(torch.from_numpy(np.ascontiguousarray(np.atleast_2d(o))))
+        t = torch.from_numpy(np.ascontiguousarray(np.atleast_2d(o)))
+        a = self(t) + self.hold(t)
         a = torch.clamp(a, self.action_low, self.action_high).numpy()
         return a[0] if o.ndim == 1 else a
 
@@ -176,9 +213,11 @@ class BcResult:
     policy: BcPolicy
     """The network after the last epoch (eval mode)."""
     train_mse: list[float]
-    """Per epoch: the mean of the minibatch losses (MSE per action component)."""
+    """Per epoch: the mean of the minibatch losses (MSE per action component, of the
+    standardised targets when ``normalize_targets``)."""
     val_mse: list[float]
-    """Per epoch, after it: the MSE on the held-out transitions (empty if val_fraction is 0)."""
+    """Per epoch, after it: the MSE on the held-out transitions, in the same units as
+    ``train_mse`` (empty if val_fraction is 0)."""
     train_episodes: list[int] | None
     """Episode ids trained on (None without episode ids)."""
     val_episodes: list[int] | None
@@ -231,13 +270,14 @@ def _check_inputs(obs, actions, episode_ids) -> tuple[np.ndarray, np.ndarray, np
 def train_bc(obs: np.ndarray, actions: np.ndarray, cfg: BcConfig, rng: np.random.Generator,
              out_dir: Path | str | None = None, episode_ids: np.ndarray | None = None,
              dataset_id: str | None = None, action_low: np.ndarray | None = None,
-             action_high: np.ndarray | None = None) -> BcResult:
+             action_high: np.ndarray | None = None,
+             hold_index: np.ndarray | None = None) -> BcResult:
     """Fit a ``BcPolicy`` to (N, obs_dim) ``obs`` → (N, act_dim) ``actions`` (module docstring).
 
     ``episode_ids`` (N,): the episode of each transition (``Dataset.transition_episode_ids``),
     for the split by episode; ``dataset_id`` is recorded in the checkpoints; ``action_low`` /
-    ``action_high`` bound ``act``'s output. Checkpoints go to ``out_dir/epoch_<k>/`` when
-    ``out_dir`` is given."""
+    ``action_high`` bound ``act``'s output; ``hold_index`` makes the targets relative (module
+    docstring). Checkpoints go to ``out_dir/epoch_<k>/`` when ``out_dir`` is given."""
     torch.set_num_threads(1)
     obs, actions, episode_ids = _check_inputs(obs, actions, episode_ids)
     train_rows, val_rows, train_eps, val_eps = _split(len(obs), episode_ids, cfg.val_fraction,
@@ -246,14 +286,24 @@ def train_bc(obs: np.ndarray, actions: np.ndarray, cfg: BcConfig, rng: np.random
     shuffle_gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
     policy = BcPolicy(obs.shape[1], actions.shape[1], cfg, generator=init_gen)
     policy.set_action_bounds(action_low, action_high)
-    o_tr, a_tr = torch.from_numpy(obs[train_rows]), torch.from_numpy(actions[train_rows])
-    o_va, a_va = torch.from_numpy(obs[val_rows]), torch.from_numpy(actions[val_rows])
+    policy.set_hold_index(hold_index)
+    targets = (torch.from_numpy(actions) - policy.hold(torch.from_numpy(obs))).numpy()
+    o_tr, a_tr = torch.from_numpy(obs[train_rows]), torch.from_numpy(targets[train_rows])
+    o_va, a_va = torch.from_numpy(obs[val_rows]), torch.from_numpy(targets[val_rows])
     if cfg.normalize_obs:
         mean = o_tr.double().mean(0)
         std = o_tr.double().std(0, correction=0)
         std = torch.where(std < _MIN_STD, torch.ones_like(std), std)
         policy.obs_mean.copy_(mean.float())
         policy.obs_std.copy_(std.float())
+    if cfg.normalize_targets:
+        t_mean = a_tr.double().mean(0)
+        t_std = a_tr.double().std(0, correction=0)
+        t_std = torch.where(t_std < _MIN_STD, torch.ones_like(t_std), t_std)
+        policy.target_mean.copy_(t_mean.float())
+        policy.target_std.copy_(t_std.float())
+    mu_t, sd_t = policy.target_mean, policy.target_std
+    a_tr, a_va = (a_tr - mu_t) / sd_t, (a_va - mu_t) / sd_t
     opt = torch.optim.AdamW(policy.parameters(), lr=cfg.learning_rate,
                             weight_decay=cfg.weight_decay)
     ident = {"dataset_id": dataset_id, "episodes": None if train_eps is None else
@@ -268,7 +318,7 @@ def train_bc(obs: np.ndarray, actions: np.ndarray, cfg: BcConfig, rng: np.random
         total = 0.0
         for start in range(0, n, cfg.batch_size):
             idx = perm[start:start + cfg.batch_size]
-            loss = torch.nn.functional.mse_loss(policy(o_tr[idx]), a_tr[idx])
+            loss = torch.nn.functional.mse_loss(policy.normalized(o_tr[idx]), a_tr[idx])
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -277,7 +327,8 @@ def train_bc(obs: np.ndarray, actions: np.ndarray, cfg: BcConfig, rng: np.random
         policy.eval()
         if len(o_va):
             with torch.no_grad():
-                result.val_mse.append(float(torch.nn.functional.mse_loss(policy(o_va), a_va)))
+                result.val_mse.append(float(torch.nn.functional.mse_loss(
+                    policy.normalized(o_va), a_va)))
         if out_dir is not None and epoch in save_at:
             result.checkpoints[epoch] = save_bc(Path(out_dir) / f"epoch_{epoch}", policy,
                                                 epoch=epoch, **ident)

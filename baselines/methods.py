@@ -86,9 +86,18 @@ for _name, _gate, _where in (
         config={"gate": _gate},
     ))
 
+register_method(MethodSpec(
+    name="bc",
+    entry_point="resbench.baselines.bc_method:BcMethod",
+    summary="Behaviour cloning: an MLP fitted to the task's scripted-teacher demonstrations "
+            "(tasks with a teacher)",
+    learns=False,   # it learns from demonstrations, not env episodes: a budget of 0 episodes
+))
+
 #: Policy classes that ``benchmark eval --policy DIR`` (and the leaderboard) may load from a
 #: saved checkpoint: name -> ``"module:attr"`` of ``load_policy(dir, demos, max_episode_steps)
 #: -> (policy, identity)``. A checkpoint naming a class not listed here is refused.
 POLICY_LOADERS: dict[str, str] = {
     "residual-sac": "resbench.baselines.sac:load_policy",
+    "bc": "resbench.baselines.bc_method:load_policy",
 }

@@ -221,13 +221,101 @@ def cmd_eval(args) -> int:
     return EXIT_OK
 
 
+def _noise(text: str) -> float:
+    """argparse type of ``--noise``: a finite number >= 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0 <= v < float("inf"):
+        raise argparse.ArgumentTypeError(f"{text} must be a finite number >= 0 (the std of "
+                                         f"the teacher's action noise)")
+    return v
+
+
+def noise_label(noise: float) -> str:
+    """``noise`` as written in a dataset's file name: the shortest text that reads back as it
+    (``0``, ``0.05``, ``1e-05``)."""
+    short = f"{noise:g}"
+    return short if float(short) == noise else repr(float(noise))
+
+
+def teacher_demos_path(out: Path, task_id: str, backend: str, n: int, noise: float,
+                       seed: int) -> Path:
+    """``<out>/<task id>-<backend>-n<N>-noise<S>-seed<ROOT>.h5`` (``benchmark demos``)."""
+    return Path(out) / f"{task_id}-{backend}-n{n}-noise{noise_label(noise)}-seed{seed}.h5"
+
+
+def _teacher_demos(args, spec, task_overrides: dict | None) -> int:
+    """``benchmark demos`` for a task with a scripted teacher: an HDF5 dataset, resumable."""
+    import time
+
+    from resbench.cell import check_placement
+    from resbench.datasets import teacher_seeds
+    from resbench.tasks.demos.collect import CollectionError, collect_dataset
+    from resbench.tasks.demos.dataset import DatasetError, load_dataset, sidecar_path
+    if args.backend is None:
+        raise UsageError(f"--backend is required for {spec.id}: its teacher's demonstrations are "
+                         f"simulated on an engine ({', '.join(spec.engines)})")
+    check_placement(spec, args.backend, args.seed)
+    out = _check_out(Path(args.out))
+    noise = 0.0 if args.noise is None else args.noise
+    path = teacher_demos_path(out, spec.id, args.backend, args.n, noise, args.seed)
+    seeds, source = teacher_seeds(args.seed, args.n)
+    progress = _Progress(f"demos {spec.id} {args.backend}")
+    first: list[int] = []
+
+    def report(done: int, total: int, msg: str) -> None:
+        if not first:
+            first.append(done)
+        progress(done, total, msg)
+
+    t0 = time.perf_counter()
+    try:
+        collect_dataset(spec.id, args.backend, path, args.n, noise, seeds, task_overrides,
+                        strategy=args.strategy, progress=report, seed_source=source)
+    except CollectionError as e:   # e.g. no teacher strategy of that name
+        raise UsageError(str(e)) from None
+    except DatasetError as e:      # another collection at this path; nothing was changed
+        raise UsageError(f"{e} (the file name holds no --set overrides: give another --out "
+                         f"for another task config)") from None
+    finally:
+        progress.close()
+    wall = time.perf_counter() - t0
+    eps = load_dataset(path).episodes
+    ok = sum(e["success"] for e in eps)
+    resumed = "" if not first or not first[0] else \
+        "; already complete, nothing collected" if first[0] == len(eps) else \
+        f"; resumed after {first[0]} episodes already collected"
+    print(f"{len(eps)} teacher episodes of {spec.id} on {args.backend} (noise {noise_label(noise)}"
+          f", strategy {args.strategy or 'sampled per episode'}) -> {path} (+ "
+          f"{sidecar_path(path).name}); teacher success {ok}/{len(eps)} "
+          f"({100 * ok / len(eps):.0f}%); wall time {wall:.1f} s{resumed}")
+    return EXIT_OK
+
+
 def cmd_demos(args) -> int:
     from resbench.datasets import demo_metadata, save_demos
     from resbench.tasks.env import make_task
-    from resbench.tasks.registry import load_entry_point
+    from resbench.tasks.registry import load_entry_point, resolve
+    from resbench.tasks.sim import check_engine_name
     overrides = parse_set(args.set)
     if set(overrides) - {"task"}:
         raise UsageError("demos takes task overrides only (--set task.FIELD=VALUE)")
+    spec = resolve(args.task)
+    if args.backend is not None:
+        check_engine_name(args.backend)
+    if spec.teacher_entry_point:
+        return _teacher_demos(args, spec, overrides.get("task"))
+    teacher_flags = [flag for flag, value in (("--noise", args.noise), ("--strategy",
+                     args.strategy), ("--backend", args.backend)) if value is not None]
+    if teacher_flags:
+        raise UsageError(f"{', '.join(teacher_flags)}: task {spec.id} has no scripted teacher; "
+                         f"its demonstrations are computed without an engine "
+                         f"({spec.demos_entry_point or 'none'}): use --n, --seed, --out, --set")
+    if not spec.demos_entry_point:
+        raise UsageError(f"task {spec.id} has no demonstration source (neither a scripted "
+                         f"teacher nor a demos entry point)")
     spec, task = make_task(args.task, overrides.get("task"))
     demos = load_entry_point(spec.demos_entry_point)(task.config, args.n, args.seed)
     stem = Path(args.out) / f"{spec.id}-n{args.n}-seed{args.seed}"
@@ -319,12 +407,20 @@ def build_parser() -> argparse.ArgumentParser:
     _add_cell_args(s)
     s.set_defaults(func=cmd_eval)
 
-    s = sub.add_parser("demos", help="write a task's scripted demonstrations (npz + json)")
+    s = sub.add_parser("demos", help="write a task's scripted demonstrations: a teacher's "
+                                     "HDF5 dataset (resumable), or block insertion's npz + json")
     s.add_argument("task")
     s.add_argument("--n", type=positive_int, default=20, help="demonstrations (default 20)")
-    s.add_argument("--seed", type=non_negative_int, default=0)
+    s.add_argument("--seed", type=non_negative_int, default=0,
+                   help="root seed; a teacher's episodes reset from its training seed stream")
     s.add_argument("--out", default=f"{DEFAULT_OUT}/demos")
     s.add_argument("--set", action="append", metavar="task.FIELD=VALUE")
+    s.add_argument("--backend", help="engine the teacher runs on (required for tasks with a "
+                                     "teacher): pybullet or sapien")
+    s.add_argument("--noise", type=_noise, metavar="STD",
+                   help="std of the teacher's Gaussian action noise, action units (default 0)")
+    s.add_argument("--strategy", metavar="NAME",
+                   help="one teacher strategy for every episode (default: sampled uniformly)")
     s.set_defaults(func=cmd_demos)
 
     s = sub.add_parser("table", help="scored table (IQM, 95%% CI, PoI) from result records")

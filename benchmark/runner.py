@@ -20,7 +20,7 @@ from typing import Callable
 
 from resbench.baselines.base import Policy, RunContext, Trained, curve_point, evaluate
 from resbench.cell import Cell, ResolvedCell, resolve_cell
-from resbench.datasets import demos_for
+from resbench.datasets import demos_for, teacher_dataset_for
 from resbench.provenance import code_identity
 from resbench.results.records import SCHEMA, now_utc, validate_record, write_json_atomic
 from resbench.tasks.config import apply_overrides, to_dict
@@ -66,6 +66,22 @@ def make_env_factory(rc: ResolvedCell) -> Callable[[], TaskEnv]:
     spec, cfg = build_task_config(rc)
     task_cls = spec.load_class()
     return lambda: TaskEnv(task_cls(cfg), rc.cell.backend)
+
+
+def make_teacher_dataset(rc: ResolvedCell, spec: TaskSpec, task_cfg,
+                         progress: Progress | None = None) -> Callable[[int, float], Path]:
+    """``RunContext.teacher_dataset`` of ``rc``: ``(n, noise)`` → the cached HDF5 dataset of
+    ``n`` teacher episodes of the cell's task config on its engine, reset from the training
+    seeds of its root seed (``resbench.datasets.teacher_dataset_for``). For a task without a
+    teacher, a function that raises saying so."""
+    if not spec.teacher_entry_point:
+        from resbench.tasks.demos.collect import no_teacher_error
+
+        def none(n: int, noise: float) -> Path:
+            raise no_teacher_error(spec)
+        return none
+    return lambda n, noise: teacher_dataset_for(spec, task_cfg, rc.cell.backend, n, noise,
+                                                rc.cell.seed, progress=progress)
 
 
 def score_policy(rc: ResolvedCell, policy: Policy, curve: list[dict], extra: dict,
@@ -115,7 +131,8 @@ def run_cell(cell: ResolvedCell | Cell, work_dir: Path | None = None,
         curve_budgets=protocol.curve_budgets(rc.cell.train_episodes),
         curve_seeds=protocol.curve_seeds(rc.cell.seed),
         max_episode_steps=probe.max_episode_steps, work_dir=work_dir,
-        progress=progress or (lambda done, total, msg: None))
+        progress=progress or (lambda done, total, msg: None),
+        teacher_dataset=make_teacher_dataset(rc, spec, task_cfg, progress))
     trained: Trained = method.train(ctx)
     extra = dict(trained.extra)
     if trained.checkpoint is not None and method.policy_class is not None:

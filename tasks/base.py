@@ -58,6 +58,12 @@ class Task(ABC):
     @abstractmethod
     def max_episode_steps(self) -> int: ...
 
+    hold_obs_indices: tuple[int, ...] | None = None
+    """Observation entries that, taken as an action, hold the robot where it is (its observed
+    joint positions for joint-position-target actions), one per action entry; None when the
+    task has no such action (e.g. block insertion's pose set-points). Imitation priors fit
+    actions relative to it (``resbench.baselines.bc``)."""
+
     def cameras(self) -> dict[str, Camera]:
         """Named cameras for ``render``."""
         return {}
@@ -85,7 +91,11 @@ class Task(ABC):
 
     @abstractmethod
     def evaluate(self, engine: Engine, step: int) -> dict:
-        """``{"success": bool, "fail": bool, ...metrics}`` after ``step`` policy steps."""
+        """``{"success": bool, "fail": bool, ...metrics}`` after ``step`` policy steps.
+
+        Numeric entries are the task's metrics (records keep those of the last step); entries
+        whose key starts with ``_`` are private values for the task's own ``reward`` and are
+        not recorded."""
 
     @abstractmethod
     def reward(self, engine: Engine, info: dict) -> float:

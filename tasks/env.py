@@ -101,6 +101,11 @@ class TaskEnv(gym.Env):
         self.engine.close()
 
     @property
+    def hold_obs_indices(self) -> tuple[int, ...] | None:
+        """The task's ``hold_obs_indices`` (``resbench.tasks.base.Task``)."""
+        return self.task.hold_obs_indices
+
+    @property
     def episode_step(self) -> int:
         return self._step
 

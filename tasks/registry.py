@@ -51,6 +51,11 @@ class TaskSpec:
     """Policy steps per episode (the episode is truncated after this many)."""
     demos_entry_point: str = ""
     """``"module:attr"`` of the demonstration source ``f(config, n, seed) -> (n, T+1, 7)``."""
+    teacher_entry_point: str = ""
+    """``"module:attr"`` of the scripted-teacher factory ``f(task) -> Teacher`` (``task``: the
+    env's ``Task`` instance; ``resbench.tasks.demos.teacher``) of a task that has one (the
+    dexterous-hand tasks); empty if none. ``benchmark demos`` and the ``bc`` method collect the
+    task's HDF5 datasets with it (``resbench.tasks.demos.collect``)."""
     config: dict = field(default_factory=dict)
     """Overrides of the task class's default config, applied by ``make_task``."""
 
@@ -61,6 +66,11 @@ class TaskSpec:
                 f"then -v and a version number)")
         if ":" not in self.entry_point:
             raise RegistrationError(f"entry point {self.entry_point!r} must be 'module:attr'")
+        for name in ("demos_entry_point", "teacher_entry_point"):
+            value = getattr(self, name)
+            if value and ":" not in value:
+                raise RegistrationError(f"{name} {value!r} of task {self.id} must be "
+                                        f"'module:attr' (or empty)")
         object.__setattr__(self, "engines", tuple(self.engines))
 
     @property
@@ -72,8 +82,13 @@ class TaskSpec:
         return int(TASK_ID_RE.match(self.id)["version"])
 
     def to_dict(self) -> dict:
+        """JSON-ready dict of the spec. An empty ``teacher_entry_point`` is left out (it is the
+        default), so the resolved spec — and the spec hash of every record — of a task without
+        a teacher is what it was before the field existed; ``from_json`` restores it."""
         d = asdict(self)
         d["engines"] = list(self.engines)
+        if not d["teacher_entry_point"]:
+            del d["teacher_entry_point"]
         return d
 
     def to_json(self) -> str:

@@ -181,7 +181,8 @@ def lever_urdf(cfg: TriggerLeverConfig) -> str:
   <link name="lever_base">
     <inertial><mass value="1.0"/><inertia ixx="1e-3" iyy="1e-3" izz="1e-3" ixy="0" ixz="0" iyz="0"/></inertial>
     <collision><origin xyz="0 0 {base_h / 2}"/><geometry><box size="0.06 {w + 0.04} {base_h}"/></geometry></collision>
-    <visual><origin xyz="0 0 {base_h / 2}"/><geometry><box size="0.06 {w + 0.04} {base_h}"/></geometry></visual>
+    <visual><origin xyz="0 0 {base_h / 2}"/><geometry><box size="0.06 {w + 0.04} {base_h}"/></geometry>
+      <material name="base_grey"><color rgba="0.35 0.35 0.4 1"/></material></visual>
   </link>
   <joint name="{HINGE}" type="revolute">
     <parent link="lever_base"/><child link="{BAR}"/>
@@ -192,7 +193,8 @@ def lever_urdf(cfg: TriggerLeverConfig) -> str:
     <inertial><origin xyz="0 0 {L / 2}"/><mass value="{m}"/>
       <inertia ixx="{ixx}" iyy="{iyy}" izz="{izz}" ixy="0" ixz="0" iyz="0"/></inertial>
     <collision><origin xyz="0 0 {L / 2}"/><geometry><box size="{th} {w} {L}"/></geometry></collision>
-    <visual><origin xyz="0 0 {L / 2}"/><geometry><box size="{th} {w} {L}"/></geometry></visual>
+    <visual><origin xyz="0 0 {L / 2}"/><geometry><box size="{th} {w} {L}"/></geometry>
+      <material name="bar_red"><color rgba="0.85 0.2 0.15 1"/></material></visual>
   </link>
 </robot>
 """
@@ -209,6 +211,7 @@ class TriggerLeverTask(Task):
         self._n_steps = c.episode_steps
         self._substeps = int(round(c.physics_hz / c.policy_hz))
         self._low, self._high = self.robot.action_limits()
+        self.hold_obs_indices = self.robot.hold_q_indices   # the observation starts with q
         self.T_world_lever = Pose.identity()
         self._ok = True
         self._max_angle = 0.0
@@ -238,8 +241,8 @@ class TriggerLeverTask(Task):
         return self._n_steps
 
     def cameras(self):
-        return {"side": Camera("side", eye=(0.35, -0.45, 0.35), target=(0.5, 0.0, 0.12),
-                               width=320, height=240, fov_deg=50.0)}
+        return {"side": Camera("side", eye=(0.62, -0.55, 0.32), target=(0.52, 0.0, 0.14),
+                               width=320, height=240, fov_deg=45.0)}
 
     # -- hooks -----------------------------------------------------------------------------------
     def build(self, engine: Engine) -> None:

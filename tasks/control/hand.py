@@ -93,6 +93,12 @@ class HandRobot:
         """Send an action's targets to the engine's drives (held until the next action)."""
         engine.set_joint_drive_targets(self.name, self.targets(action))
 
+    @property
+    def hold_q_indices(self) -> tuple[int, ...]:
+        """Positions in the joint vector of the action's entries (wrist 6, actuated fingers):
+        ``q[hold_q_indices]`` is the action that holds the hand where it is."""
+        return tuple(int(i) for i in np.concatenate([np.arange(6), self._leader_cols]))
+
     def rest_action(self, wrist_q) -> np.ndarray:
         """The action holding the wrist at ``wrist_q`` (6,) with the fingers at rest."""
         return np.concatenate([np.asarray(wrist_q, dtype=float), self.spec.rest_finger_q])

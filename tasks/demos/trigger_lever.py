@@ -18,11 +18,15 @@ Strategies (multimodality), sampled per episode by the collector:
 - ``palm``: flat hand, fingers up, palm on the bar at height h ∈ [0.09, 0.11] m;
 - ``fingertips``: hand horizontal, fingers pointing at the bar, palm down; the middle
   fingertip pushes at h ∈ [0.12, 0.14] m.
-Per episode the teacher also draws the lead ∈ [0.03, 0.08] s and the push ∈ [2, 4] mm from its
+Per episode the teacher also draws the lead ∈ [0.03, 0.08] s and the push ∈ [0, 1] mm from its
 generator (speed and force variations within a strategy).
 
-Allegro only: the contact offsets ``o_s`` are the Allegro's palm surface (1.17 cm in front of the
-``palm`` frame, measured by ray casts) and its middle fingertip (21.4 cm along the fingers).
+Allegro only: the contact offsets ``o_s`` are the Allegro's palm surface and its middle
+fingertip (21.4 cm along the fingers, by ray casts on the collision shapes). The palm's is
+1.37 cm in front of the ``palm`` frame: ray casts give 1.17 cm, but pressing the bar at that
+offset already tilts it by 0.02 rad before the pull on both engines (2 mm deeper contact), so
+the offset is calibrated by contact. A push of 2–4 mm doubled the tracking error (0.06 vs 0.03
+rad over 8 episodes).
 """
 
 from __future__ import annotations
@@ -39,9 +43,11 @@ from resbench.tasks.trigger_lever import TriggerLeverTask, reference_angle
 _PALM_R = np.array([[-1.0, 0, 0], [0, -1.0, 0], [0, 0, 1.0]])           # Rz(π): palm faces −x
 _TIPS_R = np.array([[0.0, 0, -1.0], [0, -1.0, 0], [-1.0, 0, 0]])          # fingers −x, palm down
 STRATEGY_GEOMETRY = {
-    "palm": (_PALM_R, np.array([0.0117, 0.0, 0.02]), (0.09, 0.11)),
+    "palm": (_PALM_R, np.array([0.0137, 0.0, 0.02]), (0.09, 0.11)),
     "fingertips": (_TIPS_R, np.array([0.0, 0.0, 0.2142]), (0.12, 0.14)),
 }
+TEACHER_VERSION = 2
+"""Bumped when the plan changes (part of the teacher-dataset cache key)."""
 APPROACH_END = 0.55
 """End of the approach above/behind the bar (s)."""
 PRE_GAP, RELEASE_GAP = 0.03, 0.06
@@ -81,7 +87,7 @@ class TriggerLeverTeacher(Teacher):
         self.q_pb = matrix_to_quat(r)
         self.h = float(rng.uniform(*h_range))
         self.lead = float(rng.uniform(0.03, 0.08))
-        self.push = float(rng.uniform(0.002, 0.004))
+        self.push = float(rng.uniform(0.0, 0.001))
         robot = self.task.robot
         self.start = robot.wrist_pose(env.engine)
         self.q_prev = env.engine.get_joint_state(robot.name)[0][:6].copy()

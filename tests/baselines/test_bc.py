@@ -29,9 +29,9 @@ def test_fits_a_linear_map_to_a_small_validation_error():
     obs, actions, ep = linear_data()
     res = train_bc(obs, actions, SMALL, np.random.default_rng(0), episode_ids=ep,
                    dataset_id="abcd")
-    var = actions.var(axis=0).mean()
     assert len(res.train_mse) == len(res.val_mse) == SMALL.epochs
-    assert res.val_mse[-1] < 0.01 * var  # predicting the mean action scores var; got ≈ 0.004 var
+    # losses are in standardised target units: predicting the mean action scores 1.0
+    assert res.val_mse[-1] < 0.01
     assert res.train_mse[-1] < 0.1 * res.train_mse[0]  # the loss goes down
     assert len(res.val_episodes) == 4 and not set(res.val_episodes) & set(res.train_episodes)
     assert sorted(res.val_episodes + res.train_episodes) == list(range(20))
@@ -44,7 +44,10 @@ def test_fits_a_linear_map_to_a_small_validation_error():
     a = res.policy.act(obs[val_rows])
     assert a.shape == (len(val_rows), 3) and a.dtype == np.float32
     assert np.allclose(res.policy.act(obs[val_rows[0]]), a[0], atol=1e-6)
-    assert np.mean((a - actions[val_rows]) ** 2) == pytest.approx(res.val_mse[-1], rel=1e-3)
+    std = res.policy.target_std.numpy()
+    assert np.mean(((a - actions[val_rows]) / std) ** 2) == pytest.approx(res.val_mse[-1],
+                                                                          rel=1e-3)
+    assert np.mean((a - actions[val_rows]) ** 2) < 0.01 * actions.var(axis=0).mean()
 
 
 def test_same_rng_gives_the_same_weights_and_another_rng_other_weights():
@@ -73,7 +76,9 @@ def test_checkpoints_round_trip_to_identical_outputs(tmp_path):
     meta = json.loads((tmp_path / "epoch_2" / "policy.json").read_text())
     assert meta["epoch"] == 2 and meta["dataset_id"] == "0123456789abcdef"
     assert meta["episodes"] == {"train": res.train_episodes, "val": res.val_episodes}
-    assert not np.array_equal(load_bc(tmp_path / "epoch_2").act(obs), loaded.act(obs))
+    t = torch.from_numpy(obs.astype(np.float32))
+    with torch.no_grad():   # unclipped outputs: two epochs, two networks
+        assert not torch.equal(load_bc(tmp_path / "epoch_2")(t), loaded(t))
 
 
 def test_a_damaged_checkpoint_is_a_clear_error(tmp_path):
@@ -113,3 +118,19 @@ def test_too_few_episodes_for_a_validation_split():
     obs, actions, ep = linear_data(n_episodes=1, T=10)
     with pytest.raises(ValueError, match="too few to hold out"):
         train_bc(obs, actions, BcConfig(epochs=1), np.random.default_rng(0), episode_ids=ep)
+
+
+def test_relative_targets_fit_the_offset_from_the_held_position():
+    """Actions a = o[0:2] + (0.3, -0.2) o[2]: relative to hold_index (0, 1) the target is
+    linear in o[2] alone; ``act`` adds the held position back."""
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(2000, 3)).astype(np.float32)
+    actions = obs[:, :2] + np.outer(obs[:, 2], [0.3, -0.2]).astype(np.float32)
+    cfg = BcConfig(hidden_sizes=(32,), epochs=40, batch_size=64)
+    res = train_bc(obs, actions, cfg, np.random.default_rng(1), hold_index=np.array([0, 1]))
+    probe = np.array([[5.0, -4.0, 1.0]], dtype=np.float32)  # far outside the data in o[0:2]
+    np.testing.assert_allclose(res.policy.act(probe)[0], [5.3, -4.2], atol=0.15)
+    absolute = train_bc(obs, actions, cfg, np.random.default_rng(1))
+    assert np.abs(absolute.policy.act(probe)[0] - [5.3, -4.2]).max() > 0.5  # what it fixes
+    with pytest.raises(ValueError, match="hold_index"):
+        res.policy.set_hold_index(np.array([0, 7]))

@@ -1,0 +1,207 @@
+"""The ``bc`` method: a behaviour-cloning policy trained on the task's teacher demonstrations.
+
+BC learns from demonstrations, not from env episodes, so its cells have a budget of 0 training
+episodes (``learns=False``); the runner scores its final policy on the protocol's evaluation
+set like every other method's.
+
+``train``:
+
+1. the dataset: ``ctx.teacher_dataset(demos, noise)`` — ``demos`` episodes of the task's
+   scripted teacher at action-noise std ``noise``, reset from the protocol's training seeds of
+   the cell's root seed and cached (``resbench.datasets.teacher_dataset_for``) — or the HDF5
+   file ``dataset``;
+2. the subset: ``select_episodes(dataset, subset, subset_n or None, rng)``;
+3. the fit: ``train_bc`` on the subset's (o_t, a_t) pairs, split by episode (``bc``'s config),
+   the action output clipped to the env's action space where it is finite;
+4. the policy: ``work_dir/policy.safetensors`` + ``policy.json`` (``save_bc``, ``policy_class``
+   ``"bc"``, plus the seed, the method config and the episode length), which ``benchmark eval
+   --policy`` loads with ``load_policy``.
+
+Randomness: two generators spawned from ``SeedSequence([ctx.seed, 3])`` — one draws the subset
+(``random``), one is ``train_bc``'s rng (split, weights, minibatches) — so a cell's seed fixes
+the policy bit for bit (on the CPU, one thread).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tempfile
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Literal
+
+import numpy as np
+
+from resbench.baselines.base import Method, RunContext, Trained
+from resbench.baselines.bc import (POLICY_CLASS, POLICY_JSON, BcConfig, bc_checkpoint_info,
+                                   load_bc, save_bc, train_bc)
+from resbench.tasks.atomic import atomic_write
+from resbench.tasks.config import to_dict
+from resbench.tasks.demos.dataset import SELECTIONS, load_dataset, select_episodes
+
+_WHOLE = ("all", "successful")
+"""Subset modes that take every qualifying episode (``subset_n`` must be 0)."""
+_RNG_TAG = 3
+"""Second word of the method's SeedSequence (``SeedSequence([seed, 3])``)."""
+
+
+@dataclass(frozen=True)
+class BcMethodConfig:
+    """Configuration of the ``bc`` method. Unknown keys are an error."""
+
+    demos: int = 50
+    """Teacher episodes collected (``ctx.teacher_dataset(demos, noise)``). Must stay at its
+    default when ``dataset`` is given."""
+    noise: float = 0.0
+    """Std of the teacher's Gaussian action noise, in the action's units (≥ 0). Must stay at
+    its default when ``dataset`` is given."""
+    subset: Literal["all", "successful", "random", "highest", "middle", "lowest"] = "successful"
+    """Which episodes BC trains on (``resbench.tasks.demos.dataset.select_episodes``): every
+    one, every successful one, or ``subset_n`` successful ones drawn at random or of the
+    highest / middle / lowest returns."""
+    subset_n: int = 0
+    """Episodes of the ``random`` / ``highest`` / ``middle`` / ``lowest`` subsets (≥ 1 for
+    them); 0 for ``all`` and ``successful``, which take every qualifying episode."""
+    bc: BcConfig = field(default_factory=BcConfig)
+    """The network and its fit (``resbench.baselines.bc.BcConfig``)."""
+    dataset: str = ""
+    """Path of an existing HDF5 teacher dataset to train on instead of collecting one; then
+    ``demos`` and ``noise`` describe nothing and setting them is an error. Empty: collect."""
+    relative: bool = True
+    """Fit the action's offset from the task's holding action (``hold_obs_indices`` of the
+    env: the observed joint positions the action's targets refer to) instead of the absolute
+    target (``resbench.baselines.bc``: absolute joint targets give the copycat "stay where you
+    are" prior). An error for a task that defines no holding action."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.demos, bool) or not isinstance(self.demos, int) or self.demos < 1:
+            raise ValueError(f"demos = {self.demos!r} must be an integer >= 1")
+        if isinstance(self.noise, bool) or not isinstance(self.noise, (int, float)) \
+                or not math.isfinite(self.noise) or self.noise < 0:
+            raise ValueError(f"noise = {self.noise!r} must be a finite number >= 0")
+        if self.subset not in SELECTIONS:
+            raise ValueError(f"subset = {self.subset!r} must be one of {', '.join(SELECTIONS)}")
+        n = self.subset_n
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise ValueError(f"subset_n = {n!r} must be an integer >= 0")
+        if self.subset in _WHOLE and n != 0:
+            raise ValueError(f"subset_n = {n} with subset = {self.subset!r}, which takes every "
+                             f"qualifying episode; leave subset_n at 0, or use random / "
+                             f"highest / middle / lowest for {n} episodes")
+        if self.subset not in _WHOLE and n < 1:
+            raise ValueError(f"subset = {self.subset!r} needs subset_n >= 1 (how many "
+                             f"episodes)")
+        if not isinstance(self.bc, BcConfig):
+            raise ValueError(f"bc must be a BcConfig, got {type(self.bc).__name__}")
+        defaults = {f.name: f.default for f in dataclasses.fields(self)}
+        if self.dataset and (self.demos, self.noise) != (defaults["demos"], defaults["noise"]):
+            raise ValueError(f"dataset = {self.dataset!r} is given, so demos and noise (which "
+                             f"describe a dataset to collect) must stay at their defaults; got "
+                             f"demos = {self.demos}, noise = {self.noise}")
+
+
+assert typing.get_args(typing.get_type_hints(BcMethodConfig)["subset"]) == SELECTIONS, \
+    "BcMethodConfig.subset must list resbench.tasks.demos.dataset.SELECTIONS"
+
+
+def _bounds(space) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The action space's bounds where finite (None for a side that is unbounded)."""
+    low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
+    low = np.where(np.isfinite(low), low, -np.inf)
+    high = np.where(np.isfinite(high), high, np.inf)
+    return (None if np.isinf(low).all() else low), (None if np.isinf(high).all() else high)
+
+
+class BcMethod(Method):
+    """Behaviour cloning on teacher demonstrations (module docstring)."""
+
+    config_class = BcMethodConfig
+    policy_class = POLICY_CLASS
+
+    def _dataset(self, ctx: RunContext):
+        c = self.config
+        path = Path(c.dataset) if c.dataset else Path(ctx.teacher_dataset(c.demos, c.noise))
+        return load_dataset(path)
+
+    def train(self, ctx: RunContext) -> Trained:
+        c = self.config
+        ds = self._dataset(ctx)
+        subset_rng, fit_rng = (np.random.default_rng(s) for s in
+                               np.random.SeedSequence([ctx.seed, _RNG_TAG]).spawn(2))
+        ids = select_episodes(ds, c.subset, c.subset_n or None, rng=subset_rng)
+        env = ctx.make_env()
+        try:
+            obs_space, act_space = env.observation_space, env.action_space
+            hold = getattr(env.unwrapped, "hold_obs_indices", None) if c.relative else None
+        finally:
+            env.close()
+        if c.relative and hold is None:
+            raise ValueError("bc with relative targets needs the task's holding action "
+                             "(TaskEnv.hold_obs_indices); this task has none: set "
+                             "method.relative=false")
+        if (ds.obs_dim, ds.act_dim) != (obs_space.shape[0], act_space.shape[0]):
+            raise ValueError(f"{ds.path}: obs/action dims ({ds.obs_dim}, {ds.act_dim}) do not "
+                             f"fit the task's ({obs_space.shape[0]}, {act_space.shape[0]}); "
+                             f"is it a dataset of another task?")
+        obs, actions = ds.transitions(ids)
+        low, high = _bounds(act_space)
+        work = Path(ctx.work_dir) if ctx.work_dir is not None else \
+            Path(tempfile.mkdtemp(prefix="resbench-bc-"))
+        ctx.progress(0, 1, f"bc: fitting {len(obs)} transitions of {len(ids)} episodes")
+        res = train_bc(obs, actions, c.bc, fit_rng,
+                       out_dir=work / "epochs" if c.bc.checkpoint_epochs else None,
+                       episode_ids=ds.transition_episode_ids(ids), dataset_id=ds.id,
+                       action_low=low, action_high=high,
+                       hold_index=None if hold is None else np.asarray(hold))
+        save_policy(work, res.policy, self, ctx, ds.id,
+                    {"train": res.train_episodes, "val": res.val_episodes})
+        ctx.progress(1, 1, f"bc: train MSE {res.train_mse[-1]:.3g}")
+        episodes = ds.episodes
+        extra = {
+            "dataset_id": ds.id, "dataset_path": str(ds.path), "dataset_episodes": len(ds),
+            "teacher_success_rate": sum(e["success"] for e in episodes) / len(episodes),
+            "subset": c.subset, "subset_n": c.subset_n, "episode_ids": ids,
+            "val_episode_ids": res.val_episodes, "n_transitions": int(len(obs)),
+            "final_train_mse": res.train_mse[-1],
+            "final_val_mse": res.val_mse[-1] if res.val_mse else None,
+        }
+        return Trained(policy=res.policy.as_policy(), extra=extra, checkpoint=work)
+
+
+def save_policy(work_dir: Path, policy, method: BcMethod, ctx: RunContext, dataset_id: str,
+                episodes: dict) -> Path:
+    """``work_dir/policy.safetensors`` + ``policy.json`` (``save_bc``), the JSON completed with
+    the seed, the method config and the episode length (rewritten atomically, still last); the
+    runner then adds the run's provenance."""
+    save_bc(work_dir, policy, epoch=method.config.bc.epochs, dataset_id=dataset_id,
+            episodes=episodes)
+    jpath = Path(work_dir) / POLICY_JSON
+    meta = json.loads(jpath.read_text())
+    meta.update({"seed": ctx.seed, "method_config": to_dict(method.config),
+                 "max_episode_steps": ctx.max_episode_steps})
+    with atomic_write(jpath) as f:
+        json.dump(meta, f, indent=1, sort_keys=True)
+        f.write("\n")
+    return work_dir
+
+
+def load_policy(work_dir: Path, demos: Callable[[int, int], np.ndarray],
+                max_episode_steps: int) -> tuple[Callable[[np.ndarray, int], np.ndarray], dict]:
+    """The BC policy saved in ``work_dir`` and its identity (``POLICY_LOADERS["bc"]``).
+
+    Reads only ``policy.json`` and ``policy.safetensors`` (``load_bc``; ``demos`` is not
+    used: the policy needs no demonstrations). Raises ``ValueError`` if a file is missing or
+    damaged, or if the policy was trained for another episode length (its observation's phase
+    t / T would mean something else).
+    """
+    policy = load_bc(work_dir)
+    meta = bc_checkpoint_info(work_dir)
+    trained_steps = meta.get("max_episode_steps")
+    if trained_steps is not None and trained_steps != max_episode_steps:
+        raise ValueError(f"the policy in {work_dir} was trained with {trained_steps}-step "
+                         f"episodes; the evaluation task has {max_episode_steps}")
+    return policy.as_policy(), {"class": POLICY_CLASS, "seed": meta.get("seed"),
+                                "config": meta["config"], "dataset_id": meta.get("dataset_id")}
