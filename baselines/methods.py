@@ -94,10 +94,30 @@ register_method(MethodSpec(
     learns=False,   # it learns from demonstrations, not env episodes: a budget of 0 episodes
 ))
 
+# Residual PPO over the BC prior (resbench.baselines.residual_ppo). Budget: env steps =
+# train_episodes × the task's max_episode_steps (trigger-lever, 60 steps: --train-episodes 3334
+# ≈ 200k steps). λ and α are untuned starting points (σ ~ cm, ‖a_res‖ ≤ ‖c‖ ≈ 0.64 on the hands);
+# the studies sweep them (method.uncertainty_loss_coef / method.uncertainty_reward_coef).
+for _name, _config, _what in (
+        ("residual-ppo", {}, "BC prior + PPO residual (rsl-rl-lib); budget = train_episodes × "
+                             "episode length env steps"),
+        ("uncertainty-loss-ppo", {"uncertainty_loss_coef": 1.0},
+         "residual-ppo, loss − λ E[σ(s) ‖μ_res(s)‖] (σ: wrist distance to the prior's demos)"),
+        ("uncertainty-reward-ppo", {"uncertainty_reward_coef": 10.0},
+         "residual-ppo, reward + α σ(s) ‖a_res‖ (σ: wrist distance to the prior's demos)")):
+    register_method(MethodSpec(
+        name=_name,
+        entry_point="resbench.baselines.residual_ppo:ResidualPpoMethod",
+        summary=_what,
+        learns=True,
+        config=_config,
+    ))
+
 #: Policy classes that ``benchmark eval --policy DIR`` (and the leaderboard) may load from a
 #: saved checkpoint: name -> ``"module:attr"`` of ``load_policy(dir, demos, max_episode_steps)
 #: -> (policy, identity)``. A checkpoint naming a class not listed here is refused.
 POLICY_LOADERS: dict[str, str] = {
     "residual-sac": "resbench.baselines.sac:load_policy",
     "bc": "resbench.baselines.bc_method:load_policy",
+    "residual-ppo": "resbench.baselines.residual_ppo:load_policy",
 }

@@ -244,5 +244,6 @@ def test_warm_caches_finds_every_methods_demonstration_set():
 
     found = {name: list(warm.demo_configs(m.build_config())) for name, m in methods.items()}
     assert found["promp"] == [DemoConfig()]
-    assert all(found[n] == [DemoConfig()] for n in found if n.startswith("residual-")), found
+    sac = [n for n, m in methods.items() if m.entry_point.endswith(":ResidualSacMethod")]
+    assert sac and all(found[n] == [DemoConfig()] for n in sac), found   # ProMP + SAC residuals
     assert list(warm.demo_configs(3)) == []

@@ -1,0 +1,114 @@
+"""BC prior + bounded residual: the residual's vectorized MDP and the composed policy.
+
+    a = clip(π_IL(s) + c ⊙ tanh(u), low, high)
+
+π_IL is a frozen prior (``BcPolicy.act``, batched), u the residual learner's action (rsl_rl's
+Gaussian sample while training, its mean μ_θ(s) when deployed), c the per-component residual
+scale in action units, [low, high] the action space's finite bounds. ``ResidualVecEnv`` is the
+rsl_rl ``VecEnv`` the learner trains in (see ``resbench.baselines.residual_ppo``);
+``ResidualPolicy`` the deterministic ``Policy`` the protocol scores.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import torch
+from rsl_rl.env import VecEnv
+from rsl_rl.models import MLPModel
+from tensordict import TensorDict
+
+from resbench.baselines.bc import BcPolicy
+from resbench.baselines.uncertainty import DemoUncertainty, uncertainty_bonus
+from resbench.baselines.vec_env import TaskVecEnv
+
+
+class ResidualVecEnv(VecEnv):
+    """The residual's MDP over a ``TaskVecEnv``: rsl_rl's action u becomes
+    a = clip(π_IL(o) + c ⊙ tanh(u)); the reward gets α σ(s) ‖a_res‖ (α = ``reward_coef``);
+    observations get the groups ``"sigma"`` (N, 1): σ(s) of ``sigma`` at the wrist, and
+    ``"prior_action"`` (N, A): π_IL(o) (neither is an input of the networks); without
+    ``bootstrap_time_outs`` the ``time_outs`` are dropped (the horizon is a true terminal)."""
+
+    def __init__(self, inner: TaskVecEnv, prior: Callable[[np.ndarray], np.ndarray],
+                 scale: np.ndarray, sigma: DemoUncertainty, action_low: np.ndarray | None,
+                 action_high: np.ndarray | None, reward_coef: float = 0.0,
+                 bootstrap_time_outs: bool = False):
+        self.inner = inner
+        self.prior = prior
+        """``prior(obs (N, obs_dim)) -> (N, A)``: π_IL."""
+        self.scale = np.asarray(scale, dtype=np.float32)
+        self.sigma = sigma
+        self.low, self.high = action_low, action_high
+        self.reward_coef = float(reward_coef)
+        self.bootstrap_time_outs = bootstrap_time_outs
+        self.num_envs, self.num_actions = inner.num_envs, inner.num_actions
+        self.max_episode_length, self.device = inner.max_episode_length, inner.device
+        self.cfg = {**inner.cfg, "residual_scale": self.scale.tolist(),
+                    "uncertainty_reward_coef": self.reward_coef}
+        self.bonus_sum = 0.0
+        """Σ over steps and envs of the reward term α σ ‖a_res‖ (diagnostic)."""
+        self._obs = self._augment(inner.get_observations())
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        return self.inner.episode_length_buf
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        self.inner.episode_length_buf = value
+
+    def _augment(self, obs: TensorDict) -> TensorDict:
+        obs = obs.clone(False)
+        obs["sigma"] = torch.from_numpy(self.sigma(obs["wrist"].numpy())
+                                        .astype(np.float32)[:, None])
+        obs["prior_action"] = torch.from_numpy(np.asarray(self.prior(obs["policy"].numpy()),
+                                                          dtype=np.float32))
+        return obs
+
+    def get_observations(self) -> TensorDict:
+        return self._obs
+
+    def step(self, actions: torch.Tensor):
+        u = actions.detach().cpu().numpy()
+        residual = self.scale * np.tanh(u)
+        a = self._obs["prior_action"].numpy() + residual
+        if self.low is not None or self.high is not None:
+            a = np.clip(a, self.low, self.high)
+        sigma = self._obs["sigma"].numpy()[:, 0]
+        obs, rewards, dones, extras = self.inner.step(torch.from_numpy(a.astype(np.float32)))
+        if self.reward_coef:
+            bonus = self.reward_coef * uncertainty_bonus(sigma, residual)
+            rewards = rewards + torch.from_numpy(bonus.astype(np.float32))
+            self.bonus_sum += float(bonus.sum())
+        if not self.bootstrap_time_outs:
+            extras = {k: v for k, v in extras.items() if k != "time_outs"}
+        self._obs = self._augment(obs)
+        return self._obs, rewards, dones, extras
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def action_bounds(space) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The finite (low, high) of a Box (None for a side that is unbounded everywhere)."""
+    low, high = np.asarray(space.low, np.float32), np.asarray(space.high, np.float32)
+    return (low if np.isfinite(low).any() else None), (high if np.isfinite(high).any() else None)
+
+
+class ResidualPolicy:
+    """The deterministic composed policy a = clip(π_IL(o) + c ⊙ tanh(μ_θ(o))) for one env."""
+
+    def __init__(self, prior: BcPolicy, actor: MLPModel, scale: np.ndarray,
+                 low: np.ndarray | None, high: np.ndarray | None):
+        self.prior, self.actor, self.scale, self.low, self.high = prior, actor, scale, low, high
+
+    @torch.no_grad()
+    def __call__(self, obs: np.ndarray, step: int) -> np.ndarray:
+        o = np.asarray(obs, dtype=np.float32)[None]
+        self.actor.eval()
+        mu = self.actor(TensorDict({"policy": torch.from_numpy(o)}, batch_size=[1]))[0].numpy()
+        a = self.prior.act(o)[0] + self.scale * np.tanh(mu)
+        return np.clip(a, self.low, self.high) if self.low is not None or \
+            self.high is not None else a

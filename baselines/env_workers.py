@@ -1,0 +1,207 @@
+"""Envs stepped in batches: in this process (``EnvBatch``) or in worker processes (``WorkerPool``).
+
+The process-level half of ``resbench.baselines.vec_env`` (see its docstring for the step
+semantics). This module imports neither torch nor rsl_rl, so a worker process (``multiprocessing``
+"spawn" context) starts in well under a second plus its engine; the env factory travels by
+``cloudpickle`` (as in SB3's ``SubprocVecEnv``), so closures such as ``RunContext.make_env``
+work. Messages are ``(command, data)`` over one ``Pipe`` per worker; a worker answers
+``("ok", result)`` or ``("error", traceback)``, which the pool raises as ``RuntimeError``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import traceback
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import cloudpickle
+import gymnasium as gym
+import numpy as np
+
+EnvFactory = Callable[[], gym.Env]
+WristFn = Callable[[gym.Env], np.ndarray]
+SeedFn = Callable[[int, int], int]
+"""``reset_seed(env_index, episode_index_of_that_env) -> seed``."""
+
+
+def task_wrist(env: gym.Env) -> np.ndarray:
+    """The wrist position of a ``TaskEnv``: ``task.wrist_position(engine)``, (3,) world, m —
+    the same hook the demonstration collector records (``resbench.tasks.demos.collect``)."""
+    base = env.unwrapped
+    return np.asarray(base.task.wrist_position(base.engine), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What an ``EnvBatch`` step returns for its n envs (numpy, picklable)."""
+
+    obs: np.ndarray
+    """(n, obs_dim) float32: observations after the step (after an auto-reset where done)."""
+    wrist: np.ndarray
+    """(n, 3) float32: wrist positions in the states of ``obs``."""
+    rewards: np.ndarray
+    """(n,) float64."""
+    terminated: np.ndarray
+    """(n,) bool."""
+    truncated: np.ndarray
+    """(n,) bool."""
+    success: np.ndarray
+    """(n,) bool: ``info["success"]`` of the step (meaningful where the episode ended)."""
+
+
+class EnvBatch:
+    """``n`` envs in this process, stepped in order, auto-resetting (module docstring)."""
+
+    def __init__(self, make_env: EnvFactory, n: int, wrist_of: WristFn | None = task_wrist):
+        if n < 1:
+            raise ValueError(f"an EnvBatch needs n >= 1 envs, got {n}")
+        self.envs = [make_env() for _ in range(n)]
+        self.wrist_of = wrist_of
+        space = self.envs[0].observation_space
+        self.obs_dim = int(np.prod(space.shape))
+        self.act_dim = int(np.prod(self.envs[0].action_space.shape))
+
+    def _wrist(self, env: gym.Env) -> np.ndarray:
+        return np.zeros(3) if self.wrist_of is None else self.wrist_of(env)
+
+    def reset(self, seeds: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Reset env j with ``seeds[j]``; (obs (n, obs_dim), wrist (n, 3)) float32."""
+        obs, wrist = [], []
+        for env, s in zip(self.envs, seeds, strict=True):
+            o, _ = env.reset(seed=int(s))
+            obs.append(np.asarray(o, dtype=np.float32).ravel())
+            wrist.append(self._wrist(env))
+        return np.stack(obs), np.asarray(wrist, dtype=np.float32)
+
+    def step(self, actions: np.ndarray, next_seeds: Sequence[int]) -> StepResult:
+        """Step env j with ``actions[j]``; an env whose episode ends is reset with
+        ``next_seeds[j]`` and its returned observation is the new episode's first."""
+        n = len(self.envs)
+        obs = np.empty((n, self.obs_dim), np.float32)
+        wrist = np.empty((n, 3), np.float32)
+        rew, term, trunc, succ = np.empty(n), np.zeros(n, bool), np.zeros(n, bool), \
+            np.zeros(n, bool)
+        for j, env in enumerate(self.envs):
+            o, r, te, tr, info = env.step(np.asarray(actions[j], dtype=np.float64))
+            rew[j], term[j], trunc[j] = r, te, tr
+            succ[j] = bool(info.get("success", False))
+            if te or tr:
+                o, _ = env.reset(seed=int(next_seeds[j]))
+            obs[j] = np.asarray(o, dtype=np.float32).ravel()
+            wrist[j] = self._wrist(env)
+        return StepResult(obs, wrist, rew, term, trunc, succ)
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+def _worker(conn, payload: bytes) -> None:
+    """A worker process: build its ``EnvBatch`` and answer ``(command, data)`` messages with
+    ``("ok", result)`` or ``("error", traceback)``."""
+    batch = None
+    try:
+        make_env, n, wrist_of = cloudpickle.loads(payload)
+        batch = EnvBatch(make_env, n, wrist_of)
+        conn.send(("ok", (batch.obs_dim, batch.act_dim)))
+        while True:
+            cmd, data = conn.recv()
+            if cmd == "reset":
+                conn.send(("ok", batch.reset(data)))
+            elif cmd == "step":
+                conn.send(("ok", batch.step(*data)))
+            elif cmd == "close":
+                break
+            else:
+                raise ValueError(f"unknown worker command {cmd!r}")
+    except (EOFError, KeyboardInterrupt):
+        pass
+    except BaseException:  # report anything to the parent, which raises it
+        try:
+            conn.send(("error", traceback.format_exc()))
+        except (BrokenPipeError, OSError):
+            pass
+    finally:
+        if batch is not None:
+            batch.close()
+        conn.close()
+
+
+class WorkerPool:
+    """``len(sizes)`` worker processes, worker w holding ``sizes[w]`` envs (module docstring)."""
+
+    def __init__(self, make_env: EnvFactory, sizes: Sequence[int],
+                 wrist_of: WristFn | None = task_wrist):
+        ctx = mp.get_context("spawn")
+        self.sizes = list(sizes)
+        self.conns, self.procs = [], []
+        try:
+            for n in self.sizes:
+                parent, child = ctx.Pipe()
+                p = ctx.Process(target=_worker, args=(child, cloudpickle.dumps(
+                    (make_env, n, wrist_of))), daemon=True)
+                p.start()
+                child.close()
+                self.conns.append(parent)
+                self.procs.append(p)
+            dims = [self._recv(w) for w in range(len(self.conns))]
+        except BaseException:
+            self.close()
+            raise
+        self.obs_dim, self.act_dim = dims[0]
+
+    def _recv(self, w: int):
+        try:
+            status, data = self.conns[w].recv()
+        except EOFError:
+            raise RuntimeError(f"env worker {w} died (exit code {self.procs[w].exitcode})") \
+                from None
+        if status == "error":
+            raise RuntimeError(f"env worker {w} failed:\n{data}")
+        return data
+
+    def _split(self, x: Sequence) -> list:
+        out, start = [], 0
+        for n in self.sizes:
+            out.append(x[start:start + n])
+            start += n
+        return out
+
+    def reset(self, seeds: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        for conn, s in zip(self.conns, self._split(list(seeds))):
+            conn.send(("reset", s))
+        parts = [self._recv(w) for w in range(len(self.conns))]
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+    def step(self, actions: np.ndarray, next_seeds: Sequence[int]) -> StepResult:
+        for conn, a, s in zip(self.conns, self._split(actions), self._split(list(next_seeds))):
+            conn.send(("step", (a, s)))
+        parts = [self._recv(w) for w in range(len(self.conns))]
+        return StepResult(*(np.concatenate([getattr(p, f) for p in parts]) for f in
+                            ("obs", "wrist", "rewards", "terminated", "truncated", "success")))
+
+    def close(self) -> None:
+        for conn in self.conns:
+            try:
+                conn.send(("close", None))
+            except (BrokenPipeError, OSError):
+                pass
+        for p in self.procs:
+            p.join(timeout=10)
+            if p.is_alive():
+                p.terminate()
+                p.join()
+        for conn in self.conns:
+            conn.close()
+        self.conns, self.procs = [], []
+
+
+def split_envs(num_envs: int, workers: int) -> list[int]:
+    """Envs per worker: ``num_envs`` as evenly as possible over ``workers`` (the first ones
+    take one more), e.g. (5, 2) → [3, 2]."""
+    if workers < 1 or num_envs < workers:
+        raise ValueError(f"need 1 <= workers <= num_envs, got workers={workers}, "
+                         f"num_envs={num_envs}")
+    q, r = divmod(num_envs, workers)
+    return [q + (w < r) for w in range(workers)]

@@ -1,0 +1,189 @@
+"""Residual PPO (rsl-rl-lib): the composition, the PPO subclass's seam, a short run that learns,
+and the three methods end to end on the toy teacher task."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from toy_envs import PointMass, point_wrist, toy_reach  # noqa: E402
+
+from resbench.baselines.base import evaluate  # noqa: E402
+from resbench.baselines.methods import POLICY_LOADERS, resolve_method  # noqa: E402
+from resbench.baselines.residual_ppo import (ResidualPolicy, ResidualPpoConfig,  # noqa: E402
+                                             ResidualVecEnv, UncertaintyLossPPO, make_runner,
+                                             train_cfg)
+from resbench.baselines.uncertainty import DemoUncertainty  # noqa: E402
+from resbench.baselines.vec_env import TaskVecEnv  # noqa: E402
+from resbench.cell import Cell  # noqa: E402
+from resbench.runner import run_cell  # noqa: E402
+from resbench.tasks.registry import load_entry_point  # noqa: E402
+
+torch.set_num_threads(1)
+LOW, HIGH = np.array([-1.0], np.float32), np.array([1.0], np.float32)
+SMALL = dict(residual_scale=(1.0,), workers=0, envs_per_worker=16, num_steps_per_env=20,
+             hidden_dims=(32, 32), learning_rate=3e-3)
+
+
+class ConstantPrior:
+    """π_IL(o) = v for every observation (a stand-in for a BcPolicy)."""
+
+    def __init__(self, v: float):
+        self.v = v
+
+    def act(self, obs):
+        o = np.atleast_2d(obs)
+        return np.full((len(o), 1), self.v, np.float32)
+
+
+def point_venv(prior: ConstantPrior, reward_coef: float = 0.0, n: int = 16) -> ResidualVecEnv:
+    inner = TaskVecEnv(lambda: PointMass(10), n, lambda i, k: 1000 * i + k, wrist_of=point_wrist)
+    sigma = DemoUncertainty(np.zeros((1, 3)))                 # σ = |x|
+    return ResidualVecEnv(inner, prior.act, np.ones(1, np.float32), sigma, LOW, HIGH,
+                          reward_coef=reward_coef)
+
+
+def test_composition_executes_the_prior_plus_the_bounded_residual():
+    venv = point_venv(ConstantPrior(0.5), reward_coef=2.0, n=2)
+    obs = venv.get_observations()
+    assert set(obs.keys()) == {"policy", "wrist", "sigma", "prior_action"}
+    x0 = obs["policy"][:, 0].numpy().astype(np.float64)
+    np.testing.assert_allclose(obs["sigma"][:, 0].numpy(), np.abs(x0), rtol=1e-6)
+    u = torch.tensor([[0.3], [5.0]])
+    obs1, rew, _, extras = venv.step(u)
+    a_res = np.tanh(u.numpy()[:, 0].astype(np.float64))          # c = 1
+    a = np.clip(0.5 + a_res, -1, 1)                               # env 1: 0.5 + 0.9999 → 1
+    x1 = x0 + 0.25 * a
+    np.testing.assert_allclose(obs1["policy"][:, 0].numpy(), x1, atol=1e-6)
+    g = obs["policy"][:, 1].numpy()
+    expected = -np.abs(x1 - g) + 2.0 * np.abs(x0) * np.abs(a_res)   # r + α σ(s) ‖a_res‖
+    np.testing.assert_allclose(rew.numpy(), expected, atol=1e-5)
+    assert "time_outs" not in extras                   # the horizon is a true terminal here
+    venv.close()
+
+
+def _run_one_iteration(algorithm_override: dict | None) -> dict[str, torch.Tensor]:
+    venv = point_venv(ConstantPrior(0.0))
+    cfg = ResidualPpoConfig(**SMALL)
+    tc = train_cfg(cfg, 1)
+    if algorithm_override:
+        tc["algorithm"].update(algorithm_override)
+    import resbench.baselines.residual_ppo as rp
+    orig = rp.train_cfg
+    rp.train_cfg = lambda c, a: tc
+    try:
+        runner = make_runner(venv, cfg, 123)
+    finally:
+        rp.train_cfg = orig
+    runner.learn(2)
+    venv.close()
+    assert isinstance(runner.alg, UncertaintyLossPPO) == bool(algorithm_override)
+    return {k: v.clone() for k, v in chain_state(runner).items()}
+
+
+def chain_state(runner) -> dict[str, torch.Tensor]:
+    return {**{f"a.{k}": v for k, v in runner.alg.actor.state_dict().items()},
+            **{f"c.{k}": v for k, v in runner.alg.critic.state_dict().items()}}
+
+
+def test_the_subclass_with_lambda_zero_is_rsl_rl_ppo_bit_for_bit():
+    """Fails if rsl_rl's PPO.update (the seam UncertaintyLossPPO overrides) changes."""
+    base = _run_one_iteration(None)
+    ours = _run_one_iteration({"class_name": "resbench.baselines.uncertainty_ppo:UncertaintyLossPPO",
+                               "uncertainty_coef": 0.0, "residual_scale": [1.0]})
+    assert base.keys() == ours.keys()
+    for k in base:
+        assert torch.equal(base[k], ours[k]), k
+
+
+def test_the_uncertainty_loss_enlarges_the_residual_where_sigma_is_large():
+    sizes = {}
+    for lam in (0.0, 50.0):
+        venv = point_venv(ConstantPrior(0.0))
+        cfg = ResidualPpoConfig(**SMALL, uncertainty_loss_coef=lam)
+        runner = make_runner(venv, cfg, 7)
+        runner.learn(3)
+        assert isinstance(runner.alg, UncertaintyLossPPO) == (lam > 0)
+        # at the goal (the task wants no residual there) but far from the demo point x = 0
+        probe = torch.tensor([[x, x, 0.5] for x in (-0.9, -0.6, 0.6, 0.9)])
+        with torch.no_grad():
+            mu = runner.alg.get_policy()(TensorDict({"policy": probe}, batch_size=[4]))
+        sizes[lam] = float(torch.tanh(mu).abs().mean())
+        venv.close()
+    assert sizes[50.0] > sizes[0.0] + 0.2, sizes
+
+
+def test_a_short_ppo_run_improves_the_return():
+    venv = point_venv(ConstantPrior(0.0))        # a useless prior: the residual must learn
+    cfg = ResidualPpoConfig(**SMALL)
+    runner = make_runner(venv, cfg, 0)
+    policy = ResidualPolicy(ConstantPrior(0.0), runner.alg.get_policy(), cfg.scale_vector(1),
+                            LOW, HIGH)
+    env = PointMass(10)
+    seeds = list(range(10_000, 10_030))
+
+    def mean_return() -> float:
+        return float(np.mean([o.ret for o in evaluate(env, policy, seeds)]))
+
+    before = mean_return()
+    assert abs(policy(np.array([0.5, -0.5, 0.0]), 0)[0]) < 0.05   # starts ≈ the prior (0)
+    runner.learn(10)
+    after = mean_return()
+    venv.close()
+    # ≈ −4.8 (standing still) → ≈ −0.8 in 10 iterations; reaching the goal at full speed
+    # from x0 ≈ 0 costs ≈ −0.5 per episode at best
+    assert before < -3.5 and after > -1.5, (before, after)
+
+
+# ----------------------------------------------------------------------------- end to end
+BC = {"hidden_sizes": [32, 32], "epochs": 30, "batch_size": 64, "val_fraction": 0.2}
+PPO = {"prior": {"demos": 6, "bc": BC, "relative": False}, "residual_scale": [0.1], "workers": 1,
+       "envs_per_worker": 4, "num_steps_per_env": 10, "hidden_dims": [32, 32],
+       "checkpoint_interval_steps": 40}
+PROTOCOL = {"eval_episodes": 3, "curve_episodes": 2, "curve_every": 2}
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory):
+    mp = pytest.MonkeyPatch()
+    mp.setenv("RESBENCH_CACHE", str(tmp_path_factory.mktemp("cache")))
+    with toy_reach.toy_reach_registered() as spec:
+        yield spec
+    mp.undo()
+
+
+@pytest.mark.parametrize("method", ["residual-ppo", "uncertainty-loss-ppo",
+                                    "uncertainty-reward-ppo"])
+def test_the_methods_run_end_to_end(toy, tmp_path, method):
+    assert resolve_method(method).learns
+    cell = Cell(task="toy-reach", method=method, backend="pybullet", seed=2, train_episodes=6,
+                overrides={"method": PPO, "protocol": PROTOCOL})
+    rec = run_cell(cell, work_dir=tmp_path, keep_policy=True)
+    x = rec["extra"]
+    # budget 6 episodes × 20 steps = 120 env steps; 4 envs × 10 steps = 40 per iteration
+    assert (x["env_step_budget"], x["steps_per_iteration"], x["iterations"]) == (120, 40, 3)
+    assert [p["train_episodes"] for p in rec["curve"]] == [0, 2, 4, 6]
+    assert [p["env_steps"] for p in rec["curve"][:-1]] == [0, 40, 80]
+    assert [k["env_steps"] for k in x["checkpoints"]] == [40, 80, 120]
+    assert x["score_last_checkpoints"] == pytest.approx(
+        np.mean([k["success_rate"] for k in x["checkpoints"]]))
+    assert x["sim_time_s"] > 0 and x["learn_time_s"] > 0 and x["train_episodes_completed"] > 0
+    assert (x["uncertainty_bonus_sum"] > 0) == (method == "uncertainty-reward-ppo")
+    assert json.loads((tmp_path / "policy.json").read_text())["method"] == method
+    # the saved final policy is the trained one
+    load = load_entry_point(POLICY_LOADERS["residual-ppo"])
+    saved, ident = load(tmp_path, None, 20)
+    assert ident["class"] == "residual-ppo"
+    obs = np.array([0.1, -0.1, 0.5, 0.3], np.float32)
+    np.testing.assert_array_equal(saved(obs, 0), rec["_policy"](obs, 0))
+    for k in x["checkpoints"]:
+        load(Path(k["path"]), None, 20)
+    with pytest.raises(ValueError, match="20-step episodes"):
+        load(tmp_path, None, 30)

@@ -1,0 +1,122 @@
+"""``TaskVecEnv``: the same trajectories as single envs from the same seeds, in one process and
+over worker processes, with rsl_rl's step contract (auto-reset, dones, time_outs, groups)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from toy_envs import make_toy_reach  # noqa: E402  (torch-free: quick worker start-up)
+
+from resbench.baselines.vec_env import TaskVecEnv, split_envs, task_wrist  # noqa: E402
+
+N, STEPS, T = 3, 45, 8          # 45 steps of 8-step episodes: several auto-resets per env
+make_env = make_toy_reach(T, "pybullet")   # PyBullet builds it in ms (SAPIEN ~2 s per process)
+
+
+def reset_seed(i: int, k: int) -> int:
+    return 1000 * i + k
+
+
+def controller(obs: np.ndarray) -> np.ndarray:
+    """A deterministic feedback law on (q, q*): the actions depend on each env's own state."""
+    q, goal = obs[..., :2], obs[..., 2:]
+    return q + 0.3 * (goal - q)
+
+
+def single_env_reference():
+    """Per env: (obs before each step, wrist, reward, done, time_out) from a lone TaskEnv."""
+    out = []
+    for i in range(N):
+        env = make_env()
+        k = 0
+        obs, _ = env.reset(seed=reset_seed(i, k))
+        rows = []
+        for _ in range(STEPS):
+            o, r, te, tr, _ = env.step(controller(obs))
+            if te or tr:
+                k += 1
+                o, _ = env.reset(seed=reset_seed(i, k))
+            rows.append((np.asarray(o, np.float32), task_wrist(env).astype(np.float32), r,
+                         te or tr, tr and not te))
+            obs = o
+        env.close()
+        out.append(rows)
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return single_env_reference()
+
+
+def run_vec(workers: int) -> dict:
+    """STEPS steps of ``controller`` in a TaskVecEnv; everything it returned, and then the error
+    a NaN action raises (which ends the envs)."""
+    venv = TaskVecEnv(make_env, N, reset_seed, workers=workers)
+    try:
+        out = {"dims": (venv.num_envs, venv.num_actions, venv.num_obs, venv.max_episode_length,
+                        venv.device), "obs0": venv.get_observations(), "steps": []}
+        obs = out["obs0"]
+        for _ in range(STEPS):
+            obs, rew, dones, extras = venv.step(torch.from_numpy(
+                controller(obs["policy"].numpy()).astype(np.float32)))
+            out["steps"].append((obs.clone(), rew.clone(), dones.clone(),
+                                 extras["time_outs"].clone()))
+        out["completed"], out["after_pop"] = venv.pop_completed(), venv.pop_completed()
+        out["sim_time_s"], out["lengths"] = venv.sim_time_s, venv.episode_length_buf.tolist()
+        with pytest.raises(ValueError, match="actions must have shape"):
+            venv.step(torch.zeros(N, 3))
+        with pytest.raises((RuntimeError, ValueError), match="NaN") as err:
+            venv.step(torch.full((N, 2), float("nan")))
+        out["nan_error"] = err.type
+    finally:
+        venv.close()
+    return out
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {w: run_vec(w) for w in (0, 2)}
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_vec_env_matches_single_envs(reference, runs, workers):
+    run = runs[workers]
+    assert run["dims"] == (N, 2, 4, T, "cpu")
+    obs0 = run["obs0"]
+    assert obs0.batch_size == torch.Size([N]) and set(obs0.keys()) == {"policy", "wrist"}
+    for t, (obs, rew, dones, time_outs) in enumerate(run["steps"]):
+        assert rew.shape == dones.shape == time_outs.shape == (N,)
+        for i in range(N):
+            o, w, r, d, to = reference[i][t]
+            # float32 actions into the env (rsl_rl's) vs float64 in the reference: the
+            # trajectories agree to float32 rounding, not bit for bit
+            np.testing.assert_allclose(obs["policy"][i].numpy(), o, atol=1e-5)
+            np.testing.assert_allclose(obs["wrist"][i].numpy(), w, atol=1e-5)
+            assert rew[i].item() == pytest.approx(r, abs=1e-5)
+            assert bool(dones[i]) == d and bool(time_outs[i]) == to
+    done = run["completed"]
+    assert len(done) == N * (STEPS // T) and all(e["length"] == T for e in done)
+    assert sorted(e["seed"] for e in done if e["env"] == 1) == [1000 + k for k in range(5)]
+    assert run["after_pop"] == [] and run["sim_time_s"] > 0
+    assert run["lengths"] == [STEPS % T] * N
+
+
+def test_in_process_and_workers_agree_bit_for_bit(runs):
+    for a, b in zip(runs[0]["steps"], runs[2]["steps"]):
+        assert torch.equal(a[0]["policy"], b[0]["policy"]) and torch.equal(a[1], b[1])
+        assert torch.equal(a[0]["wrist"], b[0]["wrist"])
+
+
+def test_errors_surface_from_workers(runs):
+    assert runs[0]["nan_error"] is ValueError          # TaskEnv.step's, in this process
+    assert runs[2]["nan_error"] is RuntimeError        # the worker's traceback, re-raised here
+    assert split_envs(5, 2) == [3, 2]
+    with pytest.raises(ValueError):
+        split_envs(1, 2)
