@@ -29,4 +29,18 @@ register(TaskSpec(
     teacher_entry_point="resbench.tasks.demos.trigger_lever:make_teacher",
 ))
 
+register(TaskSpec(
+    id="write-on-paper-v1",
+    entry_point="resbench.tasks.write_on_paper:WriteOnPaperTask",
+    engines=("pybullet", "sapien"),
+    summary="floating Allegro hand takes a marker out of a holder and draws a reference stroke "
+            "on paper with its tip (contact only)",
+    action_summary="(22,) joint position targets: wrist x y z roll pitch yaw (mount frame) + 16 "
+                   "finger joints, 20 Hz; engine joint drives at 240 Hz",
+    observation_summary="(62,) hand joint positions and velocities, palm pose in the marker frame, "
+                        "marker pose in the paper frame, phase, reference tip position",
+    max_episode_steps=90,
+    teacher_entry_point="resbench.tasks.demos.write_on_paper:make_teacher",
+))
+
 __all__ = ["TaskSpec", "aliases", "register", "registry", "resolve"]
