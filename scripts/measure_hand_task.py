@@ -81,6 +81,9 @@ def main() -> None:
     ap.add_argument("--backend", required=True, choices=("pybullet", "sapien"))
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--out", default="results/hand_tasks")
+    ap.add_argument("--skip-teacher", action="store_true",
+                    help="measure speed and the frame only, keeping the teacher rows of an "
+                         "existing result file")
     args = ap.parse_args()
     spec = resolve(args.task)
     out = Path(args.out)
@@ -90,14 +93,20 @@ def main() -> None:
     seeds = Protocol().train_seeds(0, args.episodes)
     result = {"task": spec.id, "backend": args.backend, "engine_version": env.engine.version,
               "seeds": "Protocol().train_seeds(0, n)", "teacher": [], "speed": None}
-    for noise in NOISES:
+    previous = out / f"{spec.id}-{args.backend}.json"
+    if args.skip_teacher:
+        result["teacher"] = json.loads(previous.read_text())["teacher"]
+    for noise in () if args.skip_teacher else NOISES:
         t0 = time.perf_counter()
         row = teacher_success(env, teacher, seeds, noise)
         row["wall_s"] = time.perf_counter() - t0
         result["teacher"].append(row)
         print(f"{spec.id} {args.backend} noise {noise}: success {row['success_rate']:.2f} "
               f"{row['per_strategy']} ({row['wall_s']:.0f} s)", flush=True)
+    import os
+
     result["speed"] = step_rates(env, teacher)
+    result["speed"]["load_average_1min"] = os.getloadavg()[0]
     print(f"speed: {result['speed']}", flush=True)
     env.close()
     try:

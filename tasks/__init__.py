@@ -43,4 +43,19 @@ register(TaskSpec(
     teacher_entry_point="resbench.tasks.demos.write_on_paper:make_teacher",
 ))
 
+register(TaskSpec(
+    id="test-tube-rack-v1",
+    entry_point="resbench.tasks.test_tube_rack:TestTubeRackTask",
+    engines=("pybullet", "sapien"),
+    summary="floating Allegro hand picks a test tube from its holder and places it upright in a "
+            "rack hole (contact only)",
+    action_summary="(22,) joint position targets: wrist x y z roll pitch yaw (mount frame) + 16 "
+                   "finger joints, 20 Hz; engine joint drives at 240 Hz",
+    observation_summary="(71,) hand joint positions and velocities, palm pose in the tube frame, "
+                        "tube pose in the rack frame, tube velocity, hole and reference offsets, "
+                        "phase",
+    max_episode_steps=80,
+    teacher_entry_point="resbench.tasks.demos.test_tube_rack:make_teacher",
+))
+
 __all__ = ["TaskSpec", "aliases", "register", "registry", "resolve"]

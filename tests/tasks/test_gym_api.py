@@ -19,12 +19,14 @@ SHORTS = {  # per task: overrides that make 10-step episodes
     "block-insertion-v1": {"episode_seconds": 1.0},
     "trigger-lever-v1": {"episode_seconds": 0.5, "profile_times": [0.1, 0.2, 0.3, 0.4]},
     "write-on-paper-v1": {"episode_seconds": 0.5, "stroke_times": [0.1, 0.4]},
+    "test-tube-rack-v1": {"episode_seconds": 0.5, "phase_times": [0.1, 0.2, 0.3, 0.4]},
 }
 SHORT = SHORTS["block-insertion-v1"]
 HOLDS = {  # per task: the action that holds the start configuration, from the first observation
     "block-insertion-v1": lambda env, obs: obs[:7].copy(),     # the tip's start pose
     "trigger-lever-v1": lambda env, obs: env.unwrapped.task.robot.rest_action(obs[:6]),
     "write-on-paper-v1": lambda env, obs: env.unwrapped.task.robot.rest_action(obs[:6]),
+    "test-tube-rack-v1": lambda env, obs: env.unwrapped.task.robot.rest_action(obs[:6]),
 }
 
 TASKS_ENGINES = [(t, e) for t, s in sorted(registry.items()) for e in s.engines]
