@@ -87,11 +87,9 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-import gymnasium as gym
 import numpy as np
 
-from resbench.tasks.base import Task
-from resbench.tasks.control.hand import HandRobot
+from resbench.tasks.hand_task import HandTask
 from resbench.tasks.geometry import Pose, quat_rotate, yaw_quat
 from resbench.tasks.robots.assets import cached_dir, content_hash
 from resbench.tasks.sim.base import Camera, Engine
@@ -304,19 +302,16 @@ def sleeve_boxes(half_side: float, wall: float, height: float, centres_y) -> lis
     return boxes
 
 
-class TestTubeRackTask(Task):
+class TestTubeRackTask(HandTask):
     __doc__ = __doc__
     __test__ = False  # not a pytest test class
     config_class = TestTubeRackConfig
+    mount = MOUNT
+    obs_extra = 27
 
     def __init__(self, config: TestTubeRackConfig):
         super().__init__(config)
         c = config
-        self.robot = HandRobot(c.hand, mount=MOUNT)
-        self._n_steps = c.episode_steps
-        self._substeps = int(round(c.physics_hz / c.policy_hz))
-        self._low, self._high = self.robot.action_limits()
-        self.hold_obs_indices = self.robot.hold_q_indices   # the observation starts with q
         self.hole_y = [(k - (c.n_holes - 1) / 2) * c.hole_pitch for k in range(c.n_holes)]
         self.T_world_rack = Pose.identity()
         self.tube_start = np.zeros(3)
@@ -327,28 +322,6 @@ class TestTubeRackTask(Task):
         self._max_tilt = 0.0
 
     # -- description ---------------------------------------------------------------------------
-    @property
-    def observation_space(self):
-        n = 2 * self.robot.n_joints + 27
-        return gym.spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)
-
-    @property
-    def action_space(self):
-        return gym.spaces.Box(self._low.astype(np.float32), self._high.astype(np.float32),
-                              dtype=np.float32)
-
-    @property
-    def control_substeps(self) -> int:
-        return self._substeps
-
-    @property
-    def physics_dt(self) -> float:
-        return 1.0 / self.config.physics_hz
-
-    @property
-    def max_episode_steps(self) -> int:
-        return self._n_steps
-
     def cameras(self):
         return {"side": Camera("side", eye=(0.15, -0.45, 0.35), target=(0.44, 0.0, 0.06),
                                width=320, height=240, fov_deg=50.0)}
@@ -412,12 +385,6 @@ class TestTubeRackTask(Task):
             self.robot.reset(engine, self.robot.wrist_q(Pose(palm, side_grasp_quat(0.0))))
             engine.step(1)
 
-    def apply_action(self, engine: Engine, action: np.ndarray) -> None:
-        self.robot.apply(engine, np.clip(action, self._low, self._high))
-
-    def control(self, engine: Engine) -> None:
-        """Nothing at the physics rate: the engines' drives do the work."""
-
     def tube_pose(self, engine: Engine) -> Pose:
         """World pose of the tube's frame (bottom centre, z along the axis)."""
         return engine.get_body_pose(TUBE)
@@ -425,10 +392,6 @@ class TestTubeRackTask(Task):
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The tube's reference ``(p_ref, v_ref)`` of this episode at time ``t`` (s)."""
         return reference_position(self.config, self.tube_start, self.hole_world, t)
-
-    def wrist_position(self, engine: Engine) -> np.ndarray:
-        """World position of the palm (for demonstration datasets)."""
-        return self.robot.wrist_pose(engine).p
 
     def observe(self, engine: Engine, step: int) -> np.ndarray:
         c = self.config

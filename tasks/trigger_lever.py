@@ -52,12 +52,10 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-import gymnasium as gym
 import numpy as np
 
-from resbench.tasks.base import Task
-from resbench.tasks.control.hand import HandRobot
-from resbench.tasks.geometry import Pose, quat_exp, quat_mul, yaw_quat
+from resbench.tasks.hand_task import HandTask
+from resbench.tasks.geometry import Pose, yaw_quat
 from resbench.tasks.robots.assets import cached_dir, content_hash
 from resbench.tasks.sim.base import Camera, Engine
 
@@ -200,46 +198,20 @@ def lever_urdf(cfg: TriggerLeverConfig) -> str:
 """
 
 
-class TriggerLeverTask(Task):
+class TriggerLeverTask(HandTask):
     __doc__ = __doc__
     config_class = TriggerLeverConfig
+    mount = MOUNT
+    obs_extra = 11
 
     def __init__(self, config: TriggerLeverConfig):
         super().__init__(config)
-        c = config
-        self.robot = HandRobot(c.hand, mount=MOUNT)
-        self._n_steps = c.episode_steps
-        self._substeps = int(round(c.physics_hz / c.policy_hz))
-        self._low, self._high = self.robot.action_limits()
-        self.hold_obs_indices = self.robot.hold_q_indices   # the observation starts with q
         self.T_world_lever = Pose.identity()
         self._ok = True
         self._max_angle = 0.0
         self._max_err = 0.0
 
     # -- description ---------------------------------------------------------------------------
-    @property
-    def observation_space(self):
-        n = 2 * self.robot.n_joints + 11
-        return gym.spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)
-
-    @property
-    def action_space(self):
-        return gym.spaces.Box(self._low.astype(np.float32), self._high.astype(np.float32),
-                              dtype=np.float32)
-
-    @property
-    def control_substeps(self) -> int:
-        return self._substeps
-
-    @property
-    def physics_dt(self) -> float:
-        return 1.0 / self.config.physics_hz
-
-    @property
-    def max_episode_steps(self) -> int:
-        return self._n_steps
-
     def cameras(self):
         return {"side": Camera("side", eye=(0.62, -0.55, 0.32), target=(0.52, 0.0, 0.14),
                                width=320, height=240, fov_deg=45.0)}
@@ -273,19 +245,9 @@ class TriggerLeverTask(Task):
         self.robot.reset(engine, q_wrist)
         self._ok, self._max_angle, self._max_err = True, 0.0, 0.0
 
-    def apply_action(self, engine: Engine, action: np.ndarray) -> None:
-        self.robot.apply(engine, np.clip(action, self._low, self._high))
-
-    def control(self, engine: Engine) -> None:
-        """Nothing at the physics rate: the engines' drives do the work."""
-
     def lever_angle(self, engine: Engine) -> tuple[float, float]:
         q, qd = engine.get_joint_state(LEVER)
         return float(q[0]), float(qd[0])
-
-    def wrist_position(self, engine: Engine) -> np.ndarray:
-        """World position of the palm (for demonstration datasets)."""
-        return self.robot.wrist_pose(engine).p
 
     def observe(self, engine: Engine, step: int) -> np.ndarray:
         q, qd = engine.get_joint_state(self.robot.name)

@@ -89,11 +89,9 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-import gymnasium as gym
 import numpy as np
 
-from resbench.tasks.base import Task
-from resbench.tasks.control.hand import HandRobot
+from resbench.tasks.hand_task import HandTask
 from resbench.tasks.geometry import Pose, quat_mul, quat_rotate, yaw_quat
 from resbench.tasks.robots.assets import cached_dir, content_hash
 from resbench.tasks.sim.base import Camera, Engine
@@ -247,18 +245,14 @@ def pen_mesh(cfg: WriteOnPaperConfig) -> str:
     return str(cached_dir(key, build) / "pen.obj")
 
 
-class WriteOnPaperTask(Task):
+class WriteOnPaperTask(HandTask):
     __doc__ = __doc__
     config_class = WriteOnPaperConfig
+    mount = MOUNT
+    obs_extra = 18
 
     def __init__(self, config: WriteOnPaperConfig):
         super().__init__(config)
-        c = config
-        self.robot = HandRobot(c.hand, mount=MOUNT)
-        self._n_steps = c.episode_steps
-        self._substeps = int(round(c.physics_hz / c.policy_hz))
-        self._low, self._high = self.robot.action_limits()
-        self.hold_obs_indices = self.robot.hold_q_indices   # the observation starts with q
         self.T_world_paper = Pose.identity()
         self.T_world_holder = Pose.identity()
         self._reset_metrics()
@@ -267,28 +261,6 @@ class WriteOnPaperTask(Task):
         self._ok, self._max_err, self._covered, self._ell_prev = True, 0.0, 0.0, 0.0
 
     # -- description ---------------------------------------------------------------------------
-    @property
-    def observation_space(self):
-        n = 2 * self.robot.n_joints + 18
-        return gym.spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)
-
-    @property
-    def action_space(self):
-        return gym.spaces.Box(self._low.astype(np.float32), self._high.astype(np.float32),
-                              dtype=np.float32)
-
-    @property
-    def control_substeps(self) -> int:
-        return self._substeps
-
-    @property
-    def physics_dt(self) -> float:
-        return 1.0 / self.config.physics_hz
-
-    @property
-    def max_episode_steps(self) -> int:
-        return self._n_steps
-
     def cameras(self):
         return {"side": Camera("side", eye=(0.80, -0.30, 0.22), target=(0.5, 0.03, 0.04),
                                width=320, height=240, fov_deg=50.0)}
@@ -342,19 +314,9 @@ class WriteOnPaperTask(Task):
         self.robot.reset(engine, q_wrist)
         self._reset_metrics()
 
-    def apply_action(self, engine: Engine, action: np.ndarray) -> None:
-        self.robot.apply(engine, np.clip(action, self._low, self._high))
-
-    def control(self, engine: Engine) -> None:
-        """Nothing at the physics rate: the engines' drives do the work."""
-
     def pen_pose(self, engine: Engine) -> Pose:
         """World pose of the pen frame (origin at the tip)."""
         return engine.get_body_pose(PEN)
-
-    def wrist_position(self, engine: Engine) -> np.ndarray:
-        """World position of the palm (for demonstration datasets)."""
-        return self.robot.wrist_pose(engine).p
 
     def observe(self, engine: Engine, step: int) -> np.ndarray:
         q, qd = engine.get_joint_state(self.robot.name)

@@ -1,0 +1,70 @@
+"""What every floating-hand task shares: the hand, joint-position-target actions, the rates.
+
+A hand task's config has ``hand``, ``policy_hz``, ``physics_hz`` and an ``episode_steps``
+property; the task gives its mount frame and the size of its observation beyond the hand's
+joint positions and velocities (which come first, so ``hold_obs_indices`` — the observed
+positions of the action's joints — is the same for every hand task). The engines' joint drives
+do the low-level control, so there is nothing to do at the physics rate.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+from resbench.tasks.base import Task
+from resbench.tasks.control.hand import HandRobot
+from resbench.tasks.geometry import Pose
+from resbench.tasks.sim.base import Engine
+
+
+class HandTask(Task):
+    """Base of the dexterous-hand tasks (see the module docstring)."""
+
+    mount: ClassVar[Pose] = Pose.identity()
+    """World pose of the hand's mount frame (the wrist targets' frame)."""
+    obs_extra: ClassVar[int]
+    """Observation entries after the hand's joint positions and velocities."""
+
+    def __init__(self, config):
+        super().__init__(config)
+        c = config
+        self.robot = HandRobot(c.hand, mount=self.mount)
+        self._n_steps = c.episode_steps
+        self._substeps = int(round(c.physics_hz / c.policy_hz))
+        self._low, self._high = self.robot.action_limits()
+        self.hold_obs_indices = self.robot.hold_q_indices   # the observation starts with q
+
+    @property
+    def observation_space(self):
+        n = 2 * self.robot.n_joints + self.obs_extra
+        return gym.spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)
+
+    @property
+    def action_space(self):
+        return gym.spaces.Box(self._low.astype(np.float32), self._high.astype(np.float32),
+                              dtype=np.float32)
+
+    @property
+    def control_substeps(self) -> int:
+        return self._substeps
+
+    @property
+    def physics_dt(self) -> float:
+        return 1.0 / self.config.physics_hz
+
+    @property
+    def max_episode_steps(self) -> int:
+        return self._n_steps
+
+    def apply_action(self, engine: Engine, action: np.ndarray) -> None:
+        self.robot.apply(engine, np.clip(action, self._low, self._high))
+
+    def control(self, engine: Engine) -> None:
+        """Nothing at the physics rate: the engines' drives do the work."""
+
+    def wrist_position(self, engine: Engine) -> np.ndarray:
+        """World position of the palm (for demonstration datasets)."""
+        return self.robot.wrist_pose(engine).p
