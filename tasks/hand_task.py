@@ -20,6 +20,21 @@ from resbench.tasks.geometry import Pose
 from resbench.tasks.sim.base import Engine
 
 
+def check_hand_config(cfg, ranges: tuple[str, ...]) -> None:
+    """The checks every hand task's config shares (call from ``__post_init__``): each field of
+    ``ranges`` is ``[low, high]`` with ``low <= high``; ``physics_hz`` is a multiple of
+    ``policy_hz``; an episode has at least 2 policy steps."""
+    for name in ranges:
+        lo, hi = getattr(cfg, name)
+        if not lo <= hi:
+            raise ValueError(f"{name} = [{lo}, {hi}] must be a range with low <= high")
+    ratio = cfg.physics_hz / cfg.policy_hz
+    if abs(ratio - round(ratio)) > 1e-9:
+        raise ValueError("physics_hz must be a multiple of policy_hz")
+    if cfg.episode_seconds * cfg.policy_hz < 2:
+        raise ValueError("an episode needs at least 2 policy steps")
+
+
 class HandTask(Task):
     """Base of the dexterous-hand tasks (see the module docstring)."""
 

@@ -89,7 +89,7 @@ from typing import Literal
 
 import numpy as np
 
-from resbench.tasks.hand_task import HandTask
+from resbench.tasks.hand_task import HandTask, check_hand_config
 from resbench.tasks.geometry import Pose, quat_rotate, yaw_quat
 from resbench.tasks.robots.assets import cached_dir, content_hash
 from resbench.tasks.sim.base import Camera, Engine
@@ -209,16 +209,8 @@ class TestTubeRackConfig:
         if not 0 <= t[0] < t[1] < t[2] < t[3] <= self.episode_seconds:
             raise ValueError(f"phase_times = {list(t)} must be increasing within the episode "
                              f"(0 <= lift < carry < lower < end <= {self.episode_seconds})")
-        for name in ("tube_x", "tube_y", "rack_x", "rack_y", "rack_yaw_deg", "start_dx",
-                     "start_dy", "start_dz", "start_yaw_deg"):
-            lo, hi = getattr(self, name)
-            if not lo <= hi:
-                raise ValueError(f"{name} = [{lo}, {hi}] must be a range with low <= high")
-        ratio = self.physics_hz / self.policy_hz
-        if abs(ratio - round(ratio)) > 1e-9:
-            raise ValueError("physics_hz must be a multiple of policy_hz")
-        if self.episode_seconds * self.policy_hz < 2:
-            raise ValueError("an episode needs at least 2 policy steps")
+        check_hand_config(self, ("tube_x", "tube_y", "rack_x", "rack_y", "rack_yaw_deg", "start_dx",
+                     "start_dy", "start_dz", "start_yaw_deg"))
 
     @property
     def episode_steps(self) -> int:

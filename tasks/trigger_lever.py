@@ -54,7 +54,7 @@ from typing import Literal
 
 import numpy as np
 
-from resbench.tasks.hand_task import HandTask
+from resbench.tasks.hand_task import HandTask, check_hand_config
 from resbench.tasks.geometry import Pose, yaw_quat
 from resbench.tasks.robots.assets import cached_dir, content_hash
 from resbench.tasks.sim.base import Camera, Engine
@@ -135,16 +135,8 @@ class TriggerLeverConfig:
             raise ValueError(f"profile_times = {list(t)} must be increasing within the episode "
                              f"(0 <= rise start < rise end <= hold end < return end <= "
                              f"{self.episode_seconds})")
-        for name in ("lever_x", "lever_y", "lever_yaw_deg", "start_x", "start_y", "start_dz",
-                     "start_yaw_deg"):
-            lo, hi = getattr(self, name)
-            if not lo <= hi:
-                raise ValueError(f"{name} = [{lo}, {hi}] must be a range with low <= high")
-        ratio = self.physics_hz / self.policy_hz
-        if abs(ratio - round(ratio)) > 1e-9:
-            raise ValueError("physics_hz must be a multiple of policy_hz")
-        if self.episode_seconds * self.policy_hz < 2:
-            raise ValueError("an episode needs at least 2 policy steps")
+        check_hand_config(self, ("lever_x", "lever_y", "lever_yaw_deg", "start_x", "start_y", "start_dz",
+                     "start_yaw_deg"))
 
     @property
     def episode_steps(self) -> int:

@@ -91,7 +91,7 @@ from typing import Literal
 
 import numpy as np
 
-from resbench.tasks.hand_task import HandTask
+from resbench.tasks.hand_task import HandTask, check_hand_config
 from resbench.tasks.geometry import Pose, quat_mul, quat_rotate, yaw_quat
 from resbench.tasks.robots.assets import cached_dir, content_hash
 from resbench.tasks.sim.base import Camera, Engine
@@ -195,16 +195,8 @@ class WriteOnPaperConfig:
         if not 0 <= t0 < t1 <= self.episode_seconds:
             raise ValueError(f"stroke_times = {list(self.stroke_times)} must be increasing within "
                              f"the episode (0 <= start < end <= {self.episode_seconds})")
-        for name in ("holder_x", "holder_y", "pen_yaw_deg", "paper_dx", "paper_dy", "start_dx",
-                     "start_dy", "start_z", "start_yaw_deg"):
-            lo, hi = getattr(self, name)
-            if not lo <= hi:
-                raise ValueError(f"{name} = [{lo}, {hi}] must be a range with low <= high")
-        ratio = self.physics_hz / self.policy_hz
-        if abs(ratio - round(ratio)) > 1e-9:
-            raise ValueError("physics_hz must be a multiple of policy_hz")
-        if self.episode_seconds * self.policy_hz < 2:
-            raise ValueError("an episode needs at least 2 policy steps")
+        check_hand_config(self, ("holder_x", "holder_y", "pen_yaw_deg", "paper_dx", "paper_dy", "start_dx",
+                     "start_dy", "start_z", "start_yaw_deg"))
 
     @property
     def episode_steps(self) -> int:

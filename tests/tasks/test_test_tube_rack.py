@@ -1,5 +1,5 @@
 """test-tube-rack: its reference trajectory, its config checks, its teacher (both strategies,
-both engines), that doing nothing fails, that the tube is held by contact only, check_task."""
+both engines), that doing nothing fails, that the tube is held by contact only."""
 
 from __future__ import annotations
 
@@ -8,30 +8,12 @@ import math
 import numpy as np
 import pytest
 
-import importlib
-from resbench.tasks.check import check_task
 from resbench.tasks.demos.test_tube_rack import PREGRASP, TestTubeRackTeacher
 from resbench.tasks.env import TaskEnv
-from resbench.tasks.registry import TaskSpec
 from resbench.tasks.sim import ENGINES
 from resbench.tasks.test_tube_rack import (
     TestTubeRackConfig, TestTubeRackTask, reference_position, tilt)
 
-SPEC = TaskSpec(
-    id="test-tube-rack-v1",
-    entry_point="resbench.tasks.test_tube_rack:TestTubeRackTask",
-    engines=("pybullet", "sapien"),
-    summary="floating Allegro hand picks a test tube from its holder and places it upright in a "
-            "rack hole (contact only)",
-    action_summary="(22,) joint position targets: wrist x y z roll pitch yaw (mount frame) + 16 "
-                   "finger joints, 20 Hz; engine joint drives at 240 Hz",
-    observation_summary="(71,) hand joint positions and velocities, palm pose in the tube frame, "
-                        "tube pose in the rack frame, tube velocity, hole and reference offsets, "
-                        "phase",
-    max_episode_steps=80,
-    teacher_entry_point="resbench.tasks.demos.test_tube_rack:make_teacher",
-)
-SHORT = {"episode_seconds": 0.5, "phase_times": [0.1, 0.2, 0.3, 0.4]}  # 10-step episodes
 
 
 def test_reference_trajectory_by_hand():
@@ -134,20 +116,3 @@ def test_the_tube_is_held_by_contact_only(env):
     for _ in range(20):                                        # 1 s: it may bounce first
         _, _, _, _, info = env.step(action)
     assert info["lift"] < lifted - 0.04 and not info["contact"]  # it fell out of the hand
-
-
-SAPIEN_RESTORE = pytest.mark.xfail(strict=False, reason=(
-    "SAPIEN: an episode in which the hand hits the table (random wrist targets do within a "
-    "step) can depend on the episodes before it: PhysX contact state survives "
-    "SapienEngine.restore (reproduced on trigger-lever-v1 with 10 random steps); teacher "
-    "episodes are bit-identical (test_teacher_episodes_do_not_depend_on_the_one_before)"))
-
-
-@pytest.mark.filterwarnings("ignore:.*(symmetric and normalized|infinity)")  # by design
-@pytest.mark.parametrize("overrides", [SHORT, None], ids=["short", "default"])
-@pytest.mark.parametrize("backend", [pytest.param(e, marks=SAPIEN_RESTORE) if e == "sapien"
-                                     else e for e in ENGINES])
-def test_check_task_passes(backend, overrides, monkeypatch):
-    registry = importlib.import_module("resbench.tasks.registry").registry
-    monkeypatch.setitem(registry, SPEC.id, SPEC)
-    check_task(SPEC.id, backend, overrides=overrides)

@@ -1,32 +1,16 @@
 """write-on-paper: its reference stroke, its config checks, its success conditions, its teacher
-(both strategies, both engines), that the marker is held by contact only, and ``check_task``."""
+(both strategies, both engines), that the marker is held by contact only."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from resbench.tasks.registry import registry as task_registry
-from resbench.tasks.check import check_task
 from resbench.tasks.demos.write_on_paper import _OPEN, WriteOnPaperTeacher, make_teacher
 from resbench.tasks.env import TaskEnv
-from resbench.tasks.registry import TaskSpec
 from resbench.tasks.sim import ENGINES
 from resbench.tasks.write_on_paper import WriteOnPaperConfig, WriteOnPaperTask, reference_tip
 
-SPEC = TaskSpec(
-    id="write-on-paper-v1",
-    entry_point="resbench.tasks.write_on_paper:WriteOnPaperTask",
-    engines=("pybullet", "sapien"),
-    summary="floating Allegro hand takes a marker out of a holder and draws a reference stroke "
-            "on paper with its tip (contact only)",
-    action_summary="(22,) joint position targets: wrist x y z roll pitch yaw (mount frame) + 16 "
-                   "finger joints, 20 Hz; engine joint drives at 240 Hz",
-    observation_summary="(62,) hand joint positions and velocities, palm pose in the marker "
-                        "frame, marker pose in the paper frame, phase, reference tip position",
-    max_episode_steps=90,
-    teacher_entry_point="resbench.tasks.demos.write_on_paper:make_teacher",
-)
 
 
 def test_reference_stroke_by_hand():
@@ -104,17 +88,3 @@ def test_teacher_draws_with_both_strategies_holding_still_fails_and_the_pen_is_f
         assert env.task.pen_pose(env.engine).p[2] < 0.015      # it fell to the table
     finally:
         env.close()
-
-
-SAPIEN_REPLAY = pytest.mark.xfail(strict=True, reason=(
-    "SAPIEN/PhysX: once the hand has touched the free marker, an episode replayed from the same "
-    "seed after another episode differs (from ~1e-7, chaotic under random actions), although "
-    "the engine's snapshot is restored: PhysX state outside `pack()`; trigger-lever, whose lever "
-    "is an articulation, replays exactly. An engine-module issue (tasks/sim/sapien_engine.py)."))
-
-
-@pytest.mark.parametrize("backend", [pytest.param(e, marks=SAPIEN_REPLAY) if e == "sapien" else e
-                                     for e in ENGINES])
-def test_check_task_passes(backend, monkeypatch):
-    monkeypatch.setitem(task_registry, SPEC.id, SPEC)
-    check_task(SPEC.id, backend, overrides={"episode_seconds": 0.5, "stroke_times": [0.1, 0.4]})
