@@ -48,6 +48,13 @@ _RNG_TAG = 3
 """Second word of the method's SeedSequence (``SeedSequence([seed, 3])``)."""
 
 
+DART_PRIOR = {"noise": 0.005, "labels": "teacher", "subset": "all"}
+"""Overrides of ``BcMethodConfig`` that make the ``bc-dart`` method and residual PPO's default
+prior: demonstrations executed with 5 mm / 5 mrad noise, labelled with the teacher's noise-free
+actions (measured on trigger-lever, SAPIEN, seed 0, 50 episodes: 46 % held-out success, against
+0 % for noise-free demonstrations and 12 % for the noisy actions as labels)."""
+
+
 @dataclass(frozen=True)
 class BcMethodConfig:
     """Configuration of the ``bc`` method. Unknown keys are an error."""
@@ -70,6 +77,10 @@ class BcMethodConfig:
     dataset: str = ""
     """Path of an existing HDF5 teacher dataset to train on instead of collecting one; then
     ``demos`` and ``noise`` describe nothing and setting them is an error. Empty: collect."""
+    labels: Literal["executed", "teacher"] = "executed"
+    """What BC imitates: the executed (noisy) actions of the dataset — imperfect demonstrations,
+    the study's setting — or the teacher's noise-free actions in the same states, which with
+    ``noise > 0`` teach the corrections back to the plan (DART, Laskey et al. 2017)."""
     relative: bool = True
     """Fit the action's offset from the task's holding action (``hold_obs_indices`` of the
     env: the observed joint positions the action's targets refer to) instead of the absolute
@@ -146,7 +157,7 @@ class BcMethod(Method):
             raise ValueError(f"{ds.path}: obs/action dims ({ds.obs_dim}, {ds.act_dim}) do not "
                              f"fit the task's ({obs_space.shape[0]}, {act_space.shape[0]}); "
                              f"is it a dataset of another task?")
-        obs, actions = ds.transitions(ids)
+        obs, actions = ds.transitions(ids, labels=c.labels)
         low, high = _bounds(act_space)
         work = Path(ctx.work_dir) if ctx.work_dir is not None else \
             Path(tempfile.mkdtemp(prefix="resbench-bc-"))

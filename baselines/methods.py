@@ -94,6 +94,15 @@ register_method(MethodSpec(
     learns=False,   # it learns from demonstrations, not env episodes: a budget of 0 episodes
 ))
 
+register_method(MethodSpec(
+    name="bc-dart",
+    entry_point="resbench.baselines.bc_method:BcMethod",
+    summary="bc on demonstrations executed with 0.005 action noise, labelled with the teacher's "
+            "noise-free actions (DART)",
+    learns=False,
+    config={"noise": 0.005, "labels": "teacher", "subset": "all"},  # = bc_method.DART_PRIOR
+))
+
 # Residual PPO over the BC prior (resbench.baselines.residual_ppo). Budget: env steps =
 # train_episodes × the task's max_episode_steps (trigger-lever, 60 steps: --train-episodes 3334
 # ≈ 200k steps). λ and α are untuned starting points (σ ~ cm, ‖a_res‖ ≤ ‖c‖ ≈ 0.64 on the hands);

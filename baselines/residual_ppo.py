@@ -84,7 +84,7 @@ from tensordict import TensorDict
 
 from resbench.baselines.base import Method, RunContext, Trained, curve_point, evaluate
 from resbench.baselines.bc import BcPolicy, load_bc, save_bc
-from resbench.baselines.bc_method import BcMethod, BcMethodConfig
+from resbench.baselines.bc_method import DART_PRIOR, BcMethod, BcMethodConfig
 from resbench.baselines.bc_residual import ResidualPolicy, ResidualVecEnv, action_bounds
 from resbench.baselines.uncertainty import DemoUncertainty
 from resbench.baselines.uncertainty_ppo import UncertaintyLossPPO
@@ -106,8 +106,11 @@ _RNG_TAG = 4
 class ResidualPpoConfig:
     """Configuration of residual PPO (the three ``*-ppo`` methods). Unknown keys are an error."""
 
-    prior: BcMethodConfig = field(default_factory=BcMethodConfig)
-    """The BC prior: teacher data, subset and fit, as the ``bc`` method's config."""
+    prior: BcMethodConfig = field(
+        default_factory=lambda: BcMethodConfig(**DART_PRIOR))
+    """The BC prior: teacher data, subset and fit, as the ``bc`` method's config; by default
+    the ``bc-dart`` prior (``DART_PRIOR``: a prior trained on noise-free demonstrations
+    succeeded on 0 % of trigger-lever's held-out episodes, the DART prior on 46 %)."""
     residual_scale: tuple[float, ...] = (0.02, 0.02, 0.02, 0.1, 0.1, 0.1, 0.15)
     """c: the largest residual per action component, action units (a_res = c ⊙ tanh(u)). The
     values are for the first components; the last value also covers every further one. The

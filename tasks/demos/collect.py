@@ -57,7 +57,7 @@ from resbench.tasks.demos.teacher import Teacher, check_strategy
 
 COLLECTOR = "resbench.tasks.demos.collect"
 """``collector.collector`` of a dataset written here."""
-COLLECTOR_VERSION = 1
+COLLECTOR_VERSION = 2
 """Bump when what an episode holds for given seeds changes (the loop, the rng derivation): a
 dataset of another version is then another collection (never resumed or reused)."""
 TEACHER_VERSION_ATTR = "TEACHER_VERSION"
@@ -217,7 +217,7 @@ def run_episode(env, teacher: Teacher, seed: int, noise: float,
     low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
     task, engine = env.task, env.engine
     observations, wrists = [np.asarray(obs)], [_wrist(task, engine)]
-    actions, rewards, terminated, truncated = [], [], [], []
+    actions, clean, rewards, terminated, truncated = [], [], [], [], []
     step, done = 0, False
     while not done:
         a = np.asarray(teacher.act(env, step), dtype=np.float64)
@@ -229,13 +229,14 @@ def run_episode(env, teacher: Teacher, seed: int, noise: float,
         observations.append(np.asarray(obs))
         wrists.append(_wrist(task, engine))
         actions.append(executed)
+        clean.append(a)
         rewards.append(r)
         terminated.append(term)
         truncated.append(trunc)
         step += 1
         done = term or trunc
     return EpisodeData(obs=np.stack(observations), actions=np.stack(actions),
-                       rewards=np.asarray(rewards), terminated=np.asarray(terminated),
+                       teacher_actions=np.stack(clean), rewards=np.asarray(rewards), terminated=np.asarray(terminated),
                        truncated=np.asarray(truncated), wrist=np.stack(wrists), seed=seed,
                        success=bool(info["success"]), strategy=strategy, noise=float(noise))
 

@@ -138,7 +138,10 @@ class EpisodeData:
     obs: np.ndarray
     """(T+1, obs_dim) float32: observations o_0 (after reset) .. o_T (after the last action)."""
     actions: np.ndarray
-    """(T, act_dim) float32: a_t, taken in o_t."""
+    """(T, act_dim) float32: a_t, taken in o_t (the executed action: with noise, if any)."""
+    teacher_actions: np.ndarray
+    """(T, act_dim) float32: the teacher's noise-free action in o_t (equal to ``actions`` at
+    noise 0): labels that correct the states the noise led to (DART-style imitation)."""
     rewards: np.ndarray
     """(T,) float32: r_t, received after a_t."""
     terminated: np.ndarray
@@ -168,7 +171,11 @@ class EpisodeData:
         if obs.shape[1] < 1 or actions.shape[1] < 1:
             raise ValueError(f"obs and actions need at least one column, got {obs.shape} and "
                              f"{actions.shape}")
-        arrays = {"obs": obs, "actions": actions}
+        teacher = _array("teacher_actions", self.teacher_actions, np.float32, 2)
+        if teacher.shape != actions.shape:
+            raise ValueError(f"teacher_actions must have the shape of actions {actions.shape}, "
+                             f"got {teacher.shape}")
+        arrays = {"obs": obs, "actions": actions, "teacher_actions": teacher}
         for name, dtype in (("rewards", np.float32), ("terminated", np.bool_),
                             ("truncated", np.bool_)):
             arr = _array(name, getattr(self, name), dtype, 1)
@@ -218,7 +225,7 @@ class EpisodeData:
                 "noise": self.noise}
 
 
-_ARRAYS = ("obs", "actions", "rewards", "terminated", "truncated", "wrist")
+_ARRAYS = ("obs", "actions", "teacher_actions", "rewards", "terminated", "truncated", "wrist")
 
 
 def _write_episode(f: h5py.File, episode_id: int, ep: EpisodeData) -> None:
@@ -549,11 +556,17 @@ class Dataset:
         """Episode ``i`` with its arrays."""
         return self._read([i], lambda ep: ep)[0]
 
-    def transitions(self, ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    def transitions(self, ids: Sequence[int], labels: str = "executed"
+                    ) -> tuple[np.ndarray, np.ndarray]:
         """``(obs, actions)``: the pairs (o_t, a_t), t < T, of episodes ``ids`` in that order,
         shapes (N, obs_dim) and (N, act_dim), N = Σ T_i (each episode's last obs has no
-        action and is left out)."""
-        pairs = self._read(ids, lambda ep: (ep.obs[:-1], ep.actions))
+        action and is left out). ``labels``: ``"executed"`` (the actions taken, noise included)
+        or ``"teacher"`` (the teacher's noise-free actions in the same states)."""
+        if labels not in ("executed", "teacher"):
+            raise ValueError(f"labels must be 'executed' or 'teacher', got {labels!r}")
+        pick = (lambda ep: ep.actions) if labels == "executed" else \
+            (lambda ep: ep.teacher_actions)
+        pairs = self._read(ids, lambda ep: (ep.obs[:-1], pick(ep)))
         return (np.concatenate([o for o, _ in pairs]), np.concatenate([a for _, a in pairs]))
 
     def transition_episode_ids(self, ids: Sequence[int]) -> np.ndarray:

@@ -156,3 +156,12 @@ def test_bc_on_a_task_without_a_teacher_says_so():
 def test_config_errors(overrides, message):
     with pytest.raises(ConfigError, match=message):
         apply_overrides(BcMethodConfig(), overrides, "method.bc")
+
+
+def test_bc_dart_is_the_dart_prior_and_residual_ppo_starts_from_it():
+    from resbench.baselines.bc_method import DART_PRIOR, BcMethodConfig
+    from resbench.baselines.residual_ppo import ResidualPpoConfig
+
+    spec = resolve_method("bc-dart")
+    assert spec.config == DART_PRIOR and not spec.learns
+    assert ResidualPpoConfig().prior == BcMethodConfig(**DART_PRIOR)

@@ -110,8 +110,10 @@ def test_noise_adds_gaussian_noise_of_the_given_std_to_the_executed_actions(clea
     env = TaskEnv("toy-reach", BACKEND)
     try:
         teacher = toy_reach.make_teacher(env.task)
-        d = np.concatenate([noisy.episode(i).actions - _clean_actions(env, teacher, noisy, i)
-                            for i in range(N)]).ravel()
+        replayed = [_clean_actions(env, teacher, noisy, i) for i in range(N)]
+        d = np.concatenate([noisy.episode(i).actions - replayed[i] for i in range(N)]).ravel()
+        for i in range(N):   # the recorded teacher labels are the replayed noise-free actions
+            np.testing.assert_allclose(noisy.episode(i).teacher_actions, replayed[i], atol=1e-5)
         d0 = np.concatenate([clean.episode(i).actions - _clean_actions(env, teacher, clean, i)
                              for i in range(N)]).ravel()
     finally:

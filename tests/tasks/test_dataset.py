@@ -23,14 +23,17 @@ def episode(seed: int, T: int = 6, obs_dim: int = 5, act_dim: int = 3, success: 
     g = np.random.default_rng(seed)
     truncated = np.zeros(T, bool)
     truncated[-1] = True
-    return EpisodeData(obs=g.normal(size=(T + 1, obs_dim)), actions=g.normal(size=(T, act_dim)),
+    actions = g.normal(size=(T, act_dim))
+    return EpisodeData(obs=g.normal(size=(T + 1, obs_dim)), actions=actions,
+                       teacher_actions=actions + g.normal(0.0, noise, size=actions.shape),
                        rewards=g.normal(size=T), terminated=np.zeros(T, bool),
                        truncated=truncated, wrist=g.normal(size=(T + 1, 3)), seed=seed,
                        success=success, strategy=strategy, noise=noise)
 
 
 def assert_same(a: EpisodeData, b: EpisodeData) -> None:
-    for name in ("obs", "actions", "rewards", "terminated", "truncated", "wrist"):
+    for name in ("obs", "actions", "teacher_actions", "rewards", "terminated", "truncated",
+                 "wrist"):
         x, y = getattr(a, name), getattr(b, name)
         assert x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y), name
     assert (a.seed, a.success, a.strategy, a.noise, a.length) == \
@@ -62,6 +65,10 @@ def test_round_trip_keeps_arrays_dtypes_and_metadata(tmp_path):
     obs, act = ds.transitions([1, 0])
     assert obs.shape == (11, 5) and act.shape == (11, 3)
     assert np.array_equal(obs[:7], eps[1].obs[:-1]) and np.array_equal(act[7:], eps[0].actions)
+    _, clean = ds.transitions([1, 0], labels="teacher")
+    assert np.array_equal(clean[:7], eps[1].teacher_actions) and not np.array_equal(clean, act)
+    with pytest.raises(ValueError, match="labels must be"):
+        ds.transitions([0], labels="clean")
     assert ds.transition_episode_ids([1, 0]).tolist() == [1] * 7 + [0] * 4
     wrist = ds.wrist_points([0, 1])
     assert wrist.shape == (13, 3) and np.array_equal(wrist[5:], eps[1].wrist)
@@ -167,6 +174,7 @@ def test_resume_with_another_env_info_or_collector_is_an_error(tmp_path):
     (dict(obs=np.zeros((6, 5))), r"obs must have one row more than actions"),
     (dict(actions=np.zeros(6)), r"actions must be 2-D"),
     (dict(rewards=np.zeros(5)), r"rewards must have shape \(6,\)"),
+    (dict(teacher_actions=np.zeros((5, 3))), r"teacher_actions must have the shape of actions"),
     (dict(wrist=np.zeros((7, 2))), r"wrist must have shape \(7, 3\)"),
     (dict(terminated=np.array([0, 0, 1, 0, 0, 0])), r"ends at step 2"),
     (dict(truncated=np.full(6, 0.5)), r"truncated must hold booleans"),
@@ -176,7 +184,8 @@ def test_resume_with_another_env_info_or_collector_is_an_error(tmp_path):
 ])
 def test_bad_episodes_are_clear_errors(change, message):
     e = episode(0)
-    fields = dict(obs=e.obs, actions=e.actions, rewards=e.rewards, terminated=e.terminated,
+    fields = dict(obs=e.obs, actions=e.actions, teacher_actions=e.teacher_actions,
+                  rewards=e.rewards, terminated=e.terminated,
                   truncated=e.truncated, wrist=e.wrist, seed=0, success=True, strategy="top",
                   noise=0.1)
     with pytest.raises(ValueError, match=message):
