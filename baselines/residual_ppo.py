@@ -118,8 +118,11 @@ class ResidualPpoConfig:
     joints 0.15 rad."""
     init_mean_scale: float = 0.01
     """Factor on the actor's last-layer weights (bias zeroed): initial residual mean ≈ 0."""
-    init_std: float = 0.5
-    """Initial std of u (before the tanh): exploration ≈ ±0.46 c at u = 0."""
+    init_std: float = 0.1
+    """Initial std of u (before the tanh): exploration ≈ ±0.1 c at u = 0 (2 mm on the wrist).
+    The hand tasks' priors tolerate little noise: on trigger-lever (SAPIEN, seed 0, 30k steps,
+    bc-dart prior at 46 %) std 0.5 made every training episode fail and PPO unlearnt the prior
+    (curve 60 % → 0 %, held-out 0 %); std 0.1 kept it (held-out 48 %)."""
     uncertainty_loss_coef: float = 0.0
     """λ ≥ 0 of −λ E[σ(s) ‖c ⊙ tanh(μ_θ(s))‖] in the PPO loss (``uncertainty-loss-ppo``)."""
     uncertainty_reward_coef: float = 0.0

@@ -29,7 +29,8 @@ from resbench.tasks.registry import load_entry_point  # noqa: E402
 torch.set_num_threads(1)
 LOW, HIGH = np.array([-1.0], np.float32), np.array([1.0], np.float32)
 SMALL = dict(residual_scale=(1.0,), workers=0, envs_per_worker=16, num_steps_per_env=20,
-             hidden_dims=(32, 32), learning_rate=3e-3)
+             hidden_dims=(32, 32), learning_rate=3e-3,
+             init_std=0.5)  # the point mass starts from a useless prior: explore widely
 
 
 class ConstantPrior:
