@@ -101,6 +101,20 @@ def quat_angle(a: np.ndarray, b: np.ndarray) -> float:
     return 2.0 * float(np.arccos(min(1.0, d)))
 
 
+def quat_slerp(a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
+    """Spherical linear interpolation from unit quaternion ``a`` (s = 0) to ``b`` (s = 1) along
+    the shorter arc: ``(sin((1−s)ω) a + sin(sω) b) / sin ω``, ``cos ω = |a·b|`` (Shoemake 1985);
+    normalised linear interpolation when the two are within ~2° (``a·b > 0.9995``)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if np.dot(a, b) < 0:
+        b = -b
+    d = float(np.clip(np.dot(a, b), -1.0, 1.0))
+    if d > 0.9995:
+        return quat_normalize(a + s * (b - a))
+    w = float(np.arccos(d))
+    return (np.sin((1 - s) * w) * a + np.sin(s * w) * b) / np.sin(w)
+
+
 def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """R(q) v."""
     return quat_to_matrix(q) @ np.asarray(v, dtype=float)

@@ -40,6 +40,25 @@ class Teacher(ABC):
         ``env.action_space``."""
 
 
+class AllegroTeacher(Teacher, ABC):
+    """A teacher whose contact offsets and finger synergies are the Allegro hand's."""
+
+    def __init__(self, task):
+        if task.config.hand != "allegro":
+            raise ValueError(f"{type(self).__name__} is written for the Allegro hand, not "
+                             f"{task.config.hand!r} (its contact offsets and finger synergies "
+                             "are the Allegro's)")
+        self.task = task
+        self.q_prev: np.ndarray | None = None
+        """The last wrist targets (the reference of the next Euler-angle solution)."""
+
+
+def smoothstep(s: float) -> float:
+    """``3 s² − 2 s³`` on ``s`` clipped to [0, 1]: 0 → 1 with zero slope at both ends."""
+    s = min(1.0, max(0.0, s))
+    return s * s * (3 - 2 * s)
+
+
 def check_strategy(teacher: Teacher, strategy: str) -> str:
     """``strategy`` if the teacher has it, else a ValueError naming the valid ones."""
     if strategy not in teacher.strategies:

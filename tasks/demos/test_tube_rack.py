@@ -49,12 +49,11 @@ Allegro only: the synergies and ``g`` are the Allegro's.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
-from resbench.tasks.demos.teacher import Teacher, check_strategy
-from resbench.tasks.geometry import Pose, quat_exp, quat_mul, quat_normalize, quat_rotate
+from resbench.tasks.demos.teacher import AllegroTeacher, check_strategy, smoothstep
+from resbench.tasks.geometry import Pose, quat_exp, quat_mul, quat_rotate, quat_slerp
 from resbench.tasks.test_tube_rack import TestTubeRackTask, side_grasp_quat
 
 GRASP_X = {"pybullet": 0.100, "sapien": 0.110}
@@ -77,23 +76,12 @@ GRASP = np.array([0.0, 0.0, 0.0, 0.0,  0.0, 1.35, 0.9, 0.5,  0.0, 0.0, 0.0, 0.0,
                   1.4, 1.0, 0.6, 0.45])
 
 
-def _smoothstep(s: float) -> float:
-    s = min(1.0, max(0.0, s))
-    return s * s * (3 - 2 * s)
 
-
-class TestTubeRackTeacher(Teacher):
+class TestTubeRackTeacher(AllegroTeacher):
     """The scripted teacher of :class:`~resbench.tasks.test_tube_rack.TestTubeRackTask`."""
 
     __test__ = False  # not a pytest test class
     strategies = ("side", "above")
-
-    def __init__(self, task: TestTubeRackTask):
-        if task.config.hand != "allegro":
-            raise ValueError(f"the test-tube-rack teacher is written for the Allegro hand, not "
-                             f"{task.config.hand!r}")
-        self.task = task
-        self.q_prev: np.ndarray | None = None
 
     def reset(self, env, strategy: str, rng: np.random.Generator) -> None:
         self.strategy = check_strategy(self, strategy)
@@ -129,15 +117,15 @@ class TestTubeRackTeacher(Teacher):
             pre = Pose(grasp.p + np.array([0, 0, PRE_ABOVE]), grasp.q)
         fingers = PREGRASP
         if t < APPROACH_END:
-            s = _smoothstep((t + 1.0 / c.policy_hz) / APPROACH_END)
-            pose = Pose(self.start.p + s * (pre.p - self.start.p), _slerp(self.start.q, pre.q, s))
+            s = smoothstep((t + 1.0 / c.policy_hz) / APPROACH_END)
+            pose = Pose(self.start.p + s * (pre.p - self.start.p), quat_slerp(self.start.q, pre.q, s))
             rest = np.asarray(self.task.robot.spec.rest_finger_q)
             fingers = rest + s * (PREGRASP - rest)
         elif t < IN_END:
-            s = _smoothstep((t + 1.0 / c.policy_hz - APPROACH_END) / (IN_END - APPROACH_END))
+            s = smoothstep((t + 1.0 / c.policy_hz - APPROACH_END) / (IN_END - APPROACH_END))
             pose = Pose(pre.p + s * (grasp.p - pre.p), grasp.q)
         elif t < t_l:
-            s = _smoothstep((t + 1.0 / c.policy_hz - IN_END) / (t_l - IN_END - 0.1))
+            s = smoothstep((t + 1.0 / c.policy_hz - IN_END) / (t_l - IN_END - 0.1))
             pose = grasp
             fingers = PREGRASP + s * (GRASP - PREGRASP)
         else:
@@ -157,15 +145,6 @@ class TestTubeRackTeacher(Teacher):
         self.q_prev = q
         return np.concatenate([q, fingers]).astype(np.float32)
 
-
-def _slerp(a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
-    if np.dot(a, b) < 0:
-        b = -b
-    d = float(np.clip(np.dot(a, b), -1.0, 1.0))
-    if d > 0.9995:
-        return quat_normalize(a + s * (b - a))
-    w = math.acos(d)
-    return (math.sin((1 - s) * w) * a + math.sin(s * w) * b) / math.sin(w)
 
 
 def make_teacher(task: TestTubeRackTask) -> TestTubeRackTeacher:

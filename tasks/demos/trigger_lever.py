@@ -31,12 +31,11 @@ rad over 8 episodes).
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
-from resbench.tasks.demos.teacher import Teacher, check_strategy
-from resbench.tasks.geometry import Pose, matrix_to_quat, quat_exp, quat_mul, quat_normalize
+from resbench.tasks.demos.teacher import AllegroTeacher, check_strategy, smoothstep
+from resbench.tasks.geometry import Pose, matrix_to_quat, quat_exp, quat_slerp
 from resbench.tasks.trigger_lever import TriggerLeverTask, reference_angle
 
 #: Palm orientation in the bar frame and contact point in the palm frame, per strategy.
@@ -54,32 +53,12 @@ PRE_GAP, RELEASE_GAP = 0.03, 0.06
 """Clearance behind the bar before contact and after the release (m)."""
 
 
-def _smoothstep(s: float) -> float:
-    s = min(1.0, max(0.0, s))
-    return s * s * (3 - 2 * s)
 
 
-def _slerp(a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
-    if np.dot(a, b) < 0:
-        b = -b
-    d = float(np.clip(np.dot(a, b), -1.0, 1.0))
-    if d > 0.9995:
-        return quat_normalize(a + s * (b - a))
-    w = math.acos(d)
-    return (math.sin((1 - s) * w) * a + math.sin(s * w) * b) / math.sin(w)
-
-
-class TriggerLeverTeacher(Teacher):
+class TriggerLeverTeacher(AllegroTeacher):
     """The scripted teacher of :class:`~resbench.tasks.trigger_lever.TriggerLeverTask`."""
 
     strategies = ("palm", "fingertips")
-
-    def __init__(self, task: TriggerLeverTask):
-        if task.config.hand != "allegro":
-            raise ValueError(f"the trigger-lever teacher is written for the Allegro hand, not "
-                             f"{task.config.hand!r} (its contact offsets are the Allegro's)")
-        self.task = task
-        self.q_prev: np.ndarray | None = None
 
     def reset(self, env, strategy: str, rng: np.random.Generator) -> None:
         self.strategy = check_strategy(self, strategy)
@@ -107,16 +86,16 @@ class TriggerLeverTeacher(Teacher):
         t0, _, _, t3 = c.profile_times
         if t < APPROACH_END:
             goal = self._palm_world(0.0, PRE_GAP)
-            s = _smoothstep((t + 1.0 / c.policy_hz) / APPROACH_END)
-            pose = Pose(self.start.p + s * (goal.p - self.start.p), _slerp(self.start.q, goal.q, s))
+            s = smoothstep((t + 1.0 / c.policy_hz) / APPROACH_END)
+            pose = Pose(self.start.p + s * (goal.p - self.start.p), quat_slerp(self.start.q, goal.q, s))
         elif t < t0:
-            s = _smoothstep((t - APPROACH_END) / max(t0 - APPROACH_END - 0.1, 1e-3))
+            s = smoothstep((t - APPROACH_END) / max(t0 - APPROACH_END - 0.1, 1e-3))
             pose = self._palm_world(0.0, PRE_GAP + s * (-self.push - PRE_GAP))
         elif t < t3:
             theta, _ = reference_angle(c, t + self.lead)
             pose = self._palm_world(theta, -self.push)
         else:
-            s = _smoothstep((t - t3) / 0.15)
+            s = smoothstep((t - t3) / 0.15)
             pose = self._palm_world(0.0, -self.push + s * (RELEASE_GAP + self.push))
         q = self.task.robot.wrist_q(pose, self.q_prev)
         self.q_prev = q

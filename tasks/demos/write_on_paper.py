@@ -47,8 +47,8 @@ import math
 
 import numpy as np
 
-from resbench.tasks.demos.teacher import Teacher, check_strategy
-from resbench.tasks.geometry import Pose, matrix_to_quat, quat_normalize
+from resbench.tasks.demos.teacher import AllegroTeacher, check_strategy, smoothstep
+from resbench.tasks.geometry import Pose, matrix_to_quat, quat_slerp
 from resbench.tasks.write_on_paper import WriteOnPaperTask, reference_tip
 
 APPROACH_END, REACH_END, CLOSE_END, LIFT_END, CARRY_END = 0.7, 1.0, 1.4, 1.8, 2.4
@@ -67,19 +67,6 @@ SYNERGY = {
 APPROACH_YAW = {"front": 0.0, "side": math.radians(-60.0)}
 
 
-def _smoothstep(s: float) -> float:
-    s = min(1.0, max(0.0, s))
-    return s * s * (3 - 2 * s)
-
-
-def _slerp(a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
-    if np.dot(a, b) < 0:
-        b = -b
-    d = float(np.clip(np.dot(a, b), -1.0, 1.0))
-    if d > 0.9995:
-        return quat_normalize(a + s * (b - a))
-    w = math.acos(d)
-    return (math.sin((1 - s) * w) * a + math.sin(s * w) * b) / math.sin(w)
 
 
 def grasp_rotation(phi: float) -> np.ndarray:
@@ -89,17 +76,10 @@ def grasp_rotation(phi: float) -> np.ndarray:
     return np.column_stack([n, z, np.cross(n, z)])
 
 
-class WriteOnPaperTeacher(Teacher):
+class WriteOnPaperTeacher(AllegroTeacher):
     """The scripted teacher of :class:`~resbench.tasks.write_on_paper.WriteOnPaperTask`."""
 
     strategies = ("front", "side")
-
-    def __init__(self, task: WriteOnPaperTask):
-        if task.config.hand != "allegro":
-            raise ValueError(f"the write-on-paper teacher is written for the Allegro hand, not "
-                             f"{task.config.hand!r}")
-        self.task = task
-        self.q_prev: np.ndarray | None = None
 
     def reset(self, env, strategy: str, rng: np.random.Generator) -> None:
         self.strategy = check_strategy(self, strategy)
@@ -132,13 +112,13 @@ class WriteOnPaperTeacher(Teacher):
         hover = start + np.array([0.0, 0.0, HOVER])
         lifted = self.lift_tip + np.array([0.0, 0.0, LIFT])
         if t < LIFT_END:
-            s = _smoothstep((t - CLOSE_END) / (LIFT_END - CLOSE_END))
+            s = smoothstep((t - CLOSE_END) / (LIFT_END - CLOSE_END))
             return self.lift_tip + s * (lifted - self.lift_tip)
         if t < CARRY_END:
-            s = _smoothstep((t - LIFT_END) / (CARRY_END - LIFT_END))
+            s = smoothstep((t - LIFT_END) / (CARRY_END - LIFT_END))
             return lifted + s * (hover - lifted)
         if t < t0:
-            s = _smoothstep((t - CARRY_END) / (t0 - CARRY_END))
+            s = smoothstep((t - CARRY_END) / (t0 - CARRY_END))
             return hover + s * np.array([0.0, 0.0, -HOVER - self.press])
         ref, _, _ = reference_tip(c, t + self.lead)
         return paper.transform_point(ref) - np.array([0.0, 0.0, self.press])
@@ -150,14 +130,14 @@ class WriteOnPaperTeacher(Teacher):
         fingers = _OPEN
         if t < APPROACH_END:
             goal = self.grasp_p - PRE_GAP * self.r[:, 0]
-            s = _smoothstep((t + dt) / APPROACH_END)
+            s = smoothstep((t + dt) / APPROACH_END)
             pose = Pose(self.start.p + s * (goal - self.start.p),
-                        _slerp(self.start.q, self.q_grasp, s))
+                        quat_slerp(self.start.q, self.q_grasp, s))
         elif t < REACH_END:
-            s = _smoothstep((t + dt - APPROACH_END) / (REACH_END - APPROACH_END))
+            s = smoothstep((t + dt - APPROACH_END) / (REACH_END - APPROACH_END))
             pose = Pose(self.grasp_p - (1 - s) * PRE_GAP * self.r[:, 0], self.q_grasp)
         elif t < CLOSE_END:
-            s = _smoothstep((t + dt - REACH_END) / (CLOSE_END - REACH_END - 0.1))
+            s = smoothstep((t + dt - REACH_END) / (CLOSE_END - REACH_END - 0.1))
             fingers = _OPEN + s * (self.closed - _OPEN)
             pose = Pose(self.grasp_p, self.q_grasp)
         else:

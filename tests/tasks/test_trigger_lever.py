@@ -73,3 +73,20 @@ def test_inspire_followers_track_their_leaders_through_the_drives(backend):
         assert qf == pytest.approx(mult * ql + off, abs=0.03), (follower, qf, ql)
     leaders = [names.index(j) for j in robot.spec.finger_joints]
     np.testing.assert_allclose(q[leaders], action[6:], atol=0.03)
+
+
+def test_slerp_and_smoothstep_by_hand():
+    from resbench.tasks.demos.teacher import smoothstep
+    from resbench.tasks.geometry import quat_slerp, yaw_quat
+
+    np.testing.assert_allclose(quat_slerp(yaw_quat(0.0), yaw_quat(math.pi / 2), 0.5),
+                               yaw_quat(math.pi / 4), atol=1e-12)
+    # the shorter arc: -q is the same rotation as q
+    np.testing.assert_allclose(quat_slerp(yaw_quat(0.0), -yaw_quat(0.4), 0.25),
+                               yaw_quat(0.1), atol=1e-12)
+    assert [smoothstep(s) for s in (-1.0, 0.0, 0.5, 1.0, 2.0)] == [0.0, 0.0, 0.5, 1.0, 1.0]
+
+
+def test_the_teacher_refuses_another_hand():
+    with pytest.raises(ValueError, match="written for the Allegro hand, not 'inspire'"):
+        TriggerLeverTeacher(TriggerLeverTask(TriggerLeverConfig(hand="inspire")))
