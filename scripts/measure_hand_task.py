@@ -50,29 +50,37 @@ def teacher_success(env: TaskEnv, teacher, seeds: list[int], noise: float) -> di
                              for k, v in sorted(by_strategy.items())}}
 
 
-def step_rates(env: TaskEnv, teacher, seconds: float = 5.0) -> dict:
-    """Env steps/s of teacher episodes, and raw ``engine.step`` calls/s of the same scene with
-    the same drive targets (no observation, reward, evaluation or Python control between)."""
-    env.reset(seed=0)
-    teacher.reset(env, teacher.strategies[0], np.random.default_rng(0))
-    n, step, t0 = 0, 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        _, _, term, trunc, _ = env.step(teacher.act(env, step))
-        n, step = n + 1, step + 1
-        if term or trunc:
-            env.reset(seed=n)
-            teacher.reset(env, teacher.strategies[0], np.random.default_rng(n))
-            step = 0
-    env_rate = n / (time.perf_counter() - t0)
-    env.reset(seed=0)
-    sub = env.task.control_substeps
-    k, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        env.engine.step(sub)
-        k += 1
-    raw_rate = k / (time.perf_counter() - t0)
-    return {"env_steps_per_s": env_rate, "raw_steps_per_s": raw_rate,
-            "env_over_raw": env_rate / raw_rate, "physics_steps_per_env_step": sub}
+def step_rates(env: TaskEnv, teacher, episodes: int = 6) -> dict:
+    """Env steps/s of teacher episodes, and raw stepping of the same episodes: the recorded
+    actions replayed from the same resets straight into the task's controller and
+    ``engine.step`` (no observation, evaluation or reward), so both move the same way."""
+    plans, env_time, n = [], 0.0, 0
+    for ep in range(episodes):
+        env.reset(seed=ep)
+        teacher.reset(env, teacher.strategies[ep % len(teacher.strategies)],
+                      np.random.default_rng(ep))
+        actions, t0 = [], time.perf_counter()
+        for step in range(env.task.max_episode_steps):
+            a = teacher.act(env, step)
+            actions.append(a)
+            env.step(a)
+        env_time += time.perf_counter() - t0
+        n += len(actions)
+        plans.append(actions)
+    raw_time, sub, task, engine = 0.0, env.task.control_substeps, env.task, env.engine
+    for ep, actions in enumerate(plans):
+        env.reset(seed=ep)
+        t0 = time.perf_counter()
+        for a in actions:
+            task.apply_action(engine, np.asarray(a, dtype=np.float64))
+            for _ in range(sub):
+                task.control(engine)
+                engine.step(1)
+        raw_time += time.perf_counter() - t0
+    return {"env_steps_per_s": n / env_time, "raw_steps_per_s": n / raw_time,
+            "env_over_raw": raw_time / env_time, "physics_steps_per_env_step": sub,
+            "note": "raw = the same teacher actions replayed without observe/evaluate/reward "
+                    "(the teacher's own planning time counts in the env rate)"}
 
 
 def main() -> None:
