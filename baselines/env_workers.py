@@ -4,9 +4,7 @@ The process-level half of ``resbench.baselines.vec_env`` (see its docstring for 
 semantics). This module imports neither torch nor rsl_rl, so a worker process (``multiprocessing``
 "spawn" context) starts in well under a second plus its engine; the env factory travels by
 ``cloudpickle`` (as in SB3's ``SubprocVecEnv``), so closures such as ``RunContext.make_env``
-work. The bytes are made by the parent in the same run and handed to the child it spawns as a
-process argument; no file is ever read, and nothing written to disk is unpickled (the project's
-rule for files: safetensors + JSON only). ``multiprocessing`` pickles the pipe messages too. Messages are ``(command, data)`` over one ``Pipe`` per worker; a worker answers
+work. Messages are ``(command, data)`` over one ``Pipe`` per worker; a worker answers
 ``("ok", result)`` or ``("error", traceback)``, which the pool raises as ``RuntimeError``.
 """
 
