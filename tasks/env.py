@@ -53,7 +53,8 @@ class TaskEnv(gym.Env):
             raise ValueError(f"render_mode {render_mode!r} is not supported; use 'rgb_array'")
         self.render_mode = render_mode
         self.backend = backend
-        self.engine = make_engine(backend, dt=self.task.physics_dt, render=render_mode is not None)
+        self.engine = make_engine(backend, dt=self.task.physics_dt, render=render_mode is not None,
+                                  solver=self.task.physics_solver)
         self.task.build(self.engine)
         self._snapshot = self.engine.snapshot()
         self.observation_space = self.task.observation_space

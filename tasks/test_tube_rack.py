@@ -77,8 +77,8 @@ resolve those overlaps differently); tube a free rigid body (convex hull of a 24
 cylinder, uniform density); holder and rack static. The engines' contacts differ in one way
 that matters here: Bullet's point contacts have no torsional friction, PhysX's patch contacts
 do, so a two-finger pinch lets the tube swivel more freely in PyBullet. At every reset two
-physics steps with everything parked apart empty the contact caches that ``restore`` leaves
-(see ``_forget_contacts``), so that an episode does not depend on the one before.
+physics steps with everything parked apart empty the contact caches that PyBullet's ``restore``
+leaves (see ``_forget_contacts``), so that an episode does not depend on the one before.
 """
 
 from __future__ import annotations
@@ -361,15 +361,15 @@ class TestTubeRackTask(HandTask):
         """Two physics steps with the tube, the holder and the rack parked far apart, the hand
         first resting on the table in a fixed pose, then high above it.
 
-        Both engines keep per-pair contact data (Bullet's persistent manifolds with their
-        warm-start impulses, PhysX's contact and friction caches) that ``Engine.restore`` does
-        not reset, so an episode that starts with the tube resting on the table (or with the
-        hand reaching the table) would depend on how the previous episode ended. These steps
-        overwrite that data with the same contents at every reset; the episode's state is set
-        in full afterwards, so they leave no other trace. Measured: teacher episodes are then
-        bit-identical whatever ran before, on both engines; on SAPIEN the *first* episode
-        after the env is built can still differ from later ones with the same seed where the
-        hand hits the table in it (e.g. random wrist targets).
+        PyBullet keeps per-pair contact data (persistent manifolds with their warm-start
+        impulses) that ``Engine.restore`` does not reset, so an episode that starts with the
+        tube resting on the table (or with the hand reaching the table) would depend on how the
+        previous episode ended. These steps overwrite that data with the same contents at every
+        reset; the episode's state is set in full afterwards, so they leave no other trace.
+        Measured: teacher episodes are then bit-identical whatever ran before. (SAPIEN's
+        ``restore`` starts a fresh PhysX scene, which also clears the solver's dependence on
+        the scene's history that these steps do not reach, ``tasks/sim/sapien_engine.py``; the
+        steps run there too, so that the episode is set up the same way on both engines.)
         """
         for name, p in ((TUBE, PARK_TUBE), (HOLDER, PARK_HOLDER), (RACK, PARK_RACK)):
             engine.set_body_pose(name, Pose(p, np.array([1.0, 0, 0, 0])))

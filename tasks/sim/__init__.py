@@ -18,6 +18,7 @@ from resbench.tasks.sim.base import (
     Contact,
     DuplicateNameError,
     Engine,
+    SOLVERS,
     RenderUnavailable,
     UnknownNameError,
 )
@@ -62,14 +63,16 @@ def engine_class(name: str) -> type[Engine]:
     return getattr(importlib.import_module(module_name), attr)
 
 
-def make_engine(name: str, dt: float = 1e-3, render: bool = False) -> Engine:
-    """Create an empty world on engine ``name`` with physics step ``dt`` seconds.
+def make_engine(name: str, dt: float = 1e-3, render: bool = False,
+                solver: str | None = None) -> Engine:
+    """Create an empty world on engine ``name`` with physics step ``dt`` seconds and constraint
+    ``solver`` (``Engine.__init__``; None = the engine's default).
 
     Raises:
         UnknownEngineError: ``name`` is not in :data:`ENGINES` (the message suggests close names).
         RenderUnavailable: ``render=True`` on a machine where this engine cannot render.
     """
-    return engine_class(name)(dt=dt, render=render)
+    return engine_class(name)(dt=dt, render=render, solver=solver)
 
 
 def engine_version(name: str) -> str:
@@ -85,6 +88,7 @@ __all__ = [
     "DuplicateNameError",
     "Engine",
     "RenderUnavailable",
+    "SOLVERS",
     "UnknownEngineError",
     "UnknownNameError",
     "check_engine_name",

@@ -210,6 +210,10 @@ class ArticulationActuation:
             self.tau_ff = np.zeros(self.n)
 
 
+SOLVERS = ("pgs", "tgs")
+"""Constraint solvers an engine may offer (``Engine.__init__``'s ``solver``)."""
+
+
 class Engine(ABC):
     """A physics world behind one fixed interface (cf. rsl_rl's ``VecEnv``).
 
@@ -226,7 +230,8 @@ class Engine(ABC):
     """Physics step, seconds."""
 
     @abstractmethod
-    def __init__(self, dt: float = 1e-3, gravity=(0.0, 0.0, -9.81), render: bool = False) -> None:
+    def __init__(self, dt: float = 1e-3, gravity=(0.0, 0.0, -9.81), render: bool = False,
+                 solver: str | None = None) -> None:
         """Create an empty world.
 
         Args:
@@ -235,6 +240,11 @@ class Engine(ABC):
             render: create a renderer and visual shapes. With ``False`` nothing visual is built
                 (SAPIEN then needs no Vulkan device) and :meth:`render` raises
                 :class:`RenderUnavailable`.
+            solver: the constraint solver, one of :data:`SOLVERS`: ``"pgs"`` (projected
+                Gauss-Seidel: PhysX's PGS; PyBullet's sequential-impulse solver is one) or
+                ``"tgs"`` (PhysX's temporal Gauss-Seidel; PyBullet has none: an error there);
+                ``None`` = the engine's default (SAPIEN TGS, PyBullet PGS). A task picks it
+                (``Task.physics_solver``).
         """
 
     # ----------------------------------------------------------------------------------- info
@@ -510,10 +520,15 @@ class EngineCommon:
     _actuated: list
     _render: bool
 
-    def _init_common(self, dt: float, render: bool) -> None:
-        """Validate ``dt`` and set up the shared tables; the first thing an engine's __init__ does."""
+    def _init_common(self, dt: float, render: bool, solver: str | None = None,
+                     supported: tuple[str, ...] = SOLVERS) -> None:
+        """Validate ``dt`` and ``solver`` and set up the shared tables; the first thing an
+        engine's __init__ does."""
         if not dt > 0:
             raise ValueError(f"dt must be > 0 s, got {dt}")
+        if solver is not None and solver not in supported:
+            raise ValueError(f"{type(self).__name__} has no solver {solver!r}; it has "
+                             f"{', '.join(supported)} (None = its default)")
         self.dt = float(dt)
         self._render = bool(render)
         self._bodies = {}

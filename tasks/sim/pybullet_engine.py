@@ -133,8 +133,10 @@ class PyBulletEngine(EngineCommon, Engine):
 
     name: ClassVar[str] = "pybullet"
 
-    def __init__(self, dt: float = 1e-3, gravity=(0.0, 0.0, -9.81), render: bool = False) -> None:
-        self._init_common(dt, render)
+    def __init__(self, dt: float = 1e-3, gravity=(0.0, 0.0, -9.81), render: bool = False,
+                 solver: str | None = None) -> None:
+        # PyBullet's constraint solver is sequential impulse, a projected Gauss-Seidel.
+        self._init_common(dt, render, solver, supported=("pgs",))
         self._cid = p.connect(p.DIRECT)
         if self._cid < 0:
             raise RuntimeError("pybullet.connect(DIRECT) failed")

@@ -11,7 +11,9 @@ machine SAPIEN needs Mesa's lavapipe, Mesa >= 24.3) the constructor raises
 
 Modelling choices (see ``base.py`` for the ones shared by all engines):
 
-- TGS solver, PCM on, CCD off, bounce threshold 2 m/s (SAPIEN's defaults, written out);
+- TGS solver (PGS where the task asks for it, ``solver="pgs"``: block insertion, whose joints
+  at rest report a false velocity under TGS, ``results/README.md``), PCM on, CCD off, bounce
+  threshold 2 m/s (SAPIEN's defaults, written out);
   ``SOLVER_POSITION_ITERATIONS`` / ``SOLVER_VELOCITY_ITERATIONS`` on every body and articulation.
 - Link/body linear and angular damping 0 (PhysX's default is 0.05); sleeping disabled
   (sleep threshold 0); joint drives stiffness = damping = 0, joint friction 0, armature 0.
@@ -25,6 +27,25 @@ Modelling choices (see ``base.py`` for the ones shared by all engines):
 - Materials: static = dynamic friction = ``mu``, restitution 0. PhysX averages the two
   surfaces' coefficients (see ``pybullet_engine.py`` for how PyBullet is matched to it).
 - PhysX state is float32: joint states read back are float32 values widened to float64.
+
+Fresh PhysX scene at every snapshot/restore. ``PhysxCpuSystem.pack`` holds the bodies' and
+articulations' poses, velocities and joint states, not the ``PxScene``'s history, and that
+history changes the solver's results: after other episodes, a same-seed replay reached a
+physics step whose state and contacts (points, normals, separations) were bit-identical to the
+first run's, yet PhysX solved them to different forces (426/275/200/83 N against
+275/253/384/123 N on four hand-table points of ``write-on-paper-v1``;
+``scripts/sapien_replay_determinism.py --same-physx-scene``). Which of a few outcomes appears
+depends on the episodes run before; the likely mechanism is the order in which PhysX's pools
+hand out pair, island and constraint slots, and so the order in which its (not fully
+converged) solver sweeps the constraints. Hence :meth:`snapshot` and :meth:`restore` move every
+entity, in build order, into a new ``PhysxCpuSystem`` (a new ``PxScene``; the render system,
+if any, is kept) before unpacking the state: every episode then runs bit for bit as in a newly
+built engine (measured on the hand tasks), for ≈ 0.35 ms per reset (a hand task's reset takes
+1–3 ms, an episode 0.2–0.3 s). Measured and not enough: ``enable_enhanced_determinism`` (it
+makes results independent of unrelated actors and of thread count, not of the scene's history;
+the replay differed exactly as before), PCM off, friction every iteration off, pack + unpack,
+removing and re-adding the entities in the same scene, and physics steps with the bodies parked
+apart (they empty the contact caches, not the slot order).
 """
 
 from __future__ import annotations
@@ -139,30 +160,58 @@ class SapienEngine(EngineCommon, Engine):
 
     name: ClassVar[str] = "sapien"
 
-    def __init__(self, dt: float = 1e-3, gravity=(0.0, 0.0, -9.81), render: bool = False) -> None:
-        self._init_common(dt, render)
-        px.set_scene_config(gravity=np.asarray(gravity, dtype=np.float32), bounce_threshold=2.0,
-                            enable_pcm=True, enable_tgs=True, enable_ccd=False,
-                            enable_enhanced_determinism=False, enable_friction_every_iteration=True,
-                            cpu_workers=0)
-        self._system = px.PhysxCpuSystem()
-        systems = [self._system]
+    def __init__(self, dt: float = 1e-3, gravity=(0.0, 0.0, -9.81), render: bool = False,
+                 solver: str | None = None) -> None:
+        self._init_common(dt, render, solver)
+        self._tgs = solver != "pgs"
+        self._gravity = np.asarray(gravity, dtype=np.float32)
+        self._system = self._new_physx_system()
+        self._render_system = None
         if self._render:
             try:
-                systems.append(sapien.render.RenderSystem())
+                self._render_system = sapien.render.RenderSystem()
             except RuntimeError as e:
                 raise RenderUnavailable(
                     f"SAPIEN cannot render on this machine ({e}). It needs a Vulkan device; on a "
                     "machine without a GPU install Mesa's lavapipe software Vulkan driver (Mesa >= "
                     "24.3, e.g. apt-get install mesa-vulkan-drivers) or create the engine with "
                     "render=False (physics needs no Vulkan)") from e
-        self._scene = sapien.Scene(systems)
-        self._scene.set_timestep(self.dt)
+        self._scene = self._new_scene()
         if self._render:
             self._scene.set_ambient_light([0.4, 0.4, 0.4])
             self._scene.add_directional_light([0.3, 0.5, -1.0], [0.8, 0.8, 0.8])
         self._cameras: dict[str, object] = {}
         self._next_group = 1
+
+    def _new_physx_system(self) -> "px.PhysxCpuSystem":
+        """A new PhysX CPU system (a new ``PxScene``) with this engine's scene settings.
+
+        SAPIEN's scene config is process-global and read when a system is created, so it is
+        written again here: another engine may have changed it since."""
+        px.set_scene_config(gravity=self._gravity, bounce_threshold=2.0,
+                            enable_pcm=True, enable_tgs=self._tgs, enable_ccd=False,
+                            enable_enhanced_determinism=False, enable_friction_every_iteration=True,
+                            cpu_workers=0)
+        return px.PhysxCpuSystem()
+
+    def _new_scene(self) -> "sapien.Scene":
+        systems = [self._system] if self._render_system is None else [self._system,
+                                                                      self._render_system]
+        scene = sapien.Scene(systems)
+        scene.set_timestep(self.dt)
+        return scene
+
+    def _fresh_physx_scene(self) -> None:
+        """Move every entity, in its build order, into a new PhysX system (module docstring,
+        "Fresh PhysX scene"). Bodies, links, shapes, joints and their settings are the same
+        objects afterwards; only their poses and velocities need writing again."""
+        entities = self._scene.get_entities()
+        for entity in entities:
+            entity.remove_from_scene()
+        self._system = self._new_physx_system()
+        self._scene = self._new_scene()
+        for entity in entities:
+            self._scene.add_entity(entity)
 
     def _link(self, name: str, link: str):
         art = self._art(name)
@@ -463,22 +512,23 @@ class SapienEngine(EngineCommon, Engine):
         return out
 
     def snapshot(self) -> object:
-        """Pack the PhysX state and immediately unpack it again.
+        """Pack the PhysX state, move the bodies into a fresh PhysX scene and unpack it there.
 
-        PhysX keeps solver/contact data that ``pack`` does not capture, so the trajectory right
-        after a plain ``pack`` differs from one after ``unpack`` (by ~1e-7 at first, chaotic
-        later). Re-loading the packed state here makes the continuing trajectory and every
-        trajectory after :meth:`restore` identical, bit for bit.
+        The continuing trajectory then starts from exactly what :meth:`restore` starts from (a
+        fresh scene holding the packed state), so it and every trajectory after ``restore``
+        are identical, bit for bit, whatever ran in between (module docstring).
         """
         actuation = {n: (a.act.tau_ff.copy(), a.act.pd, (a.act.drive and a.act.drive.copy()))
                      for n, a in self._arts.items()}
         state = self._system.pack()
+        self._fresh_physx_scene()
         self._system.unpack(state)
         return _Snapshot(state, actuation)
 
     def restore(self, snap: object) -> None:
         if not isinstance(snap, _Snapshot):
             raise TypeError(f"restore() needs a snapshot from SapienEngine.snapshot(), got {type(snap)}")
+        self._fresh_physx_scene()
         self._system.unpack(snap.state)
         self._actuated = []
         for name, (tau, pd, drive) in snap.actuation.items():
@@ -524,3 +574,4 @@ class SapienEngine(EngineCommon, Engine):
         self._cameras.clear()
         self._scene = None
         self._system = None
+        self._render_system = None

@@ -252,3 +252,14 @@ def test_render_returns_an_image_or_says_what_is_missing(name):
         assert img.std() > 1.0, "the image should not be constant"
     finally:
         engine.close()
+
+
+def test_solver_choice_is_checked():
+    from resbench.tasks.sim import make_engine
+    with pytest.raises(ValueError, match="no solver 'tgs'"):
+        make_engine("pybullet", solver="tgs")          # PyBullet's solver is a PGS only
+    for name in ("pybullet", "sapien"):
+        with pytest.raises(ValueError, match="no solver 'newton'"):
+            make_engine(name, solver="newton")
+        make_engine(name, solver="pgs").close()
+    make_engine("sapien", solver="tgs").close()
