@@ -72,6 +72,9 @@ from safetensors.torch import save as save_tensors
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.logger import Logger
+from stable_baselines3.common.policies import ContinuousCritic
+from stable_baselines3.common.preprocessing import get_action_dim
+from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
 from resbench.baselines.base import Method, RunContext, Trained
@@ -137,6 +140,14 @@ class SacConfig:
     """Discount per base (10 Hz) step; a decision spanning k steps bootstraps with γᵏ."""
     net_arch: tuple[int, ...] = (256, 256)
     """Hidden layer sizes of the actor and of each critic."""
+    n_critics: int = 2
+    """Critics of the clipped double-Q target (the target takes their minimum)."""
+    critic_dropout: float = 0.0
+    """Dropout rate after each hidden layer of the critics (DroQ, Hiraoka et al., ICLR 2022,
+    use 0.01 with layer norm, which keeps a high update-to-data ratio from over-fitting the
+    critics); 0 = SB3's plain critic."""
+    critic_layer_norm: bool = False
+    """Layer normalisation after each hidden layer of the critics (DroQ; RLPD, Ball et al. 2023)."""
     ent_coef: float = 0.1
     """Entropy coefficient α (its initial value when ``learn_ent_coef``)."""
     learn_ent_coef: bool = True
@@ -161,6 +172,9 @@ class SacConfig:
                              f"{self.net_arch!r}")
         if not self.ent_coef > 0:
             raise ValueError(f"SacConfig.ent_coef must be > 0, got {self.ent_coef}")
+        if self.n_critics < 1 or not 0 <= self.critic_dropout < 1:
+            raise ValueError(f"SacConfig: need n_critics >= 1 and 0 <= critic_dropout < 1, got "
+                             f"n_critics={self.n_critics}, critic_dropout={self.critic_dropout}")
         for name in ("gate_radius", "gate_eps"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"SacConfig.{name} must be > 0, got {getattr(self, name)!r}")
@@ -209,6 +223,50 @@ class SmdpReplayBuffer(ReplayBuffer):
     """The arrays a checkpoint stores."""
 
 
+class RegularizedCritic(ContinuousCritic):
+    """SB3's critic with each hidden layer ``Linear → Dropout → LayerNorm → ReLU`` (DroQ's
+    order), the output layer plain; everything else (features, n critics, forward) is SB3's."""
+
+    def __init__(self, observation_space, action_space, net_arch: list[int],
+                 features_extractor, features_dim: int, activation_fn=torch.nn.ReLU,
+                 normalize_images: bool = True, n_critics: int = 2,
+                 share_features_extractor: bool = True, dropout: float = 0.0,
+                 layer_norm: bool = False):
+        super().__init__(observation_space, action_space, net_arch, features_extractor,
+                         features_dim, activation_fn, normalize_images, n_critics,
+                         share_features_extractor)
+        in_dim = features_dim + get_action_dim(self.action_space)
+        act = activation_fn
+        self.q_networks = []
+        for idx in range(self.n_critics):
+            layers, d = [], in_dim
+            for width in net_arch:
+                layers.append(torch.nn.Linear(d, width))
+                if dropout > 0:
+                    layers.append(torch.nn.Dropout(dropout))
+                if layer_norm:
+                    layers.append(torch.nn.LayerNorm(width))
+                layers.append(act())
+                d = width
+            layers.append(torch.nn.Linear(d, 1))
+            q_net = torch.nn.Sequential(*layers)
+            self.add_module(f"qf{idx}", q_net)      # replaces SB3's plain qf{idx}
+            self.q_networks.append(q_net)
+
+
+class RegularizedSacPolicy(SACPolicy):
+    """SB3's ``MlpPolicy`` for SAC whose critics are :class:`RegularizedCritic`."""
+
+    def __init__(self, *args, critic_dropout: float = 0.0, critic_layer_norm: bool = False,
+                 **kwargs):
+        self._critic_reg = {"dropout": critic_dropout, "layer_norm": critic_layer_norm}
+        super().__init__(*args, **kwargs)
+
+    def make_critic(self, features_extractor=None) -> ContinuousCritic:
+        critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
+        return RegularizedCritic(**critic_kwargs, **self._critic_reg).to(self.device)
+
+
 class _SpacesOnly(gym.Env):
     """Carries the residual's spaces to SB3's constructor; never stepped."""
 
@@ -250,12 +308,18 @@ class ResidualSacMethod(Method):
         dim = FEATURE_DIM if c.last_action_feature else FEATURE_DIM - 6
         obs_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
         act_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
-        model = SAC("MlpPolicy", _SpacesOnly(obs_space, act_space),
+        regularized = c.critic_dropout > 0 or c.critic_layer_norm
+        policy_kwargs = {"net_arch": list(c.net_arch), "n_critics": c.n_critics}
+        if regularized:
+            policy_kwargs.update(critic_dropout=c.critic_dropout,
+                                 critic_layer_norm=c.critic_layer_norm)
+        model = SAC(RegularizedSacPolicy if regularized else "MlpPolicy",
+                    _SpacesOnly(obs_space, act_space),
                     learning_rate=c.learning_rate, buffer_size=c.buffer_size,
                     batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, ent_coef=c.sb3_ent_coef,
                     replay_buffer_class=SmdpReplayBuffer,
                     replay_buffer_kwargs={"handle_timeout_termination": False},
-                    policy_kwargs={"net_arch": list(c.net_arch)}, seed=seed, device="cpu",
+                    policy_kwargs=policy_kwargs, seed=seed, device="cpu",
                     verbose=0)
         model.set_logger(Logger(folder=None, output_formats=[]))
         with torch.no_grad():  # start as the ProMP, with small exploration (see the config)

@@ -30,6 +30,7 @@ ENV PIP_NO_CACHE_DIR=1 \
     PIP_ROOT_USER_ACTION=ignore \
     PYTHONDONTWRITEBYTECODE=1 \
     RESBENCH_CACHE=/opt/resbench-cache \
+    NUMBA_CACHE_DIR=/opt/resbench-cache/numba \
     OMP_NUM_THREADS=1
 
 # Debian package versions follow the pinned base image's release; not pinned one by one.

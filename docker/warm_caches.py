@@ -6,6 +6,8 @@ For every task in ``resbench.tasks.registry`` and every registered method, the c
 
 - assets: one env per engine the task supports (``resbench.runner.make_env_factory``), reset once,
   which builds the task's robot files under ``$RESBENCH_CACHE/assets`` (``Task.build``);
+- the arm controller's compiled kernels (``resbench.tasks.control.kernels.warm_up``), into
+  ``NUMBA_CACHE_DIR`` (the installed package's own folder is not writable by the image's user);
 - demonstrations (the ProMP's inputs): every ``DemoConfig`` found in the method's config, through
   ``resbench.datasets.demos_for`` (``$RESBENCH_CACHE/demos``). The ProMP itself is refitted from
   them in every run (milliseconds), so the demonstrations are its whole cache.
@@ -48,6 +50,11 @@ def warm(task_ids: list[str]) -> int:
     from resbench.runner import build_method, build_task_config, make_env_factory
     from resbench.tasks.registry import registry, resolve
 
+    from resbench.tasks.control.kernels import warm_up
+
+    t0 = time.perf_counter()
+    warm_up()   # the arm's compiled 1 kHz kernels, into NUMBA_CACHE_DIR
+    print(f"compiled kernels ready ({time.perf_counter() - t0:.1f} s)", flush=True)
     specs = [resolve(t) for t in task_ids] or list(registry.values())
     done: set[tuple] = set()
     for spec in specs:

@@ -58,6 +58,10 @@ class Task(ABC):
     @abstractmethod
     def max_episode_steps(self) -> int: ...
 
+    physics_solver: ClassVar[str | None] = None
+    """Constraint solver the task's engine is created with (``resbench.tasks.sim.SOLVERS``);
+    None = each engine's default."""
+
     hold_obs_indices: tuple[int, ...] | None = None
     """Observation entries that, taken as an action, hold the robot where it is (its observed
     joint positions for joint-position-target actions), one per action entry; None when the
@@ -100,3 +104,20 @@ class Task(ABC):
     @abstractmethod
     def reward(self, engine: Engine, info: dict) -> float:
         """Dense reward from the state just evaluated."""
+
+
+class RatedTask(Task):
+    """A task whose config gives its rates: ``policy_hz``, ``physics_hz`` (a multiple of it)
+    and ``episode_steps`` (policy steps); the three timing properties come from them."""
+
+    @property
+    def control_substeps(self) -> int:
+        return int(round(self.config.physics_hz / self.config.policy_hz))
+
+    @property
+    def physics_dt(self) -> float:
+        return 1.0 / self.config.physics_hz
+
+    @property
+    def max_episode_steps(self) -> int:
+        return self.config.episode_steps

@@ -7,6 +7,8 @@ frame; between two actions the env runs 100 steps of 1 kHz torque control (Carte
 ``resbench.tasks.control.impedance``) and physics. The controller's model does not know the
 block's 0.5 kg nor the joints' friction, so with the benchmark's low gains a nominal trajectory
 tracks with millimetre-to-centimetre error — the error a residual policy has to learn to correct.
+The arm, its controller, the controller's model and the plant's joint friction are one robot
+object, ``make_robot("panda")`` (:class:`resbench.tasks.control.arm.PandaRobot`).
 
 Frames. The *target frame* has its origin at the centre of the hole's mouth (top face of the
 target block), z up, x and y along the block's edges. The *tip frame* is the robot link
@@ -57,13 +59,13 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 
-from resbench.tasks.base import Task
-from resbench.tasks.control.impedance import (
-    CartesianImpedanceController, ImpedanceGains, JointFriction)
+from resbench.tasks.base import RatedTask
+from resbench.tasks.control.arm import PANDA_READY, PandaRobot
+from resbench.tasks.control.impedance import ImpedanceGains, JointFriction
 from resbench.tasks.geometry import (
     Pose, quat_angle, quat_conj, quat_exp, quat_mul, quat_normalize, quat_rotate, yaw_quat)
-from resbench.tasks.robots.model import RobotModel
-from resbench.tasks.robots.panda import HeldBlock, build_panda_urdf
+from resbench.tasks.robots import make_robot
+from resbench.tasks.robots.panda import HeldBlock
 from resbench.tasks.sim.base import Camera, Engine
 
 ROBOT = "panda"
@@ -71,8 +73,6 @@ TARGET = "target_block"
 TIP = "held_block"
 Q_GOAL = np.array([1.0, 0.0, 0.0, 0.0])
 """Tip orientation in the target frame when inserted (tip axes = target axes)."""
-PANDA_READY = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
-"""The Panda's usual 'ready' posture, the start of the reset IK."""
 
 
 @dataclass(frozen=True)
@@ -201,19 +201,25 @@ def sample_layout(cfg: BlockInsertionConfig, rng: np.random.Generator) -> Episod
     return EpisodeLayout(target, Pose(p_start, q_start))
 
 
-class BlockInsertionTask(Task):
+class BlockInsertionTask(RatedTask):
     __doc__ = __doc__
     config_class = BlockInsertionConfig
+    physics_solver = "pgs"
+    """PGS on both engines (PyBullet's solver is one). Under SAPIEN's default TGS the arm's
+    joints at rest report a constant false velocity of up to 2.4e-3 rad/s while their positions
+    do not move, which the friction and the observation then read; PGS reports the velocity the
+    positions show and ends at PyBullet's tip error (``results/README.md``, tested in
+    ``tests/tasks/test_impedance.py``)."""
 
     def __init__(self, config: BlockInsertionConfig):
         super().__init__(config)
         c = config
         self._n_steps = c.episode_steps
-        self._substeps = int(round(c.physics_hz / c.policy_hz))
         self.p_goal = np.array([0.0, 0.0, -c.hole_depth])
-        self._fric_b = np.asarray(c.joint_friction.viscous, dtype=float)
-        self._fric_c = np.asarray(c.joint_friction.coulomb, dtype=float)
-        self._fric_vs = c.joint_friction.stribeck_velocity
+        self.robot: PandaRobot = make_robot(
+            "panda", held_block=self._held_block(c.peg_mass), modelled_mass=c.peg_modelled_mass,
+            gains=c.gains, joint_friction=c.joint_friction, physics_dt=self.physics_dt,
+            name=ROBOT, frame=TIP)
         self.layout: EpisodeLayout | None = None
 
     # -- description ---------------------------------------------------------------------------
@@ -230,18 +236,6 @@ class BlockInsertionTask(Task):
         high = np.array([1.0, 1.0, 1.0, 1, 1, 1, 1], dtype=np.float32)
         return gym.spaces.Box(low, high, dtype=np.float32)
 
-    @property
-    def control_substeps(self) -> int:
-        return self._substeps
-
-    @property
-    def physics_dt(self) -> float:
-        return 1.0 / self.config.physics_hz
-
-    @property
-    def max_episode_steps(self) -> int:
-        return self._n_steps
-
     def cameras(self):
         return {"front": Camera("front", eye=(1.0, 0.45, 0.45), target=(0.45, 0.0, 0.15),
                                 up=(0, 0, 1), width=320, height=240, fov_deg=45.0)}
@@ -254,13 +248,7 @@ class BlockInsertionTask(Task):
     def build(self, engine: Engine) -> None:
         c = self.config
         engine.add_ground(friction=c.friction)
-        urdf = build_panda_urdf(self._held_block(c.peg_mass))
-        engine.load_urdf(ROBOT, urdf, Pose.identity(), fixed_base=True)
-        joints = engine.joint_names(ROBOT)
-        # The controller's model: the same URDF, with the block's mass as the controller knows it.
-        model_urdf = build_panda_urdf(self._held_block(c.peg_modelled_mass))
-        self.model = RobotModel(model_urdf, TIP, joints)
-        self.controller = CartesianImpedanceController(self.model, c.gains)
+        self.robot.build(engine)   # the Panda holding the block; its controller's model
         engine.add_compound_boxes(TARGET, self._target_boxes(), Pose.identity(), mass=0.0,
                                   friction=c.friction, color=(0.2, 0.45, 0.8, 1.0))
 
@@ -282,10 +270,7 @@ class BlockInsertionTask(Task):
     def initialize_episode(self, engine: Engine, rng: np.random.Generator) -> None:
         self.layout = layout = sample_layout(self.config, rng)
         engine.set_body_pose(TARGET, Pose(layout.target.p, layout.target.q))
-        q0 = self.model.inverse_kinematics(layout.tip_start, PANDA_READY)
-        engine.set_joint_state(ROBOT, q0, np.zeros_like(q0))
-        self.controller.posture = q0.copy()
-        self.controller.set_target(self.model.frame_pose(q0), q0)
+        self.robot.reset(engine, self.robot.inverse_kinematics(layout.tip_start, PANDA_READY))
         self.T_world_target = layout.target
         self.T_target_world = layout.target.inv()
 
@@ -293,23 +278,18 @@ class BlockInsertionTask(Task):
         n = np.linalg.norm(action[3:7])
         if not n > 1e-6:
             raise ValueError(f"action quaternion {action[3:7]} has norm {n}; it must be non-zero")
-        target_world = self.T_world_target * Pose(action[:3].copy(), action[3:7] / n)
-        q, _ = engine.get_joint_state(ROBOT)
-        self.controller.set_target(target_world, q)
+        self.robot.set_target(engine, self.T_world_target * Pose(action[:3].copy(),
+                                                                 action[3:7] / n))
 
     def control(self, engine: Engine) -> None:
-        q, qd = engine.get_joint_state(ROBOT)
-        tau = self.controller.torque(q, qd)
-        # Plant friction τ_f = −b q̇ − f_c tanh(q̇ / v_s): physics, not known to the controller.
-        tau -= self._fric_b * qd + self._fric_c * np.tanh(qd / self._fric_vs)
-        engine.set_joint_torques(ROBOT, tau)
+        self.robot.control(engine)   # impedance torques + the plant's joint friction
 
     def tip_in_target(self, engine: Engine) -> Pose:
-        return self.T_target_world * engine.get_link_pose(ROBOT, TIP)
+        return self.T_target_world * self.robot.frame_pose(engine)
 
     def observe(self, engine: Engine, step: int) -> np.ndarray:
         tip = self.tip_in_target(engine)
-        v, w = engine.get_link_velocity(ROBOT, TIP)
+        v, w = self.robot.frame_velocity(engine)
         qi = quat_conj(self.T_world_target.q)
         obs = np.concatenate([tip.p, tip.q, quat_rotate(qi, v), quat_rotate(qi, w),
                               [step / self._n_steps]])

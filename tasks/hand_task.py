@@ -14,9 +14,10 @@ from typing import ClassVar
 import gymnasium as gym
 import numpy as np
 
-from resbench.tasks.base import Task
+from resbench.tasks.base import RatedTask
 from resbench.tasks.control.hand import HandRobot
 from resbench.tasks.geometry import Pose
+from resbench.tasks.robots import make_robot
 from resbench.tasks.sim.base import Engine
 
 
@@ -35,7 +36,7 @@ def check_hand_config(cfg, ranges: tuple[str, ...]) -> None:
         raise ValueError("an episode needs at least 2 policy steps")
 
 
-class HandTask(Task):
+class HandTask(RatedTask):
     """Base of the dexterous-hand tasks (see the module docstring)."""
 
     mount: ClassVar[Pose] = Pose.identity()
@@ -46,9 +47,8 @@ class HandTask(Task):
     def __init__(self, config):
         super().__init__(config)
         c = config
-        self.robot = HandRobot(c.hand, mount=self.mount)
+        self.robot: HandRobot = make_robot(c.hand, mount=self.mount)
         self._n_steps = c.episode_steps
-        self._substeps = int(round(c.physics_hz / c.policy_hz))
         self._low, self._high = self.robot.action_limits()
         self.hold_obs_indices = self.robot.hold_q_indices   # the observation starts with q
 
@@ -61,18 +61,6 @@ class HandTask(Task):
     def action_space(self):
         return gym.spaces.Box(self._low.astype(np.float32), self._high.astype(np.float32),
                               dtype=np.float32)
-
-    @property
-    def control_substeps(self) -> int:
-        return self._substeps
-
-    @property
-    def physics_dt(self) -> float:
-        return 1.0 / self.config.physics_hz
-
-    @property
-    def max_episode_steps(self) -> int:
-        return self._n_steps
 
     def apply_action(self, engine: Engine, action: np.ndarray) -> None:
         self.robot.apply(engine, np.clip(action, self._low, self._high))

@@ -29,6 +29,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import sqrtm
 
+from resbench.tasks.control.kernels import impedance_torque, set_point_size
 from resbench.tasks.geometry import Pose, quat_to_matrix
 from resbench.tasks.robots.model import RobotModel
 
@@ -72,6 +73,7 @@ class CartesianImpedanceController:
     """τ = Jᵀ(K e − D ẋ) + N (k_n (q_n − q) − d_n q̇) + g(q), see the module docstring.
 
     Usage: ``set_target(pose, q)`` at the policy rate (10 Hz), ``torque(q, qd)`` at 1 kHz.
+    The null-space posture ``posture`` is read by ``set_target`` (set it before).
     """
 
     def __init__(self, model: RobotModel, gains: ImpedanceGains = ImpedanceGains(),
@@ -90,8 +92,9 @@ class CartesianImpedanceController:
         self._eye_n = np.eye(model.n)
         self._lam = gains.pinv_damping * np.eye(6)
         self._k_diag = np.diag(self.K).copy()
-        self._e = np.empty(6)
         self.N = np.eye(model.n)
+        self._S = np.zeros(set_point_size(model.n))
+        self._C = np.concatenate([self._k_diag, self.tau_max])
 
     def set_target(self, target: Pose, q: np.ndarray) -> None:
         """New set-point (world frame); refreshes D and N at the current ``q``."""
@@ -108,18 +111,30 @@ class CartesianImpedanceController:
         self.D = self.gains.damping_ratio * (lam_sqrt @ ks + ks @ lam_sqrt)
         # N = I − Jᵀ J⁺ᵀ,  J⁺ᵀ = (J Jᵀ + λI)⁻¹ J
         self.N = self._eye_n - J.T @ np.linalg.solve(J @ J.T + self._lam, J)
+        # The null-space term N (k_n (q_n − q) − d_n q̇) = c₀ − N_k q − N_d q̇, held with N;
+        # everything the 1 kHz kernel needs, packed (``kernels`` module docstring).
+        g, n = self.gains, self.model.n
+        nk = g.nullspace_stiffness * self.N
+        S = self._S
+        S[0:3] = self.p_des
+        S[3:12] = self.R_des.reshape(-1)
+        S[12:48] = self.D.reshape(-1)
+        S[48:48 + n] = nk.dot(self.posture)
+        S[48 + n:48 + n + n * n] = nk.reshape(-1)
+        S[48 + n + n * n:] = (g.nullspace_damping * self.N).reshape(-1)
 
     def torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Joint torques (n,) N·m for the measured state ``q``, ``qd`` (n,); clipped to limits."""
-        p, R, J = self.model.kinematics(q)
-        e = self._e
-        e[:3] = self.p_des - p
-        e[3:] = pin.log3(self.R_des @ R.T)
-        F = self._k_diag * e - self.D @ (J @ qd)
-        tau = J.T @ F + self.model.gravity(q)
-        g = self.gains
-        tau += self.N @ (g.nullspace_stiffness * (self.posture - q) - g.nullspace_damping * qd)
-        return np.minimum(np.maximum(tau, -self.tau_max, out=tau), self.tau_max, out=tau)
+        """Joint torques (n,) N·m for the measured state ``q``, ``qd`` (n,); clipped to limits.
+
+        The 1 kHz hot loop: one pinocchio call for the frame's pose and Jacobian, one for g(q),
+        and the law itself in one compiled kernel (``resbench.tasks.control.kernels``).
+        """
+        m = self.model
+        J = pin.computeFrameJacobian(m.model, m.data, q, m.frame_id, m._ref)  # also updates oMf
+        g = pin.computeGeneralizedGravity(m.model, m.data, q)
+        tau = np.empty(m.n)
+        impedance_torque(J, m.data.oMf[m.frame_id].homogeneous, g, q, qd, self._S, self._C, tau)
+        return tau
 
 
 @dataclass(frozen=True)

@@ -69,9 +69,7 @@ import difflib
 import hashlib
 import json
 import math
-import os
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
@@ -79,7 +77,7 @@ from typing import Any, Callable, Iterator, Sequence
 import h5py
 import numpy as np
 
-from resbench.tasks.atomic import TEMP_PREFIX, TEMP_SUFFIX, atomic_write
+from resbench.tasks.atomic import atomic_path, atomic_write, fsync_path
 
 FORMAT = "resbench.demos/1"
 """``format`` of the HDF5 file's root attrs, the sidecar and the partial index."""
@@ -245,33 +243,13 @@ def _read_episode(g: h5py.Group) -> EpisodeData:
 
 
 # ----------------------------------------------------------------------------- files
-def _fsync(p: Path) -> None:
-    """fsync a file or a directory (after a rename in it) by path."""
-    fd = os.open(p, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 @contextlib.contextmanager
 def _atomic_h5(path: Path) -> Iterator[h5py.File]:
-    """An HDF5 file opened on a temp file beside ``path``; on success closed, fsynced and renamed
-    over ``path`` (then the directory fsynced); on error removed."""
-    fd, tmp = tempfile.mkstemp(prefix=f"{TEMP_PREFIX}{path.name}.", suffix=TEMP_SUFFIX,
-                               dir=path.parent)
-    os.close(fd)
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = FORMAT
-            yield f
-        _fsync(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-    _fsync(path.parent)
+    """An HDF5 file written on a temp file beside ``path`` and renamed over it when complete
+    (``resbench.tasks.atomic.atomic_path``)."""
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        f.attrs["format"] = FORMAT
+        yield f
 
 
 def _write_json(path: Path, obj: dict) -> None:
@@ -447,9 +425,9 @@ class DatasetWriter:
         # the index goes first: a directory without one holds nothing committed (a kill during
         # the removal leaves garbage that the next writer deletes, never a half-listed index)
         (self._dir / INDEX_NAME).unlink()
-        _fsync(self._dir)
+        fsync_path(self._dir)
         shutil.rmtree(self._dir)
-        _fsync(self.path.parent)
+        fsync_path(self.path.parent)
         self._closed = True
         return self.path
 
@@ -466,18 +444,8 @@ class DatasetWriter:
 
 
 def _atomic_copy(src: Path, dst: Path) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f"{TEMP_PREFIX}{dst.name}.", suffix=TEMP_SUFFIX,
-                               dir=dst.parent)
-    os.close(fd)
-    try:
+    with atomic_path(dst) as tmp:
         shutil.copyfile(src, tmp)
-        _fsync(Path(tmp))
-        os.replace(tmp, dst)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-    _fsync(dst.parent)
 
 
 def _first_difference(old: Any, new: Any, path: str = "") -> str:

@@ -7,25 +7,9 @@ import pytest
 
 from resbench.tasks.geometry import Pose, quat_exp
 from resbench.tasks.sim import ENGINES, make_engine
+from toy_reach import TWO_LINK  # two light finger-like links on vertical axes
 
 DT = 1.0 / 240.0
-
-TWO_LINK = """<robot name="two">
- <link name="base"><inertial><mass value="1"/>
-  <inertia ixx="1e-3" iyy="1e-3" izz="1e-3" ixy="0" ixz="0" iyz="0"/></inertial></link>
- <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
-  <origin xyz="0 0 0.1"/><axis xyz="0 0 1"/>
-  <limit lower="-3" upper="3" effort="100" velocity="100"/></joint>
- <link name="l1"><inertial><origin xyz="0.05 0 0"/><mass value="0.05"/>
-  <inertia ixx="1e-5" iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial></link>
- <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/>
-  <origin xyz="0.1 0 0"/><axis xyz="0 0 1"/>
-  <limit lower="-3" upper="3" effort="100" velocity="100"/></joint>
- <link name="l2"><inertial><origin xyz="0.05 0 0"/><mass value="0.03"/>
-  <inertia ixx="1e-5" iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial></link>
-</robot>
-"""
-"""Two light finger-like links on vertical axes (gravity does not load the joints)."""
 
 PUSHER = """<robot name="pusher">
  <link name="base"><inertial><mass value="1"/>

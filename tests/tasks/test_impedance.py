@@ -59,3 +59,34 @@ def test_closed_loop_static_stiffness_matches_k(backend):
         assert sag == pytest.approx(mass * 9.81 / k, rel=0.10), f"{mass} kg sags {sag * 1e3:.2f} mm"
     k_measured = (1.0 - 0.5) * 9.81 / (sags[1.0] - sags[0.5])
     assert k_measured == pytest.approx(k, rel=0.10)
+
+
+@pytest.mark.parametrize("backend", ENGINES)
+def test_joints_at_rest_report_the_velocity_their_positions_show(backend):
+    """After a move and 8 s of holding, over the last 0.5 s read at every 1 kHz step: the mean
+    reported q̇ equals the mean velocity the positions show, and q̇ does not jitter about it.
+    (Explicit friction gave a two-step limit cycle of ±0.0175 rad/s on joint 7, and SAPIEN's TGS
+    solver a constant false 2.4e-3 rad/s on joints 4 and 6: ``results/README.md``.)"""
+    env = TaskEnv("block-insertion", backend)
+    try:
+        obs, _ = env.reset(seed=1)
+        goal = np.asarray(obs[:7], dtype=np.float64).copy()
+        goal[:3] += [0.03, -0.02, -0.03]
+        _hold(env, goal, 8.0)
+        task, engine = env.task, env.engine
+        task.apply_action(engine, goal)
+        qs, qds = [], []
+        for _ in range(500):
+            task.control(engine)
+            engine.step(1)
+            q, qd = engine.get_joint_state(task.robot.name)
+            qs.append(q)
+            qds.append(qd)
+        qs, qds = np.array(qs), np.array(qds)
+        mean_reported = qds.mean(axis=0)
+        from_positions = (qs[-1] - qs[0]) / ((len(qs) - 1) * task.physics_dt)
+        jitter = np.sqrt(((qds - mean_reported) ** 2).mean(axis=0))
+        assert np.abs(mean_reported - from_positions).max() < 2e-4, (mean_reported, from_positions)
+        assert jitter.max() < 1e-3, jitter
+    finally:
+        env.close()

@@ -58,7 +58,8 @@ TWO_LINK = """<robot name="two">
   <inertia ixx="1e-5" iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial></link>
 </robot>
 """
-"""tests/tasks/test_drives.py's two light links on vertical axes."""
+"""Two light finger-like links on vertical axes (gravity does not load the joints); also the
+plant of ``test_drives.py``."""
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,125 @@
+"""The compiled 1 kHz kernels equal the numpy form of their formulas (``impedance``, ``arm``
+docstrings), and ``log3`` equals pinocchio's, on random states of the real Panda model."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from resbench.tasks.control.arm import PANDA_READY, PlantJointFriction
+from resbench.tasks.control.impedance import (
+    CartesianImpedanceController, ImpedanceGains, JointFriction)
+from resbench.tasks.control.kernels import log3
+from resbench.tasks.geometry import Pose, quat_normalize, quat_to_matrix
+from resbench.tasks.robots.model import RobotModel
+from resbench.tasks.robots.panda import PANDA_ARM_JOINTS, HeldBlock, build_panda_urdf
+
+
+def _rotation(rng, angle=None):
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    th = rng.uniform(0, np.pi) if angle is None else angle
+    return pin.exp3(th * axis)
+
+
+@pytest.mark.parametrize("angle", [None, 0.0, 1e-7, 1e-5, 0.3, np.pi - 1e-2, np.pi - 1e-4,
+                                   np.pi - 1e-7])
+def test_log3_matches_pinocchio(angle):
+    rng = np.random.default_rng(3)
+    out = np.empty(3)
+    for _ in range(50):
+        R = _rotation(rng, angle)
+        log3(R, out)
+        ref = pin.log3(R)
+        if np.linalg.norm(ref) > np.pi - 1e-3:   # at π, ±axis are the same rotation
+            assert np.allclose(pin.exp3(out), R, atol=1e-7)
+            assert np.linalg.norm(out) == pytest.approx(np.linalg.norm(ref), abs=1e-7)
+        else:
+            assert np.allclose(out, ref, atol=1e-10), (out, ref)
+
+
+@pytest.fixture(scope="module")
+def model():
+    urdf = build_panda_urdf(HeldBlock((0.015, 0.015, 0.04), 0.0, 0.015))
+    return RobotModel(urdf, "held_block", list(PANDA_ARM_JOINTS))
+
+
+def _reference_torque(c: CartesianImpedanceController, q, qd):
+    """τ = Jᵀ(K e − D ẋ) + N (k_n (q_n − q) − d_n q̇) + g(q), clipped: the law as written."""
+    p, R, J = c.model.kinematics(q)
+    e = np.concatenate([c.p_des - p, pin.log3(c.R_des @ R.T)])
+    g = c.gains
+    tau = J.T @ (c.K @ e - c.D @ (J @ qd)) + c.model.gravity(q) \
+        + c.N @ (g.nullspace_stiffness * (c.posture - q) - g.nullspace_damping * qd)
+    return np.clip(tau, -c.tau_max, c.tau_max)
+
+
+def test_impedance_kernel_equals_the_law(model):
+    rng = np.random.default_rng(0)
+    c = CartesianImpedanceController(model, ImpedanceGains(translational_stiffness=800.0,
+                                                           nullspace_stiffness=5.0))
+    clipped = 0
+    for _ in range(200):
+        q0 = PANDA_READY + rng.uniform(-0.4, 0.4, 7)
+        c.posture = q0 + rng.uniform(-0.2, 0.2, 7)
+        target = Pose(model.frame_pose(q0).p + rng.uniform(-0.05, 0.05, 3),
+                      quat_normalize(rng.normal(size=4)))
+        c.set_target(target, q0)
+        q = q0 + rng.uniform(-0.05, 0.05, 7)
+        qd = rng.uniform(-1.0, 1.0, 7)
+        tau = c.torque(q, qd)
+        ref = _reference_torque(c, q, qd)
+        assert np.allclose(tau, ref, rtol=1e-10, atol=1e-9), (tau, ref)
+        clipped += int(np.any(np.abs(ref) >= c.tau_max))
+    assert clipped > 0   # the clip is exercised, not only the linear part
+    assert np.allclose(c.R_des, quat_to_matrix(target.q))
+
+
+def test_friction_kernel_equals_its_formula():
+    rng = np.random.default_rng(1)
+    fr = JointFriction()
+    dt = 1e-3
+    f = PlantJointFriction(fr, dt)
+    b, fc, vs = np.array(fr.viscous), np.array(fr.coulomb), fr.stribeck_velocity
+    for _ in range(100):
+        minv = rng.uniform(0.5, 200.0, 7)
+        f.refresh(minv)
+        qd = rng.normal(scale=rng.choice([1e-3, 1e-2, 1.0]), size=7)
+        th = np.tanh(qd / vs)
+        explicit = -(b * qd + fc * th)
+        ref = explicit / (1.0 + dt * minv * (b + fc / vs * (1.0 - th ** 2)))
+        assert np.allclose(f.torque(qd), ref, rtol=1e-12, atol=1e-15)
+
+
+def test_implicit_friction_never_reverses_a_joint_within_a_step():
+    """On a joint whose response makes the explicit law overshoot (dt · c · M⁻¹ > 2), the linearly
+    implicit friction only slows it: q̇ keeps its sign and shrinks; the explicit law flips it."""
+    fr = JointFriction()
+    dt, minv = 1e-3, np.full(7, 150.0)     # dt · (f_c / v_s) · M⁻¹ ≥ 3 on every joint
+    f = PlantJointFriction(fr, dt)
+    f.refresh(minv)
+    fc, vs, b = np.array(fr.coulomb), fr.stribeck_velocity, np.array(fr.viscous)
+    qd = np.full(7, 2e-3)
+    explicit_next = qd + dt * minv * (-(b * qd + fc * np.tanh(qd / vs)))
+    assert np.all(explicit_next < 0), explicit_next          # the explicit law reverses it
+    for _ in range(20):
+        nxt = qd + dt * minv * f.torque(qd)
+        assert np.all(nxt > 0) and np.all(nxt < qd)
+        qd = nxt
+
+
+def test_warm_up_compiles_the_signatures_the_controller_uses():
+    from resbench.tasks.control import kernels
+    from resbench.tasks.env import TaskEnv
+
+    kernels.warm_up()
+    before = {k: list(f.signatures) for k, f in
+              (("law", kernels.impedance_torque), ("friction", kernels.add_friction))}
+    env = TaskEnv("block-insertion", "pybullet")
+    try:
+        obs, _ = env.reset(seed=0)
+        env.step(np.asarray(obs[:7], dtype=np.float64))
+    finally:
+        env.close()
+    after = {k: list(f.signatures) for k, f in
+             (("law", kernels.impedance_torque), ("friction", kernels.add_friction))}
+    assert after == before and all(before.values()), (before, after)
