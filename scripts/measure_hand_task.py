@@ -92,6 +92,9 @@ def main() -> None:
     ap.add_argument("--skip-teacher", action="store_true",
                     help="measure speed and the frame only, keeping the teacher rows of an "
                          "existing result file")
+    ap.add_argument("--skip-speed", action="store_true",
+                    help="measure the teacher and the frame only, keeping the speed row of an "
+                         "existing result file (e.g. while other jobs load the machine)")
     args = ap.parse_args()
     spec = resolve(args.task)
     out = Path(args.out)
@@ -113,8 +116,11 @@ def main() -> None:
               f"{row['per_strategy']} ({row['wall_s']:.0f} s)", flush=True)
     import os
 
-    result["speed"] = step_rates(env, teacher)
-    result["speed"]["load_average_1min"] = os.getloadavg()[0]
+    if args.skip_speed:
+        result["speed"] = json.loads(previous.read_text())["speed"]
+    else:
+        result["speed"] = step_rates(env, teacher)
+        result["speed"]["load_average_1min"] = os.getloadavg()[0]
     print(f"speed: {result['speed']}", flush=True)
     env.close()
     try:

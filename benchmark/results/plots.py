@@ -1,8 +1,9 @@
 """Learning-curve plots from result records (matplotlib, Agg backend: no display needed).
 
 ``curve_summary`` does the maths (pure: records in, numbers out); ``plot_curves`` draws them.
-One panel per task, one line per (method, backend): the IQM across seeds at each curve point,
-with its stratified-bootstrap 95 % CI as a band. A fixed method (e.g. ``promp``) is drawn as a
+One panel per (task, engine), one line per method, each method in the same colour in every
+panel (one legend for the figure): the IQM across seeds at each curve point, with its
+stratified-bootstrap 95 % CI as a light band. A fixed method (e.g. ``promp``) is drawn as a
 dashed horizontal line at the IQM of its score. Points below a learner's budget are evaluated on
 the protocol's curve subset; its last point is the score on the whole evaluation set.
 """
@@ -103,28 +104,34 @@ def plot_curves(records: Iterable[dict], path: Path | str, rng_seed: int = 0, re
     # A bare Figure (no pyplot) renders through the Agg canvas: no display, no global state.
     from matplotlib.figure import Figure
 
-    tasks = sorted({c.task for c in curves})
-    fig = Figure(figsize=(5.0 * len(tasks), 3.8), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(1, len(tasks), squeeze=False)[0])
-    for ax, task in zip(axes, tasks):
-        mine = [c for c in curves if c.task == task]
+    panels = sorted({(c.task, c.backend) for c in curves})
+    methods = sorted({c.method for c in curves})
+    colors = {m: f"C{i % 10}" for i, m in enumerate(methods)}   # one colour per method, everywhere
+    fig = Figure(figsize=(4.6 * len(panels), 3.8), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False, sharey=True)[0])
+    for ax, (task, backend) in zip(axes, panels):
+        mine = [c for c in curves if c.task == task and c.backend == backend]
         xmax = max([c.x.max() for c in mine if not c.flat] or [1.0])
-        for i, c in enumerate(mine):
-            color = f"C{i % 10}"
-            label = f"{c.method} ({c.backend})"
+        for c in mine:
+            color = colors[c.method]
             if c.flat:
-                ax.axhline(c.iqm[0], color=color, ls="--", label=label)
-                ax.axhspan(c.ci_low[0], c.ci_high[0], color=color, alpha=0.15, lw=0)
+                ax.axhline(c.iqm[0], color=color, ls="--", lw=1.5, label=c.method)
+                ax.axhspan(c.ci_low[0], c.ci_high[0], color=color, alpha=0.08, lw=0)
             else:
-                ax.plot(c.x, c.iqm, color=color, marker="o", ms=3, label=label)
-                ax.fill_between(c.x, c.ci_low, c.ci_high, color=color, alpha=0.2, lw=0)
+                ax.plot(c.x, c.iqm, color=color, marker="o", ms=3, lw=1.8, label=c.method)
+                ax.fill_between(c.x, c.ci_low, c.ci_high, color=color, alpha=0.12, lw=0)
         ax.set_xlim(0, xmax)
-        ax.set_title(task)
+        ax.set_title(f"{task} — {backend}")
         ax.set_xlabel("training episodes")
-        ax.set_ylabel(f"success rate (IQM, {100 * confidence:.0f}% CI)")
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize="small")
+    axes[0].set_ylabel(f"success rate (IQM, {100 * confidence:.0f}% CI band)")
+    handles = {}
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+    fig.legend(list(handles.values()), list(handles.keys()), loc="outside lower center",
+               ncol=min(len(handles), 4), fontsize="small", frameon=False)
     path = Path(path)
     with atomic_write(path, "wb") as f:  # readers see the old plot or the new one, never half
         fig.savefig(f, format="png", dpi=120)

@@ -57,9 +57,12 @@ from resbench.tasks.demos.teacher import Teacher, check_strategy
 
 COLLECTOR = "resbench.tasks.demos.collect"
 """``collector.collector`` of a dataset written here."""
-COLLECTOR_VERSION = 2
-"""Bump when what an episode holds for given seeds changes (the loop, the rng derivation): a
-dataset of another version is then another collection (never resumed or reused)."""
+COLLECTOR_VERSION = 3
+"""Bump when what an episode holds for given seeds changes (the loop, the rng derivation, the
+engines' reset semantics): a dataset of another version is then another collection (never
+resumed or reused). 3: SAPIEN resets into a fresh PhysX scene, so on SAPIEN an episode after the
+first of a collection is now the one a freshly built env gives (it used to depend on the
+episodes before it)."""
 TEACHER_VERSION_ATTR = "TEACHER_VERSION"
 """A teacher factory's module may define this integer, bumped when its demonstrations change;
 it is part of ``collector`` (default 0), so a changed teacher never reuses a cached dataset."""

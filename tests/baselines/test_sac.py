@@ -175,3 +175,33 @@ def test_load_policy_rebuilds_the_trained_policy_from_its_checkpoint(tmp_path):
     (tmp_path / "policy.safetensors").write_bytes(b"not the tensors")
     with pytest.raises(ValueError, match="no readable residual-SAC policy"):
         load_policy(tmp_path, ctx.demos, ctx.max_episode_steps)
+
+
+def test_regularized_critics_are_built_trained_and_resumed(tmp_path):
+    """DroQ-style critics: each hidden layer Linear → Dropout → LayerNorm → ReLU, n critics;
+    they train, and a resumed run gives the uninterrupted curve (dropout draws from torch's
+    generator, which the checkpoint restores)."""
+    cfg = tiny_config(critic_dropout=0.01, critic_layer_norm=True, n_critics=3,
+                      gradient_steps=4)
+    model = ResidualSacMethod(cfg)._build_model(0)
+    kinds = [type(m).__name__ for m in model.critic.qf0]
+    assert kinds == ["Linear", "Dropout", "LayerNorm", "ReLU"] * 2 + ["Linear"]
+    assert len(model.critic.q_networks) == 3 and hasattr(model.critic, "qf2")
+    plain = ResidualSacMethod(tiny_config())._build_model(0)
+    assert [type(m).__name__ for m in plain.critic.qf0] == ["Linear", "ReLU"] * 2 + ["Linear"]
+
+    full = ResidualSacMethod(cfg).train(fake_context(6, seed=1, work_dir=tmp_path / "a"))
+    assert full.extra["gradient_steps"] > 0
+
+    def crash_at_5(done, total, msg):
+        if done == 5:
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        ResidualSacMethod(cfg).train(fake_context(6, seed=1, work_dir=tmp_path / "b",
+                                                  progress=crash_at_5))
+    resumed = ResidualSacMethod(cfg).train(fake_context(6, seed=1, work_dir=tmp_path / "b"))
+    assert resumed.extra["resumed_from_episode"] == 4
+    assert resumed.curve == full.curve
+    with pytest.raises(ValueError, match="critic_dropout"):
+        SacConfig(critic_dropout=1.0)
