@@ -18,7 +18,7 @@ import numpy as np
 from resbench.tasks.geometry import Pose
 
 
-def no_teacher_dataset(n: int, noise: float) -> Path:
+def no_teacher_dataset(n: int, noise: float, root_seed: int | None = None) -> Path:
     """``RunContext.teacher_dataset`` of a task without a scripted teacher: always an error."""
     raise ValueError("this task has no scripted teacher (its TaskSpec.teacher_entry_point is "
                      "empty), so there are no teacher datasets; methods that learn from teacher "
@@ -94,12 +94,12 @@ class RunContext:
     """Policy steps per episode of the task."""
     work_dir: Path | None = None
     """Where a method may keep checkpoints to resume from (None: no checkpoints)."""
-    teacher_dataset: Callable[[int, float], Path] = no_teacher_dataset
-    """``teacher_dataset(n, noise)`` → path of an HDF5 dataset (``resbench.tasks.demos.dataset``)
-    of ``n`` scripted-teacher episodes of the cell's task, engine and task config at action-noise
-    std ``noise``, reset from the protocol's training seeds of the cell's root seed (disjoint
-    from the evaluation set); collected on first use, then cached. Raises ``ValueError`` for a
-    task without a teacher."""
+    teacher_dataset: Callable[..., Path] = no_teacher_dataset
+    """``teacher_dataset(n, noise, root_seed=None)`` → path of an HDF5 dataset
+    (``resbench.tasks.demos.dataset``) of ``n`` scripted-teacher episodes of the cell's task,
+    engine and task config at action-noise std ``noise``, reset from the protocol's training
+    seeds of ``root_seed`` (default: the cell's root seed; disjoint from every evaluation set);
+    collected on first use, then cached. Raises ``ValueError`` for a task without a teacher."""
     progress: Callable[[int, int, str], None] = lambda done, total, msg: None
     """``progress(done, total, message)`` for the CLI's progress display."""
 

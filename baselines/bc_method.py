@@ -74,6 +74,12 @@ class BcMethodConfig:
     them); 0 for ``all`` and ``successful``, which take every qualifying episode."""
     bc: BcConfig = field(default_factory=BcConfig)
     """The network and its fit (``resbench.baselines.bc.BcConfig``)."""
+    dataset_seed: int = -1
+    """Root seed whose training seeds the collected dataset resets from; −1 = the cell's own
+    seed. A study that compares subsets of **one** collection across seeds (e.g. 2,500
+    episodes, then 50 of the highest return per seed) fixes it, so every seed draws its subset
+    from the same episodes and the collection is made once; the subset draw still uses the
+    cell's seed. Training seeds never overlap an evaluation set, so it is safe for any root."""
     dataset: str = ""
     """Path of an existing HDF5 teacher dataset to train on instead of collecting one; then
     ``demos`` and ``noise`` describe nothing and setting them is an error. Empty: collect."""
@@ -105,6 +111,10 @@ class BcMethodConfig:
         if self.subset not in _WHOLE and n < 1:
             raise ValueError(f"subset = {self.subset!r} needs subset_n >= 1 (how many "
                              f"episodes)")
+        if isinstance(self.dataset_seed, bool) or not isinstance(self.dataset_seed, int) \
+                or self.dataset_seed < -1:
+            raise ValueError(f"dataset_seed = {self.dataset_seed!r} must be an integer >= 0, "
+                             f"or -1 for the cell's own seed")
         if not isinstance(self.bc, BcConfig):
             raise ValueError(f"bc must be a BcConfig, got {type(self.bc).__name__}")
         defaults = {f.name: f.default for f in dataclasses.fields(self)}
@@ -134,7 +144,12 @@ class BcMethod(Method):
 
     def _dataset(self, ctx: RunContext):
         c = self.config
-        path = Path(c.dataset) if c.dataset else Path(ctx.teacher_dataset(c.demos, c.noise))
+        if c.dataset:
+            path = Path(c.dataset)
+        elif c.dataset_seed >= 0:
+            path = Path(ctx.teacher_dataset(c.demos, c.noise, c.dataset_seed))
+        else:
+            path = Path(ctx.teacher_dataset(c.demos, c.noise))
         return load_dataset(path)
 
     def train(self, ctx: RunContext) -> Trained:

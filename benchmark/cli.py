@@ -11,6 +11,7 @@ written; 3 an unexpected internal error (one line; ``RESBENCH_DEBUG=1`` shows th
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import sys
@@ -356,6 +357,46 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
+def cmd_study(args) -> int:
+    from resbench import studies
+    if args.name == "list":
+        for st in studies.STUDIES.values():
+            print(f"{st.name}: {st.title}; {len(st.arms)} arms x {len(st.seeds)} seeds, "
+                  f"{st.budget_steps} env steps a run")
+            for a in st.arms:
+                print(f"    {a.label}: {a.method} on {a.task} {json.dumps(a.method_overrides)}")
+        return EXIT_OK
+    try:
+        study = studies.get_study(args.name)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    if args.backend is None:
+        raise UsageError("give --backend pybullet or --backend sapien (a study runs on one "
+                         "engine at a time)")
+    from resbench.tasks.sim import check_engine_name
+    check_engine_name(args.backend)
+    if not args.table_only:
+        from resbench.sweeps.executors import ExecutorError, LocalExecutor
+        from resbench.sweeps.progress import Progress
+        seeds = None if args.seeds is None else parse_seeds(args.seeds)
+        try:
+            if args.executor == "ray":
+                from resbench.sweeps.executors import RayExecutor
+                executor = RayExecutor(address=args.address, num_cpus=args.workers)
+            else:
+                executor = LocalExecutor(args.workers)
+        except ExecutorError as e:
+            raise UsageError(str(e)) from None
+        timing = studies.run_study(study, args.backend, args.out, executor, seeds=seeds,
+                                   budget_steps=args.budget_steps, reuse_stale=args.reuse_stale,
+                                   progress=Progress())
+        say(f"study {study.name} on {args.backend}: {timing['wall_s'] / 60:.1f} min")
+    root, md = studies.write_outputs(study, args.backend, args.out)
+    print(md)
+    say(f"table and figure in {root}")
+    return EXIT_OK
+
+
 def _add_cell_args(s: argparse.ArgumentParser) -> None:
     s.add_argument("--backend", default="pybullet", help="physics engine: pybullet or sapien")
     s.add_argument("--seeds", nargs="+", default=["0"], metavar="SEED",
@@ -443,6 +484,29 @@ def build_parser() -> argparse.ArgumentParser:
     from resbench.sweeps.cli import add_sweep_parser
     from resbench.tasks.registry import resolve
     add_sweep_parser(sub, resolve_task=lambda t: resolve(t).id)
+
+    s = sub.add_parser("study", help="run a study (its sweeps), then its scored table and figure",
+                       description="Run every arm of a study on one engine (resumable sweeps), "
+                                   "then write its scored table (with the published numbers) "
+                                   "and figure under OUT/NAME. `benchmark study list` lists "
+                                   "the studies with their arms and budgets.")
+    s.add_argument("name", help="study name, or `list`")
+    s.add_argument("--backend", default=None, help="physics engine: pybullet or sapien")
+    s.add_argument("--out", default="runs/studies", help="root of the studies' records "
+                                                         "(default runs/studies)")
+    s.add_argument("--seeds", nargs="+", metavar="SEED", default=None,
+                   help="root seeds (default: the study's), e.g. 0 1 2 or 0-4")
+    s.add_argument("--budget-steps", type=positive_int, default=None,
+                   help="env steps per run (default: the study's budget)")
+    s.add_argument("--workers", type=positive_int, default=1,
+                   help="cells at once (default 1: a residual-PPO cell already runs 2 env "
+                        "worker processes)")
+    s.add_argument("--executor", choices=("local", "ray"), default="local")
+    s.add_argument("--address", default=None, help="Ray cluster address")
+    s.add_argument("--reuse-stale", action="store_true")
+    s.add_argument("--table-only", action="store_true",
+                   help="write the table and figure from the records there, run nothing")
+    s.set_defaults(func=cmd_study)
 
     from resbench.leaderboard.cli import add_leaderboard_parsers
     from resbench.leaderboard.verify import add_verify_args

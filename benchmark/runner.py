@@ -69,19 +69,21 @@ def make_env_factory(rc: ResolvedCell) -> Callable[[], TaskEnv]:
 
 
 def make_teacher_dataset(rc: ResolvedCell, spec: TaskSpec, task_cfg,
-                         progress: Progress | None = None) -> Callable[[int, float], Path]:
-    """``RunContext.teacher_dataset`` of ``rc``: ``(n, noise)`` → the cached HDF5 dataset of
-    ``n`` teacher episodes of the cell's task config on its engine, reset from the training
-    seeds of its root seed (``resbench.datasets.teacher_dataset_for``). For a task without a
-    teacher, a function that raises saying so."""
+                         progress: Progress | None = None) -> Callable[..., Path]:
+    """``RunContext.teacher_dataset`` of ``rc``: ``(n, noise, root_seed=None)`` → the cached
+    HDF5 dataset of ``n`` teacher episodes of the cell's task config on its engine, reset from
+    the training seeds of ``root_seed`` (default the cell's root seed;
+    ``resbench.datasets.teacher_dataset_for``). For a task without a teacher, a function that
+    raises saying so."""
     if not spec.teacher_entry_point:
         from resbench.tasks.demos.collect import no_teacher_error
 
-        def none(n: int, noise: float) -> Path:
+        def none(n: int, noise: float, root_seed: int | None = None) -> Path:
             raise no_teacher_error(spec)
         return none
-    return lambda n, noise: teacher_dataset_for(spec, task_cfg, rc.cell.backend, n, noise,
-                                                rc.cell.seed, progress=progress)
+    return lambda n, noise, root_seed=None: teacher_dataset_for(
+        spec, task_cfg, rc.cell.backend, n, noise,
+        rc.cell.seed if root_seed is None else root_seed, progress=progress)
 
 
 def score_policy(rc: ResolvedCell, policy: Policy, curve: list[dict], extra: dict,

@@ -129,6 +129,25 @@ def test_a_given_dataset_file_is_used_instead_of_collecting(trained, tmp_path):
     assert Path(x["checkpoint"]).name.startswith("resbench-bc-")      # no work_dir: a temp dir
 
 
+def test_dataset_seed_shares_one_collection_across_cells(trained):
+    """Two cells of other root seeds with ``dataset_seed`` = 1 train on the collection of
+    cell seed 1 (the same file), each drawing its own subset from it."""
+    rec, _ = trained
+    path = rec["extra"]["dataset_path"]
+    picks = []
+    for seed in (2, 3):
+        cell = Cell(task="toy-reach", method="bc", backend=BACKEND, seed=seed, overrides={
+            "method": {"demos": 60, "dataset_seed": 1, "subset": "random", "subset_n": 20,
+                       "bc": {**BC, "epochs": 2}}, "protocol": EVAL})
+        x = run_cell(cell)["extra"]
+        assert x["dataset_path"] == path
+        picks.append(x["episode_ids"])
+    assert picks[0] != picks[1]
+    own = run_cell(Cell(task="toy-reach", method="bc", backend=BACKEND, seed=2, overrides={
+        "method": {"demos": 60, "bc": {**BC, "epochs": 2}}, "protocol": EVAL}))
+    assert own["extra"]["dataset_path"] != path             # without it: the cell's own seeds
+
+
 def test_bc_cells_have_no_training_budget(toy):
     with pytest.raises(CellError, match="does not train"):
         resolve_cell(Cell(task="toy-reach", method="bc", backend=BACKEND, seed=0,
@@ -150,6 +169,7 @@ def test_bc_on_a_task_without_a_teacher_says_so():
     ({"subset_n": 5}, "subset_n = 5 with subset = 'successful'"),
     ({"subset": "highest"}, "needs subset_n >= 1"),
     ({"dataset": "x.h5", "demos": 10}, "demos and noise .* must stay at their defaults"),
+    ({"dataset_seed": -2}, "dataset_seed = -2 must be an integer >= 0"),
     ({"bc": {"epochs": 0}}, "epochs must be an integer"),
     ({"demo": 10}, "Did you mean demos"),
 ])

@@ -146,6 +146,16 @@ def threads_cell(rc: ResolvedCell, work_dir=None) -> dict:
     return rec
 
 
+def scored_cell(rc: ResolvedCell, work_dir=None) -> dict:
+    """A valid record with a residual-PPO-like study score in ``extra``: the method override
+    ``level`` (default 0.5) plus a seed-dependent jitter, and ``env_steps``."""
+    rec = make_record(rc)
+    level = float(rc.method["config"].get("level", 0.5))
+    rec["extra"]["score_last_checkpoints"] = min(1.0, level + 0.01 * rc.cell.seed)
+    rec["extra"]["env_steps"] = 10 * rc.cell.train_episodes
+    return rec
+
+
 BEHAVIOURS = {"ok": ok_cell, "raise": raising_cell, "nan": nan_cell, "sleep": sleeping_cell,
               "crash": crashing_cell, "invalid": invalid_cell, "wrong-spec": wrong_spec_cell,
               "cpu": cpu_cell, "short": short_cell}
