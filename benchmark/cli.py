@@ -366,6 +366,25 @@ def cmd_study(args) -> int:
             for a in st.arms:
                 print(f"    {a.label}: {a.method} on {a.task} {json.dumps(a.method_overrides)}")
         return EXIT_OK
+    if args.name == "transfer":
+        from resbench.sweeps.progress import Progress
+        if not args.table_only:
+            seeds = None if args.seeds is None else parse_seeds(args.seeds)
+            timing = studies.run_transfer(args.out, workers=args.workers, seeds=seeds,
+                                          progress=Progress())
+            say(f"transfer: training {json.dumps(timing['train'])} s, "
+                f"{timing['evaluations']} cross-engine evaluations in "
+                f"{timing['eval_wall_s']:.0f} s")
+        rows, md = studies.transfer_table(args.out)
+        dest = Path(args.out) / "transfer"
+        dest.mkdir(parents=True, exist_ok=True)
+        from resbench.tasks.atomic import atomic_write
+        with atomic_write(dest / "table.md") as f:
+            f.write(md)
+        with atomic_write(dest / "table.json") as f:
+            json.dump(rows, f, indent=1)
+        print(md)
+        return EXIT_OK
     try:
         study = studies.get_study(args.name)
     except ValueError as e:
@@ -490,7 +509,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "then write its scored table (with the published numbers) "
                                    "and figure under OUT/NAME. `benchmark study list` lists "
                                    "the studies with their arms and budgets.")
-    s.add_argument("name", help="study name, or `list`")
+    s.add_argument("name", help="study name, `transfer` (block insertion across engines; "
+                                "both engines, no --backend), or `list`")
     s.add_argument("--backend", default=None, help="physics engine: pybullet or sapien")
     s.add_argument("--out", default="runs/studies", help="root of the studies' records "
                                                          "(default runs/studies)")

@@ -30,13 +30,23 @@ uncertainty    write-on-paper: residual-ppo vs uncertainty-loss-ppo vs uncertain
 =============  ==================================================================================
 
 The study's fifth analysis (consistency: t-SNE and k-means subsets) is not built yet.
+
+And the object-centric residual RL study of block insertion (issue "block-insertion study"):
+``block-insertion`` (promp and residual SAC always on / distance gate / variance gate, 5 seeds ×
+50 training episodes, the seed study's numbers beside ours), and ``benchmark study transfer``:
+the two gates trained on each engine (the block-insertion study's own cells, shared) and scored
+on the other with ``benchmark eval``'s machinery, a 2×2 table (train engine × eval engine) per
+method.
+
+Records of a study live under ``OUT/NAME/`` (one sweep per group of arms that share a task and
+overrides; arms are told apart by method and overrides), so a study resumes where it stopped and
+two studies never mix their records.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,8 +70,9 @@ class Arm:
     task: str
     method: str
     method_overrides: dict = field(default_factory=dict)
-    published: float | None = None
-    """The reference study's success rate (fraction) for this arm, where it reports one."""
+    published: float | tuple[float, float] | None = None
+    """The reference study's success rate (fraction) for this arm, or its range (low, high),
+    where it reports one."""
 
 
 @dataclass(frozen=True)
@@ -76,6 +87,11 @@ class Study:
     seeds: tuple[int, ...] = DEFAULT_SEEDS
     budget_steps: int = DEFAULT_BUDGET_STEPS
     """Env steps of one run (train_episodes = ⌈budget / episode length⌉)."""
+    train_episodes: int | None = None
+    """A budget in training episodes instead (e.g. the block-insertion study's 50); then
+    ``budget_steps`` is not used."""
+    backends: tuple[str, ...] = ("pybullet", "sapien")
+    """Engines the study runs on (one at a time, ``--backend``)."""
 
     def arm(self, label: str) -> Arm:
         for a in self.arms:
@@ -84,13 +100,9 @@ class Study:
         raise KeyError(label)
 
 
-def slug(label: str) -> str:
-    """A directory name for an arm label."""
-    return re.sub(r"[^a-z0-9.]+", "-", label.lower()).strip("-")
-
-
 # ----------------------------------------------------------------------------- the studies
 _WOP = "write-on-paper-v1"
+_BI = "block-insertion-v1"
 # One 2,500-episode collection per engine (root seed 0's training seeds, the default DART noise),
 # shared by every seed of the size / quality / fit studies.
 _COLLECTION = {"demos": 2500, "dataset_seed": 0}
@@ -129,6 +141,14 @@ STUDIES: dict[str, Study] = {s.name: s for s in (
                 for e in (50, 100, 150, 300)),
           "better with more epochs, flat after about 150 (no numbers in the text)",
           baseline="50 epochs"),
+    Study("block-insertion", "Residual SAC with four gates on block insertion (the seed study)",
+          (Arm("promp", _BI, "promp", published=0.0),
+           Arm("residual-always", _BI, "residual-always", published=(0.2, 0.3)),
+           Arm("residual-distance-gate", _BI, "residual-distance-gate", published=0.0),
+           Arm("residual-variance-gate", _BI, "residual-variance-gate", published=(0.6, 0.8))),
+          "at 50 training episodes: ProMP only 0 %, always-on residual 20–30 %, distance gate "
+          "0 %, variance gate 60–80 %", baseline="promp", seeds=(0, 1, 2, 3, 4),
+          train_episodes=50),
     Study("uncertainty", "Uncertainty-aware residual PPO (study 6, the study's Table 3)",
           (Arm("residual-ppo", _WOP, "residual-ppo", published=0.786),
            Arm("uncertainty-loss-ppo", _WOP, "uncertainty-loss-ppo", published=0.836),
@@ -153,16 +173,34 @@ def _episode_steps(task: str) -> int:
     return make_task(task)[1].max_episode_steps
 
 
-def arm_sweep(study: Study, arm: Arm, backend: str, seeds: Sequence[int], budget_steps: int,
-              episode_steps: Callable[[str], int] = _episode_steps):
-    """The sweep of one arm on ``backend``."""
+def _train_episodes(study: Study, task: str, budget_steps: int | None,
+                    episode_steps: Callable[[str], int]) -> int:
+    if study.train_episodes is not None and budget_steps is None:
+        return study.train_episodes
+    budget = study.budget_steps if budget_steps is None else int(budget_steps)
+    return math.ceil(budget / episode_steps(task))
+
+
+def study_sweeps(study: Study, backend: str, seeds: Sequence[int],
+                 budget_steps: int | None = None,
+                 episode_steps: Callable[[str], int] = _episode_steps) -> list:
+    """The sweeps of ``study`` on ``backend``: arms with the same task and overrides share one
+    sweep (its methods run in one pool), in the order of their first arm."""
     from resbench.sweeps.spec import SweepSpec
 
-    d = {"tasks": [arm.task], "methods": [arm.method], "backends": [backend],
-         "seeds": list(seeds), "train_episodes": math.ceil(budget_steps / episode_steps(arm.task))}
-    if arm.method_overrides:
-        d["overrides"] = {"method": arm.method_overrides}
-    return SweepSpec.from_dict(d)
+    groups: dict[tuple, list[Arm]] = {}
+    for arm in study.arms:
+        groups.setdefault((arm.task, json.dumps(arm.method_overrides, sort_keys=True)),
+                          []).append(arm)
+    out = []
+    for (task, overrides), arms in groups.items():
+        d = {"tasks": [task], "methods": [a.method for a in arms], "backends": [backend],
+             "seeds": list(seeds),
+             "train_episodes": _train_episodes(study, task, budget_steps, episode_steps)}
+        if json.loads(overrides):
+            d["overrides"] = {"method": json.loads(overrides)}
+        out.append(([a.label for a in arms], SweepSpec.from_dict(d)))
+    return out
 
 
 def run_study(study: Study, backend: str, out: Path | str, executor, *,
@@ -176,7 +214,6 @@ def run_study(study: Study, backend: str, out: Path | str, executor, *,
     from resbench.sweeps.run import run_sweep
 
     seeds = tuple(study.seeds if seeds is None else seeds)
-    budget = study.budget_steps if budget_steps is None else int(budget_steps)
     root = Path(out) / study.name
     kw = {}
     if cell_fn is not None:
@@ -187,22 +224,32 @@ def run_study(study: Study, backend: str, out: Path | str, executor, *,
         from resbench.tasks.registry import resolve
         resolve_task = lambda t: resolve(t).id  # noqa: E731
     timing = {"study": study.name, "backend": backend, "seeds": list(seeds),
-              "budget_steps": budget, "arms": {}}
+              "budget_steps": None if study.train_episodes is not None and budget_steps is None
+              else (study.budget_steps if budget_steps is None else int(budget_steps)),
+              "sweeps": []}
     t_all = time.perf_counter()
-    for arm in study.arms:
-        spec = arm_sweep(study, arm, backend, seeds, budget, episode_steps)
+    for labels, spec in study_sweeps(study, backend, seeds, budget_steps, episode_steps):
         t0 = time.perf_counter()
-        res = run_sweep(spec, root / slug(arm.label), executor, resolve_task=resolve_task,
-                        progress=progress, reuse_stale=reuse_stale, checkpoints=True, **kw)
-        timing["arms"][arm.label] = {"wall_s": time.perf_counter() - t0, "ran": res.ran,
-                                     "skipped": res.skipped, "failed": res.n_failed,
-                                     "train_episodes": spec.train_episodes}
+        res = run_sweep(spec, root, executor, resolve_task=resolve_task, progress=progress,
+                        reuse_stale=reuse_stale, checkpoints=True, **kw)
+        timing["sweeps"].append({"arms": labels, "wall_s": time.perf_counter() - t0,
+                                 "ran": res.ran, "skipped": res.skipped,
+                                 "failed": res.n_failed, "train_episodes": spec.train_episodes})
     timing["wall_s"] = time.perf_counter() - t_all
     timing["workers"] = getattr(executor, "workers", None)
     root.mkdir(parents=True, exist_ok=True)
     with atomic_write(root / f"timing-{backend}.json") as f:
         json.dump(timing, f, indent=1)
     return timing
+
+
+def arm_records(study: Study, arm: Arm, backend: str, records: list[dict]) -> list[dict]:
+    """The records of ``arm`` on ``backend`` (its method and method overrides), by seed."""
+    want = {"method": arm.method_overrides} if arm.method_overrides else {}
+    return sorted((r for r in records if r["cell"]["backend"] == backend
+                   and r["cell"]["method"] == arm.method and r["cell"]["task"] == arm.task
+                   and r["cell"].get("overrides", {}) == want),
+                  key=lambda r: r["cell"]["seed"])
 
 
 # ----------------------------------------------------------------------------- scoring
@@ -217,15 +264,12 @@ def study_table(study: Study, backend: str, out: Path | str, rng_seed: int = 0,
     records left out (failed or unreadable) and arms without records."""
     root = Path(out) / study.name
     rows, notes, scores = [], [], {}
+    if not root.is_dir():
+        return rows, [f"no records under {root}"]
+    records, skipped = load_cells(root)
+    notes += [f"left out {p}: {why}" for p, why in skipped]
     for arm in study.arms:
-        d = root / slug(arm.label)
-        if not d.is_dir():
-            notes.append(f"{arm.label}: no records")
-            continue
-        recs, skipped = load_cells(d)
-        notes += [f"{arm.label}: left out {p}: {why}" for p, why in skipped]
-        recs = sorted((r for r in recs if r["cell"]["backend"] == backend),
-                      key=lambda r: r["cell"]["seed"])
+        recs = arm_records(study, arm, backend, records)
         if not recs:
             notes.append(f"{arm.label}: no records on {backend}")
             continue
@@ -275,7 +319,9 @@ def to_markdown(study: Study, rows: list[dict], notes: list[str]) -> str:
     for r in rows:
         poi = "—" if math.isnan(r["poi"]) else \
             f"{r['poi']:.2f} [{r['poi_ci_low']:.2f}, {r['poi_ci_high']:.2f}]"
-        pub = "—" if r["published"] is None else f"{100 * r['published']:.1f} %"
+        p = r["published"]
+        pub = "—" if p is None else (f"{100 * p[0]:.0f}–{100 * p[1]:.0f} %"
+                                     if isinstance(p, (list, tuple)) else f"{100 * p:.1f} %")
         lines.append(f"| {r['arm']} | {r['backend']} | {len(r['seeds'])} | "
                      f"{r['env_steps'] or '—'} | {_f(r['iqm'])} [{_f(r['ci_low'])}, "
                      f"{_f(r['ci_high'])}] | {_f(r['mean'])} ± {_f(r['std'])} | {poi} | "
@@ -298,13 +344,17 @@ def plot_study(study: Study, rows: list[dict], path: Path | str) -> Path:
                     if i == 0 else None)
         ax.scatter(np.full(len(r["per_seed"]), i + 0.12), r["per_seed"], s=10, color="C0",
                    alpha=0.4, label="seeds" if i == 0 else None)
-        if r["published"] is not None:
-            ax.scatter(i, r["published"], marker="x", s=60, color="C3",
-                       label="published" if not any(q["published"] is not None
-                                                    for q in rows[:i]) else None)
+        p = r["published"]
+        if p is not None:
+            label = "published" if not any(q["published"] is not None for q in rows[:i]) \
+                else None
+            if isinstance(p, (list, tuple)):
+                ax.plot([i - 0.15, i - 0.15], p, color="C3", lw=3, alpha=0.7, label=label)
+            else:
+                ax.scatter(i - 0.15, p, marker="x", s=60, color="C3", label=label)
     ax.set_xticks(xs, [r["arm"] for r in rows], rotation=20, ha="right", fontsize="small")
     ax.set_ylim(-0.02, 1.02)
-    ax.set_ylabel("success (last 3 checkpoints)")
+    ax.set_ylabel("success (study score)")
     backend = rows[0]["backend"] if rows else ""
     ax.set_title(f"{study.name} — {backend}", fontsize="medium")
     ax.grid(alpha=0.3, axis="y")
@@ -340,3 +390,125 @@ def write_outputs(study: Study, backend: str, out: Path | str) -> tuple[Path, st
     if rows:
         plot_study(study, rows, root / f"{study.name}-{backend}.png")
     return root, md
+
+
+# ----------------------------------------------------------------------------- transfer
+TRANSFER_METHODS = ("residual-variance-gate", "residual-distance-gate")
+"""The gates whose policies are moved across engines (``benchmark study transfer``)."""
+
+
+def _eval_one(checkpoint: str, task: str, backend: str, seed: int) -> dict:
+    """Worker: the record of the saved policy ``checkpoint`` scored on ``backend``."""
+    import torch
+
+    from resbench.evaluate import locate_policy, resolve_eval_cell, run_eval
+    torch.set_num_threads(1)
+    ref = locate_policy(checkpoint)
+    return run_eval(resolve_eval_cell(task, backend, seed, ref, None, {}), ref)
+
+
+def run_transfer(out: Path | str, workers: int = 2, seeds: Sequence[int] | None = None,
+                 progress=None) -> dict:
+    """``benchmark study transfer``: train the two gates on each engine (the block-insertion
+    study's cells, shared with it under ``out/block-insertion``), then score every trained
+    policy on the **other** engine with ``benchmark eval``'s machinery into
+    ``out/transfer/``. Resumable on both steps; returns the timing."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    from resbench.evaluate import locate_policy, resolve_eval_cell
+    from resbench.results.records import load_record, record_path, write_json_atomic
+    from resbench.sweeps.executors import LocalExecutor
+
+    base = STUDIES["block-insertion"]
+    gates = Study(base.name, base.title, tuple(base.arm(m) for m in TRANSFER_METHODS),
+                  base.published_finding, seeds=base.seeds, train_episodes=base.train_episodes)
+    seeds = tuple(base.seeds if seeds is None else seeds)
+    timing = {"train": {}, "eval_wall_s": None}
+    for backend in gates.backends:
+        timing["train"][backend] = run_study(gates, backend, out, LocalExecutor(workers),
+                                             seeds=seeds, progress=progress)["wall_s"]
+    records, _ = load_cells(Path(out) / base.name)
+    dest = Path(out) / "transfer"
+    jobs = []
+    for arm in gates.arms:
+        for backend in gates.backends:
+            other = next(b for b in gates.backends if b != backend)
+            for rec in arm_records(gates, arm, backend, records):
+                if rec["cell"]["seed"] not in seeds:
+                    continue
+                ckpt = rec["extra"].get("checkpoint")
+                if not ckpt:
+                    raise ValueError(f"{rec['cell']['key_hash']}: the record names no saved "
+                                     f"policy (extra.checkpoint); rerun it with checkpoints")
+                rc = resolve_eval_cell(rec["cell"]["task"], other, rec["cell"]["seed"],
+                                       locate_policy(ckpt), None, {})
+                path = record_path(dest, rc.cell)
+                try:
+                    if load_record(path)["spec_hash"] == rc.spec_hash:
+                        continue                  # scored before, same policy and protocol
+                except Exception:                 # missing or unreadable: score it
+                    pass
+                jobs.append((ckpt, rec["cell"]["task"], other, rec["cell"]["seed"], path))
+    t0 = time.perf_counter()
+    with cf.ProcessPoolExecutor(max_workers=workers,
+                                mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(_eval_one, *job[:4]): job for job in jobs}
+        for i, fut in enumerate(cf.as_completed(futures), 1):
+            job = futures[fut]
+            write_json_atomic(job[4], fut.result())
+            if progress is not None:
+                progress(f"transfer: {i}/{len(jobs)} scored ({job[2]}, seed {job[3]})")
+    timing["eval_wall_s"] = time.perf_counter() - t0
+    timing["evaluations"] = len(jobs)
+    dest.mkdir(parents=True, exist_ok=True)
+    with atomic_write(dest / "timing.json") as f:
+        json.dump(timing, f, indent=1)
+    return timing
+
+
+def transfer_table(out: Path | str, rng_seed: int = 0, reps: int = 2000) -> tuple[list[dict], str]:
+    """Per method, train engine × eval engine: IQM [95 % CI] of the success rate over seeds
+    (same-engine cells: the study's own records; cross-engine: ``out/transfer``)."""
+    base = STUDIES["block-insertion"]
+    own, _ = load_cells(Path(out) / base.name)
+    cross_dir = Path(out) / "transfer"
+    cross, _ = load_cells(cross_dir) if cross_dir.is_dir() else ([], [])
+    rows = []
+    for method in TRANSFER_METHODS:
+        for train in base.backends:
+            for ev in base.backends:
+                if train == ev:
+                    recs = arm_records(base, base.arm(method), train, own)
+                else:
+                    recs = [r for r in cross if r["cell"]["method"] == f"{method}@{train}"
+                            and r["cell"]["backend"] == ev]
+                if not recs:
+                    continue
+                x = np.array([r["success_rate"] for r in recs])[:, None]
+                ss = stats.derive_seed(rng_seed, "transfer", method, train, ev)
+                lo, hi = stats.stratified_bootstrap_ci(x, stats.iqm, np.random.default_rng(ss),
+                                                       reps=reps)
+                rows.append({"method": method, "train": train, "eval": ev,
+                             "seeds": sorted(r["cell"]["seed"] for r in recs),
+                             "iqm": stats.iqm(x), "ci_low": lo, "ci_high": hi,
+                             "mean": stats.mean(x)})
+    lines = []
+    for method in TRANSFER_METHODS:
+        mine = {(r["train"], r["eval"]): r for r in rows if r["method"] == method}
+        if not mine:
+            continue
+        lines += [f"**{method}** (rows: trained on; columns: evaluated on; IQM [95 % CI] over "
+                  f"seeds, 50 held-out episodes each)", "",
+                  "| trained on | " + " | ".join(f"eval {b}" for b in base.backends) + " |",
+                  "|---|" + "---:|" * len(base.backends)]
+        for train in base.backends:
+            cells = []
+            for ev in base.backends:
+                r = mine.get((train, ev))
+                cells.append("—" if r is None else
+                             f"{r['iqm']:.2f} [{r['ci_low']:.2f}, {r['ci_high']:.2f}] "
+                             f"({len(r['seeds'])} seeds)")
+            lines.append(f"| {train} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return rows, "\n".join(lines)

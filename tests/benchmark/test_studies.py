@@ -10,6 +10,7 @@ import pytest
 
 from fake_cells import fake_resolver
 from resbench import studies
+from resbench.baselines.methods import resolve_method
 from resbench.cell import Cell, resolve_cell
 from resbench.cli import main
 from resbench.sweeps.executors import LocalExecutor
@@ -29,11 +30,11 @@ def run(tmp_path):
 
 def test_a_study_runs_its_arms_resumably_and_scores_them(tmp_path):
     timing = run(tmp_path)
-    assert {a: t["ran"] for a, t in timing["arms"].items()} == {"a": 3, "b 2": 3}
-    assert all(t["train_episodes"] == 4 for t in timing["arms"].values())   # 40 steps / 10
+    assert [(t["arms"], t["ran"], t["train_episodes"]) for t in timing["sweeps"]] == [
+        (["a"], 3, 4), (["b 2"], 3, 4)]                               # 40 steps / 10 per episode
     assert json.loads((tmp_path / "toy" / "timing-pybullet.json").read_text())["budget_steps"] == 40
     again = run(tmp_path)
-    assert {a: t["ran"] for a, t in again["arms"].items()} == {"a": 0, "b 2": 0}
+    assert [t["ran"] for t in again["sweeps"]] == [0, 0]
 
     rows, notes = studies.study_table(STUDY, "pybullet", tmp_path)
     assert [r["arm"] for r in rows] == ["a", "b 2"] and notes == []
@@ -60,7 +61,7 @@ def test_failed_cells_are_left_out_and_said(tmp_path):
                       resolve_task=lambda t: t, episode_steps=lambda t: 10)
     rows, notes = studies.study_table(bad, "pybullet", tmp_path)
     assert [r["arm"] for r in rows] == ["fine"]
-    assert notes[0].startswith("boom: left out") and "fake failure" in notes[0]
+    assert notes[0].startswith("left out") and "fake failure" in notes[0]
     assert notes[1:] == ["boom: no records on pybullet"]
 
 
@@ -68,14 +69,21 @@ def test_failed_cells_are_left_out_and_said(tmp_path):
 def test_every_registered_study_resolves_with_the_real_registries(name):
     study = studies.STUDIES[name]
     assert study.baseline is None or study.arm(study.baseline)
-    for arm in study.arms:
-        spec = studies.arm_sweep(study, arm, "sapien", study.seeds, study.budget_steps)
-        rc = resolve_cell(Cell(task=arm.task, method=arm.method, backend="sapien", seed=0,
-                               train_episodes=spec.train_episodes,
-                               overrides=dict(spec.overrides)))
-        assert rc.method["name"] == arm.method
-        T = studies._episode_steps(arm.task)
-        assert spec.train_episodes * T >= study.budget_steps > (spec.train_episodes - 1) * T
+    sweeps = studies.study_sweeps(study, "sapien", study.seeds)
+    assert sorted(lab for labels, _ in sweeps for lab in labels) == \
+        sorted(a.label for a in study.arms)
+    for labels, spec in sweeps:
+        for method in spec.methods:
+            budget = spec.train_episodes if resolve_method(method).learns else 0
+            rc = resolve_cell(Cell(task=spec.tasks[0], method=method, backend="sapien", seed=0,
+                                   train_episodes=budget,
+                                   overrides=dict(spec.overrides)))
+            assert rc.method["name"] == method
+        T = studies._episode_steps(spec.tasks[0])
+        if study.train_episodes is not None:
+            assert spec.train_episodes == study.train_episodes
+        else:
+            assert spec.train_episodes * T >= study.budget_steps > (spec.train_episodes - 1) * T
 
 
 def test_cli_lists_studies_and_refuses_unknown_ones(capsys):
@@ -85,3 +93,27 @@ def test_cli_lists_studies_and_refuses_unknown_ones(capsys):
     assert main(["study", "uncertanity", "--backend", "sapien"]) == 2
     assert "Did you mean uncertainty" in capsys.readouterr().err
     assert main(["study", "uncertainty"]) == 2
+
+
+def test_transfer_table_puts_each_engine_pair_in_its_cell(tmp_path):
+    from fake_cells import make_record
+    from resbench.results.records import record_path, write_json_atomic
+
+    for seed in (0, 1, 2):
+        for train in ("pybullet", "sapien"):
+            other = "sapien" if train == "pybullet" else "pybullet"
+            own = fake_resolver(Cell(task="block-insertion-v1",
+                                     method="residual-variance-gate", backend=train, seed=seed,
+                                     train_episodes=50))
+            write_json_atomic(record_path(tmp_path / "block-insertion", own.cell),
+                              make_record(own))
+            cross = fake_resolver(Cell(task="block-insertion-v1",
+                                       method=f"residual-variance-gate@{train}", backend=other,
+                                       seed=seed, train_episodes=0))
+            write_json_atomic(record_path(tmp_path / "transfer", cross.cell), make_record(cross))
+    rows, md = studies.transfer_table(tmp_path)
+    assert {(r["train"], r["eval"]) for r in rows} == {
+        (a, b) for a in ("pybullet", "sapien") for b in ("pybullet", "sapien")}
+    assert all(r["method"] == "residual-variance-gate" and r["seeds"] == [0, 1, 2] for r in rows)
+    assert "**residual-variance-gate**" in md and "| sapien | " in md
+    assert "residual-distance-gate" not in md          # no records: no table
