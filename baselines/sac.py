@@ -37,7 +37,8 @@ Determinism and checkpoints
 SB3 is seeded with ``seed=ctx.seed`` (it seeds ``random``, numpy's and torch's global generators
 — SB3 samples replay batches with ``np.random`` and actions with torch's global generator, so
 they cannot be passed as arguments here); torch runs single-threaded on the CPU. Same seed, same
-machine → the same record up to wall time.
+machine → the same record up to wall times (``wall_time_s`` and ``extra.time_split_s``, where
+the run's time went: env, gradient steps, actor, curve evaluations).
 
 When ``ctx.work_dir`` is set, each curve point and the end of training write ``residual_sac.safetensors`` (policy =
 actor + critic + target critic, ``log_ent_coef``, the three Adam optimizers' tensors, the replay
@@ -60,6 +61,7 @@ from __future__ import annotations
 import hashlib
 import json
 import random
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Literal
@@ -294,6 +296,15 @@ class _Counters:
     """Gradient steps done."""
     successes: int = 0
     """Training episodes that ended in success (exploration diagnostic)."""
+    sim_s: float = 0.0
+    """Wall time in the env during training (resets and steps: physics + 1 kHz controller +
+    task code), s."""
+    gradient_s: float = 0.0
+    """Wall time in ``SAC.train`` (gradient steps), s."""
+    act_s: float = 0.0
+    """Wall time choosing actions (actor forward), s."""
+    eval_s: float = 0.0
+    """Wall time of the curve points' evaluations, s."""
 
 
 class ResidualSacMethod(Method):
@@ -365,8 +376,10 @@ class ResidualSacMethod(Method):
             while True:
                 done_points = {p["train_episodes"] for p in curve}
                 if counters.episodes in budgets and counters.episodes not in done_points:
+                    t0 = time.perf_counter()
                     curve.append(ctx.curve_point(env, policy, counters.episodes,
                                                  decisions=counters.decisions))
+                    counters.eval_s += time.perf_counter() - t0
                     checkpoint()
                 if counters.episodes >= ctx.train_episodes:
                     break
@@ -385,6 +398,10 @@ class ResidualSacMethod(Method):
             "gradient_steps": counters.updates,
             "train_successes": counters.successes,
             "resumed_from_episode": resumed_from,
+            # Where the time went (s; the run's, summed over resumes): env (physics, the 1 kHz
+            # controller, task code), gradient steps, actor forward passes, curve evaluations.
+            "time_split_s": {"sim": counters.sim_s, "gradient": counters.gradient_s,
+                             "act": counters.act_s, "eval": counters.eval_s},
         }
         return Trained(policy=policy, curve=curve, extra=extra, checkpoint=work_dir)
 
@@ -394,15 +411,22 @@ class ResidualSacMethod(Method):
         c = self.config
         buffer: SmdpReplayBuffer = model.replay_buffer
         steps_before = renv.base_steps
+        clock = time.perf_counter
+        t0 = clock()
         obs, info = renv.reset()
+        counters.sim_s += clock() - t0
         if info["decision"]:
             done = False
             while not done:
+                t0 = clock()
                 if c.random_warmup and counters.decisions < c.learning_starts:
                     u = explore.uniform(-1.0, 1.0, 6).astype(np.float32)
                 else:
                     u = model.policy.predict(obs, deterministic=False)[0]
+                t1 = clock()
                 next_obs, _, terminated, truncated, info = renv.step(u)
+                counters.act_s += t1 - t0
+                counters.sim_s += clock() - t1
                 done = terminated or truncated
                 k = info["n_steps"]
                 reward = sum(c.gamma ** i * r for i, r in enumerate(info["rewards"]))
@@ -412,7 +436,9 @@ class ResidualSacMethod(Method):
                 model.num_timesteps += 1
                 if counters.decisions >= c.learning_starts and \
                         counters.decisions % c.train_freq == 0:
+                    t0 = clock()
                     model.train(gradient_steps=c.gradient_steps, batch_size=c.batch_size)
+                    counters.gradient_s += clock() - t0
                     counters.updates += c.gradient_steps
                 obs = next_obs
             counters.successes += int(bool(info["base"]["success"]))

@@ -43,7 +43,9 @@ def test_same_seed_gives_the_same_record():
     b = ResidualSacMethod(tiny_config()).train(fake_context(4, seed=3))
     assert a.curve == b.curve
     assert final_eval(a, ctx) == final_eval(b, ctx)
-    assert a.extra == b.extra
+    times = a.extra.pop("time_split_s"), b.extra.pop("time_split_s")
+    assert a.extra == b.extra                       # all but the wall times
+    assert all(t["gradient"] > 0 and t["sim"] > 0 for t in times)
     # Curve points below the budget only; the runner scores the budget on the full set.
     assert [p["train_episodes"] for p in a.curve] == [0, 2]
     assert a.extra["gradient_steps"] > 0, "the run must have trained for the test to mean much"

@@ -17,7 +17,11 @@ TINY_SAC = {"learning_starts": 5, "batch_size": 8, "net_arch": [16, 16], "demos"
 
 
 def _strip(rec: dict) -> dict:
-    return {k: v for k, v in rec.items() if k not in ("wall_time_s", "created")}
+    """The record without its wall times (``wall_time_s``, ``created``, residual SAC's
+    ``extra.time_split_s``)."""
+    out = {k: v for k, v in rec.items() if k not in ("wall_time_s", "created")}
+    out["extra"] = {k: v for k, v in out["extra"].items() if k != "time_split_s"}
+    return out
 
 
 def test_same_cell_gives_an_identical_record_up_to_wall_time():

@@ -1,7 +1,7 @@
 """Slow studies (``pytest -m slow``): the benchmark's headline properties, on the full task.
 
 Not part of the default run; the numbers reported in the README come from the benchmark
-commands (``benchmark run``, ``scripts/run_study.py``), these tests only guard the properties.
+commands (``benchmark run``, ``benchmark study block-insertion``), these tests only guard the properties.
 """
 
 import numpy as np
