@@ -370,8 +370,9 @@ def cmd_study(args) -> int:
         from resbench.sweeps.progress import Progress
         if not args.table_only:
             seeds = None if args.seeds is None else parse_seeds(args.seeds)
-            timing = studies.run_transfer(args.out, workers=args.workers, seeds=seeds,
-                                          progress=Progress())
+            timing = studies.run_transfer(
+                args.out, workers=args.workers, seeds=seeds, progress=Progress(),
+                train_backends=None if args.backend is None else (args.backend,))
             say(f"transfer: training {json.dumps(timing['train'])} s, "
                 f"{timing['evaluations']} cross-engine evaluations in "
                 f"{timing['eval_wall_s']:.0f} s")
@@ -509,8 +510,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "then write its scored table (with the published numbers) "
                                    "and figure under OUT/NAME. `benchmark study list` lists "
                                    "the studies with their arms and budgets.")
-    s.add_argument("name", help="study name, `transfer` (block insertion across engines; "
-                                "both engines, no --backend), or `list`")
+    s.add_argument("name", help="study name, `transfer` (block insertion across engines: "
+                                "trained on both, or on --backend only, scored on the other), "
+                                "or `list`")
     s.add_argument("--backend", default=None, help="physics engine: pybullet or sapien")
     s.add_argument("--out", default="runs/studies", help="root of the studies' records "
                                                          "(default runs/studies)")

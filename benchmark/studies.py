@@ -408,11 +408,12 @@ def _eval_one(checkpoint: str, task: str, backend: str, seed: int) -> dict:
 
 
 def run_transfer(out: Path | str, workers: int = 2, seeds: Sequence[int] | None = None,
-                 progress=None) -> dict:
+                 progress=None, train_backends: Sequence[str] | None = None) -> dict:
     """``benchmark study transfer``: train the two gates on each engine (the block-insertion
     study's cells, shared with it under ``out/block-insertion``), then score every trained
     policy on the **other** engine with ``benchmark eval``'s machinery into
-    ``out/transfer/``. Resumable on both steps; returns the timing."""
+    ``out/transfer/``. ``train_backends`` limits the training engines (one direction of the
+    transfer). Resumable on both steps; returns the timing."""
     import concurrent.futures as cf
     import multiprocessing as mp
 
@@ -425,14 +426,15 @@ def run_transfer(out: Path | str, workers: int = 2, seeds: Sequence[int] | None 
                   base.published_finding, seeds=base.seeds, train_episodes=base.train_episodes)
     seeds = tuple(base.seeds if seeds is None else seeds)
     timing = {"train": {}, "eval_wall_s": None}
-    for backend in gates.backends:
+    trains = tuple(gates.backends if train_backends is None else train_backends)
+    for backend in trains:
         timing["train"][backend] = run_study(gates, backend, out, LocalExecutor(workers),
                                              seeds=seeds, progress=progress)["wall_s"]
     records, _ = load_cells(Path(out) / base.name)
     dest = Path(out) / "transfer"
     jobs = []
     for arm in gates.arms:
-        for backend in gates.backends:
+        for backend in trains:
             other = next(b for b in gates.backends if b != backend)
             for rec in arm_records(gates, arm, backend, records):
                 if rec["cell"]["seed"] not in seeds:
