@@ -372,7 +372,8 @@ def cmd_study(args) -> int:
             seeds = None if args.seeds is None else parse_seeds(args.seeds)
             timing = studies.run_transfer(
                 args.out, workers=args.workers, seeds=seeds, progress=Progress(),
-                train_backends=None if args.backend is None else (args.backend,))
+                train_backends=None if args.backend is None else (args.backend,),
+                reuse_stale=args.reuse_stale)
             say(f"transfer: training {json.dumps(timing['train'])} s, "
                 f"{timing['evaluations']} cross-engine evaluations in "
                 f"{timing['eval_wall_s']:.0f} s")

@@ -207,7 +207,8 @@ def run_study(study: Study, backend: str, out: Path | str, executor, *,
               seeds: Sequence[int] | None = None, budget_steps: int | None = None,
               reuse_stale: bool = False, progress=None, cell_fn: str | None = None,
               resolver=None, resolve_task: Callable[[str], str] | None = None,
-              episode_steps: Callable[[str], int] = _episode_steps) -> dict:
+              episode_steps: Callable[[str], int] = _episode_steps,
+              write_timing: bool = True) -> dict:
     """Run every arm's sweep (resumable) into ``out/NAME/<arm>/``; returns the timing, also
     written to ``out/NAME/timing-BACKEND.json``. Cells that fail get failed records (the sweep's
     rule); the table leaves them out and says so."""
@@ -237,9 +238,10 @@ def run_study(study: Study, backend: str, out: Path | str, executor, *,
                                  "failed": res.n_failed, "train_episodes": spec.train_episodes})
     timing["wall_s"] = time.perf_counter() - t_all
     timing["workers"] = getattr(executor, "workers", None)
-    root.mkdir(parents=True, exist_ok=True)
-    with atomic_write(root / f"timing-{backend}.json") as f:
-        json.dump(timing, f, indent=1)
+    if write_timing:      # the whole study's timing; a partial run (transfer) keeps its own
+        root.mkdir(parents=True, exist_ok=True)
+        with atomic_write(root / f"timing-{backend}.json") as f:
+            json.dump(timing, f, indent=1)
     return timing
 
 
@@ -408,12 +410,14 @@ def _eval_one(checkpoint: str, task: str, backend: str, seed: int) -> dict:
 
 
 def run_transfer(out: Path | str, workers: int = 2, seeds: Sequence[int] | None = None,
-                 progress=None, train_backends: Sequence[str] | None = None) -> dict:
+                 progress=None, train_backends: Sequence[str] | None = None,
+                 reuse_stale: bool = False) -> dict:
     """``benchmark study transfer``: train the two gates on each engine (the block-insertion
     study's cells, shared with it under ``out/block-insertion``), then score every trained
     policy on the **other** engine with ``benchmark eval``'s machinery into
     ``out/transfer/``. ``train_backends`` limits the training engines (one direction of the
-    transfer). Resumable on both steps; returns the timing."""
+    transfer); ``reuse_stale`` keeps trained records made by other code (the sweep's rule).
+    Resumable on both steps; returns the timing."""
     import concurrent.futures as cf
     import multiprocessing as mp
 
@@ -429,7 +433,9 @@ def run_transfer(out: Path | str, workers: int = 2, seeds: Sequence[int] | None 
     trains = tuple(gates.backends if train_backends is None else train_backends)
     for backend in trains:
         timing["train"][backend] = run_study(gates, backend, out, LocalExecutor(workers),
-                                             seeds=seeds, progress=progress)["wall_s"]
+                                             seeds=seeds, progress=progress,
+                                             reuse_stale=reuse_stale,
+                                             write_timing=False)["wall_s"]
     records, _ = load_cells(Path(out) / base.name)
     dest = Path(out) / "transfer"
     jobs = []
@@ -458,9 +464,11 @@ def run_transfer(out: Path | str, workers: int = 2, seeds: Sequence[int] | None 
         futures = {pool.submit(_eval_one, *job[:4]): job for job in jobs}
         for i, fut in enumerate(cf.as_completed(futures), 1):
             job = futures[fut]
-            write_json_atomic(job[4], fut.result())
-            if progress is not None:
-                progress(f"transfer: {i}/{len(jobs)} scored ({job[2]}, seed {job[3]})")
+            rec = fut.result()
+            write_json_atomic(job[4], rec)
+            if progress is not None:       # a sweeps.progress.Progress
+                progress.note(f"transfer: {i}/{len(jobs)} scored on {job[2]} (seed {job[3]}, "
+                              f"success {rec['success_rate']:.2f})")
     timing["eval_wall_s"] = time.perf_counter() - t0
     timing["evaluations"] = len(jobs)
     dest.mkdir(parents=True, exist_ok=True)

@@ -107,7 +107,7 @@ def plot_curves(records: Iterable[dict], path: Path | str, rng_seed: int = 0, re
     panels = sorted({(c.task, c.backend) for c in curves})
     methods = sorted({c.method for c in curves})
     colors = {m: f"C{i % 10}" for i, m in enumerate(methods)}   # one colour per method, everywhere
-    fig = Figure(figsize=(4.6 * len(panels), 3.8), layout="constrained")
+    fig = Figure(figsize=(max(6.4, 4.6 * len(panels)), 4.0), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False, sharey=True)[0])
     for ax, (task, backend) in zip(axes, panels):
         mine = [c for c in curves if c.task == task and c.backend == backend]
@@ -131,7 +131,7 @@ def plot_curves(records: Iterable[dict], path: Path | str, rng_seed: int = 0, re
         for h, lab in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(lab, h)
     fig.legend(list(handles.values()), list(handles.keys()), loc="outside lower center",
-               ncol=min(len(handles), 4), fontsize="small", frameon=False)
+               ncol=min(len(handles), 2 * len(panels)), fontsize="small", frameon=False)
     path = Path(path)
     with atomic_write(path, "wb") as f:  # readers see the old plot or the new one, never half
         fig.savefig(f, format="png", dpi=120)

@@ -50,6 +50,10 @@ def test_a_study_runs_its_arms_resumably_and_scores_them(tmp_path):
     for name in ("table-pybullet.md", "table-pybullet.json", "table-pybullet.csv",
                  "toy-pybullet.png"):
         assert (root / name).stat().st_size > 0
+    studies.run_study(STUDY, "sapien", tmp_path, LocalExecutor(2),       # a partial run (the
+                      cell_fn="fake_cells:scored_cell", resolver=fake_resolver,  # transfer's)
+                      resolve_task=lambda t: t, episode_steps=lambda t: 10, write_timing=False)
+    assert not (tmp_path / "toy" / "timing-sapien.json").exists()
 
 
 def test_failed_cells_are_left_out_and_said(tmp_path):
