@@ -144,7 +144,7 @@ as_user() {
     HOME=/home/resbench USER=resbench LANG=C.UTF-8 PATH="$VENV/bin:/usr/local/bin:/usr/bin:/bin" \
     PIP_CERT="$HOST_CA" PIP_FIND_LINKS="$WHEELS" PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_DEFAULT_TIMEOUT=180 PYTHONDONTWRITEBYTECODE=1 \
-    RESBENCH_CACHE="$CACHE" OMP_NUM_THREADS=1 RESBENCH_GIT_COMMIT="$(git -C "$REPO" rev-parse HEAD 2>/dev/null || true)" \
+    RESBENCH_CACHE="$CACHE" NUMBA_CACHE_DIR="$CACHE/numba" OMP_NUM_THREADS=1 RESBENCH_GIT_COMMIT="$(git -C "$REPO" rev-parse HEAD 2>/dev/null || true)" \
     ${RESBENCH_SMOKE_ENV:-} /bin/bash -euo pipefail -c "$1"
 }
 
