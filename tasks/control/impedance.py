@@ -139,8 +139,9 @@ class CartesianImpedanceController:
 
 @dataclass(frozen=True)
 class JointFriction:
-    """Friction of the plant's joints, applied by the env on every engine alike, never modelled
-    by the controller: τ_f = −b q̇ − f_c tanh(q̇ / v_s).
+    """Friction of the plant's joints, applied by the robot on every engine alike, never
+    modelled by the controller: τ_f = −b q̇ − f_c tanh(q̇ / v_s), integrated linearly implicitly
+    in q̇ (``resbench.tasks.control.arm.PlantJointFriction``).
 
     Values are of the order identified for the Panda (Gaz et al., "Dynamic Identification of the
     Franka Emika Panda Robot", RA-L 2019, report Coulomb terms of ≈ 0.2–0.7 N·m per joint).
@@ -162,7 +163,3 @@ class JointFriction:
         if not self.stribeck_velocity > 0:
             raise ValueError(f"joint_friction.stribeck_velocity = {self.stribeck_velocity!r} "
                              f"must be > 0")
-
-    def torque(self, qd: np.ndarray) -> np.ndarray:
-        return -np.asarray(self.viscous) * qd - np.asarray(self.coulomb) * np.tanh(
-            qd / self.stribeck_velocity)
