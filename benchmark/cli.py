@@ -377,7 +377,11 @@ def cmd_study(args) -> int:
             say(f"transfer: training {json.dumps(timing['train'])} s, "
                 f"{timing['evaluations']} cross-engine evaluations in "
                 f"{timing['eval_wall_s']:.0f} s")
-        rows, md = studies.transfer_table(args.out)
+        try:
+            rows, md = studies.transfer_table(args.out)
+        except FileNotFoundError as e:
+            raise UsageError(f"{e}; run `benchmark study transfer --backend B --out "
+                             f"{args.out}` (or the block-insertion study) first") from None
         dest = Path(args.out) / "transfer"
         dest.mkdir(parents=True, exist_ok=True)
         from resbench.tasks.atomic import atomic_write

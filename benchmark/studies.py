@@ -55,7 +55,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from resbench.results import stats
-from resbench.results.tables import load_cells
+from resbench.results.tables import _f, load_cells
 from resbench.tasks.atomic import atomic_write
 
 DEFAULT_SEEDS = (0, 1, 2)
@@ -173,11 +173,19 @@ def _episode_steps(task: str) -> int:
     return make_task(task)[1].max_episode_steps
 
 
+def _budget_steps(study: Study, budget_steps: int | None) -> int | None:
+    """Env steps per run asked for (``budget_steps``, else the study's); None when the study's
+    budget is in training episodes and no steps were asked for."""
+    if budget_steps is not None:
+        return int(budget_steps)
+    return None if study.train_episodes is not None else study.budget_steps
+
+
 def _train_episodes(study: Study, task: str, budget_steps: int | None,
                     episode_steps: Callable[[str], int]) -> int:
-    if study.train_episodes is not None and budget_steps is None:
+    budget = _budget_steps(study, budget_steps)
+    if budget is None:
         return study.train_episodes
-    budget = study.budget_steps if budget_steps is None else int(budget_steps)
     return math.ceil(budget / episode_steps(task))
 
 
@@ -225,8 +233,7 @@ def run_study(study: Study, backend: str, out: Path | str, executor, *,
         from resbench.tasks.registry import resolve
         resolve_task = lambda t: resolve(t).id  # noqa: E731
     timing = {"study": study.name, "backend": backend, "seeds": list(seeds),
-              "budget_steps": None if study.train_episodes is not None and budget_steps is None
-              else (study.budget_steps if budget_steps is None else int(budget_steps)),
+              "budget_steps": _budget_steps(study, budget_steps),
               "sweeps": []}
     t_all = time.perf_counter()
     for labels, spec in study_sweeps(study, backend, seeds, budget_steps, episode_steps):
@@ -245,7 +252,7 @@ def run_study(study: Study, backend: str, out: Path | str, executor, *,
     return timing
 
 
-def arm_records(study: Study, arm: Arm, backend: str, records: list[dict]) -> list[dict]:
+def arm_records(arm: Arm, backend: str, records: list[dict]) -> list[dict]:
     """The records of ``arm`` on ``backend`` (its method and method overrides), by seed."""
     want = {"method": arm.method_overrides} if arm.method_overrides else {}
     return sorted((r for r in records if r["cell"]["backend"] == backend
@@ -271,7 +278,7 @@ def study_table(study: Study, backend: str, out: Path | str, rng_seed: int = 0,
     records, skipped = load_cells(root)
     notes += [f"left out {p}: {why}" for p, why in skipped]
     for arm in study.arms:
-        recs = arm_records(study, arm, backend, records)
+        recs = arm_records(arm, backend, records)
         if not recs:
             notes.append(f"{arm.label}: no records on {backend}")
             continue
@@ -306,10 +313,6 @@ def study_table(study: Study, backend: str, out: Path | str, rng_seed: int = 0,
             row["poi_ci_low"], row["poi_ci_high"] = stats.probability_of_improvement_ci(
                 x, y, np.random.default_rng(ss), reps=reps, confidence=confidence)
     return rows, notes
-
-
-def _f(v, nd=2) -> str:
-    return "—" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{nd}f}"
 
 
 def to_markdown(study: Study, rows: list[dict], notes: list[str]) -> str:
@@ -442,7 +445,7 @@ def run_transfer(out: Path | str, workers: int = 2, seeds: Sequence[int] | None 
     for arm in gates.arms:
         for backend in trains:
             other = next(b for b in gates.backends if b != backend)
-            for rec in arm_records(gates, arm, backend, records):
+            for rec in arm_records(arm, backend, records):
                 if rec["cell"]["seed"] not in seeds:
                     continue
                 ckpt = rec["extra"].get("checkpoint")
@@ -489,7 +492,7 @@ def transfer_table(out: Path | str, rng_seed: int = 0, reps: int = 2000) -> tupl
         for train in base.backends:
             for ev in base.backends:
                 if train == ev:
-                    recs = arm_records(base, base.arm(method), train, own)
+                    recs = arm_records(base.arm(method), train, own)
                 else:
                     recs = [r for r in cross if r["cell"]["method"] == f"{method}@{train}"
                             and r["cell"]["backend"] == ev]

@@ -11,8 +11,8 @@ controller): ``τ_f = −b q̇ − f_c tanh(q̇ / v_s)`` (:class:`JointFriction`
 implicitly* in q̇ per joint. Near rest the Coulomb term is a damping ``f_c / v_s`` (20 N·m·s/rad
 with the defaults); on the wrist joints' small inertia ``dt · f_c / v_s · (M⁻¹)ⱼⱼ`` exceeds 2 at
 1 kHz, and the explicit law then reverses the joint's velocity at every step: a two-step limit
-cycle at ±0.0175 rad/s on joint 7 that left a false at-rest velocity (read at the same phase by
-every observation) and a 0.1 mm static error on SAPIEN (measured, ``results/README.md``). The
+cycle at ±0.0175 rad/s on joint 7 on both engines, which every observation read at the same
+phase as a constant false velocity (measured, ``results/README.md``). The
 linearly implicit torque is the one a backward-Euler step of the joint under friction alone
 would apply, linearised at the current q̇::
 

@@ -90,13 +90,15 @@ def test_every_registered_study_resolves_with_the_real_registries(name):
             assert spec.train_episodes * T >= study.budget_steps > (spec.train_episodes - 1) * T
 
 
-def test_cli_lists_studies_and_refuses_unknown_ones(capsys):
+def test_cli_lists_studies_and_refuses_unknown_ones(capsys, tmp_path):
     assert main(["study", "list"]) == 0
     out = capsys.readouterr().out
     assert "uncertainty:" in out and "noise 0.005" in out
     assert main(["study", "uncertanity", "--backend", "sapien"]) == 2
     assert "Did you mean uncertainty" in capsys.readouterr().err
     assert main(["study", "uncertainty"]) == 2
+    assert main(["study", "transfer", "--table-only", "--out", str(tmp_path)]) == 2
+    assert "run `benchmark study transfer" in capsys.readouterr().err
 
 
 def test_transfer_table_puts_each_engine_pair_in_its_cell(tmp_path):
