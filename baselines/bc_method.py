@@ -10,7 +10,9 @@ set like every other method's.
    scripted teacher at action-noise std ``noise``, reset from the protocol's training seeds of
    the cell's root seed and cached (``resbench.datasets.teacher_dataset_for``) — or the HDF5
    file ``dataset``;
-2. the subset: ``select_episodes(dataset, subset, subset_n or None, rng)``;
+2. the subset: ``select_episodes(dataset, subset, subset_n or None, rng)``, or with a
+   ``pool`` the same rule on the pool's episodes, or a consistency subset of the pool's t-SNE
+   map (``resbench.tasks.demos.consistency``);
 3. the fit: ``train_bc`` on the subset's (o_t, a_t) pairs, split by episode (``bc``'s config),
    the action output clipped to the env's action space where it is finite;
 4. the policy: ``work_dir/policy.safetensors`` + ``policy.json`` (``save_bc``, ``policy_class``
@@ -40,10 +42,13 @@ from resbench.baselines.bc import (POLICY_CLASS, POLICY_JSON, BcConfig, bc_check
                                    load_bc, save_bc, train_bc)
 from resbench.tasks.atomic import atomic_write
 from resbench.tasks.config import to_dict
+from resbench.tasks.demos.consistency import CONSISTENCY_SELECTIONS, pool_ids, pool_map
 from resbench.tasks.demos.dataset import SELECTIONS, load_dataset, select_episodes
 
 _WHOLE = ("all", "successful")
 """Subset modes that take every qualifying episode (``subset_n`` must be 0)."""
+BC_SELECTIONS = SELECTIONS + CONSISTENCY_SELECTIONS
+"""The subset rules of the ``bc`` method (``BcMethodConfig.subset``)."""
 _RNG_TAG = 3
 """Second word of the method's SeedSequence (``SeedSequence([seed, 3])``)."""
 
@@ -65,13 +70,23 @@ class BcMethodConfig:
     noise: float = 0.0
     """Std of the teacher's Gaussian action noise, in the action's units (≥ 0). Must stay at
     its default when ``dataset`` is given."""
-    subset: Literal["all", "successful", "random", "highest", "middle", "lowest"] = "successful"
+    subset: Literal["all", "successful", "random", "highest", "middle", "lowest",
+                    "consistency", "consistency-reward"] = "successful"
     """Which episodes BC trains on (``resbench.tasks.demos.dataset.select_episodes``): every
     one, every successful one, or ``subset_n`` successful ones drawn at random or of the
-    highest / middle / lowest returns."""
+    highest / middle / lowest returns; or ``subset_n`` of one k-means cluster of the pool's
+    t-SNE map whose trajectories are most alike (``consistency``), or of the clusters of
+    highest mean return (``consistency-reward``; both
+    ``resbench.tasks.demos.consistency``)."""
     subset_n: int = 0
-    """Episodes of the ``random`` / ``highest`` / ``middle`` / ``lowest`` subsets (≥ 1 for
-    them); 0 for ``all`` and ``successful``, which take every qualifying episode."""
+    """Episodes of the ``random`` / ``highest`` / ``middle`` / ``lowest`` / consistency
+    subsets (≥ 1 for them); 0 for ``all`` and ``successful``, which take every qualifying
+    episode."""
+    pool: int = 0
+    """Draw the subset from the first ``pool`` successful episodes (by id) only; 0 = from the
+    whole dataset. The consistency subsets need a pool (their t-SNE map is of the pool)."""
+    clusters: int = 40
+    """k of the k-means of the consistency subsets (the study uses 40 and 200)."""
     bc: BcConfig = field(default_factory=BcConfig)
     """The network and its fit (``resbench.baselines.bc.BcConfig``)."""
     dataset_seed: int = -1
@@ -99,8 +114,23 @@ class BcMethodConfig:
         if isinstance(self.noise, bool) or not isinstance(self.noise, (int, float)) \
                 or not math.isfinite(self.noise) or self.noise < 0:
             raise ValueError(f"noise = {self.noise!r} must be a finite number >= 0")
-        if self.subset not in SELECTIONS:
-            raise ValueError(f"subset = {self.subset!r} must be one of {', '.join(SELECTIONS)}")
+        if self.subset not in BC_SELECTIONS:
+            raise ValueError(f"subset = {self.subset!r} must be one of "
+                             f"{', '.join(BC_SELECTIONS)}")
+        for name in ("pool", "clusters"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"{name} = {v!r} must be an integer >= 0")
+        if self.subset in CONSISTENCY_SELECTIONS:
+            if self.pool < 2:
+                raise ValueError(f"subset = {self.subset!r} draws from a t-SNE map of a pool "
+                                 f"of successful episodes: set pool (e.g. 500), got "
+                                 f"{self.pool}")
+            if not 1 <= self.clusters <= self.pool:
+                raise ValueError(f"clusters = {self.clusters} must be in 1 .. pool "
+                                 f"({self.pool})")
+            if self.subset_n > self.pool:
+                raise ValueError(f"subset_n = {self.subset_n} > pool = {self.pool}")
         n = self.subset_n
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
             raise ValueError(f"subset_n = {n!r} must be an integer >= 0")
@@ -124,8 +154,8 @@ class BcMethodConfig:
                              f"demos = {self.demos}, noise = {self.noise}")
 
 
-assert typing.get_args(typing.get_type_hints(BcMethodConfig)["subset"]) == SELECTIONS, \
-    "BcMethodConfig.subset must list resbench.tasks.demos.dataset.SELECTIONS"
+assert typing.get_args(typing.get_type_hints(BcMethodConfig)["subset"]) == BC_SELECTIONS, \
+    "BcMethodConfig.subset must list dataset.SELECTIONS and consistency.CONSISTENCY_SELECTIONS"
 
 
 def _bounds(space) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -152,12 +182,26 @@ class BcMethod(Method):
             path = Path(ctx.teacher_dataset(c.demos, c.noise))
         return load_dataset(path)
 
+    def _select(self, ds, rng: np.random.Generator) -> tuple[list[int], dict | None]:
+        """Episode ids of the configured subset, and (with a pool) the subset's mean return and
+        trajectory similarity (``PoolMap.describe``)."""
+        c = self.config
+        if not c.pool:
+            return select_episodes(ds, c.subset, c.subset_n or None, rng=rng), None
+        pm = pool_map(ds, c.pool)
+        if c.subset in CONSISTENCY_SELECTIONS:
+            ids = pm.select(c.subset, c.subset_n, c.clusters)
+        else:
+            pool = [ds.episodes[i] for i in pool_ids(ds.episodes, c.pool)]
+            ids = select_episodes(pool, c.subset, c.subset_n or None, rng=rng)
+        return ids, pm.describe(ids)
+
     def train(self, ctx: RunContext) -> Trained:
         c = self.config
         ds = self._dataset(ctx)
         subset_rng, fit_rng = (np.random.default_rng(s) for s in
                                np.random.SeedSequence([ctx.seed, _RNG_TAG]).spawn(2))
-        ids = select_episodes(ds, c.subset, c.subset_n or None, rng=subset_rng)
+        ids, subset_stats = self._select(ds, subset_rng)
         env = ctx.make_env()
         try:
             obs_space, act_space = env.observation_space, env.action_space
@@ -189,7 +233,8 @@ class BcMethod(Method):
         extra = {
             "dataset_id": ds.id, "dataset_path": str(ds.path), "dataset_episodes": len(ds),
             "teacher_success_rate": sum(e["success"] for e in episodes) / len(episodes),
-            "subset": c.subset, "subset_n": c.subset_n, "episode_ids": ids,
+            "subset": c.subset, "subset_n": c.subset_n, "pool": c.pool, "episode_ids": ids,
+            "subset_stats": subset_stats,
             "val_episode_ids": res.val_episodes, "n_transitions": int(len(obs)),
             "final_train_mse": res.train_mse[-1],
             "final_val_mse": res.val_mse[-1] if res.val_mse else None,

@@ -400,6 +400,18 @@ def cmd_study(args) -> int:
                          "engine at a time)")
     from resbench.tasks.sim import check_engine_name
     check_engine_name(args.backend)
+    if args.analysis_only and study.name != "consistency":
+        raise UsageError(f"--analysis-only is for the consistency study (its t-SNE analysis); "
+                         f"{study.name} has no analysis step")
+    if study.name == "consistency" and not args.table_only:
+        def collecting(i: int, n: int, msg: str = "") -> None:
+            if i % 100 == 0 or i == n:
+                say(f"consistency: collection {i}/{n} {msg}")
+        res = studies.consistency_analysis(args.backend, args.out, progress=collecting)
+        print(studies.consistency_markdown(res))
+        if args.analysis_only:
+            say(f"analysis in {Path(args.out) / study.name}")
+            return EXIT_OK
     if not args.table_only:
         from resbench.sweeps.executors import ExecutorError, LocalExecutor
         from resbench.sweeps.progress import Progress
@@ -533,6 +545,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--reuse-stale", action="store_true")
     s.add_argument("--table-only", action="store_true",
                    help="write the table and figure from the records there, run nothing")
+    s.add_argument("--analysis-only", action="store_true",
+                   help="consistency study: write the t-SNE figure and the subsets' returns "
+                        "and similarities, train nothing")
     s.set_defaults(func=cmd_study)
 
     from resbench.leaderboard.cli import add_leaderboard_parsers

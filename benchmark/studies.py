@@ -26,10 +26,13 @@ size           write-on-paper, priors on 10 / 30 / 50 successful episodes drawn 
                2,500-episode collection (the collection of root seed 0, shared by every seed)
 quality        write-on-paper, the 50 episodes of highest / middle / lowest return vs a random 50
 fit            write-on-paper, priors fit for 50 / 100 / 150 / 300 BC epochs on the highest 50
+consistency    write-on-paper, priors on subsets of the first 500 successful episodes of the
+               collection: the most alike 10 of one k-means cluster (k = 40) of their t-SNE map,
+               the best clusters by mean return (k = 200) up to 50, the 10 of highest return,
+               and all 500 (``resbench.tasks.demos.consistency``; ``consistency_analysis``
+               writes the t-SNE figure and each subset's mean return and similarity)
 uncertainty    write-on-paper: residual-ppo vs uncertainty-loss-ppo vs uncertainty-reward-ppo
 =============  ==================================================================================
-
-The study's fifth analysis (consistency: t-SNE and k-means subsets) is not built yet.
 
 And the object-centric residual RL study of block insertion (issue "block-insertion study"):
 ``block-insertion`` (promp and residual SAC always on / distance gate / variance gate, 5 seeds ×
@@ -117,6 +120,24 @@ def _noise_arms() -> tuple[Arm, ...]:
                  for noise, pub in zip((0.005, 0.01, 0.02), pubs))
 
 
+_POOL = {**_COLLECTION, "pool": 500}
+CONSISTENCY_PUBLISHED_SIMILARITY = {"consistency (reward) 50": 0.9152, "reward 10": 0.9406,
+                                    "consistency 10": 0.9639}
+"""The reference study's trajectory similarity of its subsets (its metric is not given; ours
+is ``resbench.tasks.demos.consistency.similarity``)."""
+
+
+def _consistency_arms() -> tuple[Arm, ...]:
+    prior = {"consistency (reward) 50": {"subset": "consistency-reward", "subset_n": 50,
+                                         "clusters": 200},
+             "reward 10": {"subset": "highest", "subset_n": 10},
+             "consistency 10": {"subset": "consistency", "subset_n": 10, "clusters": 40},
+             "all 500": {"subset": "successful"}}
+    published = {"consistency 10": 0.738, "all 500": 0.681}
+    return tuple(Arm(label, _WOP, "residual-ppo", {"prior": {**_POOL, **p}},
+                     published.get(label)) for label, p in prior.items())
+
+
 STUDIES: dict[str, Study] = {s.name: s for s in (
     Study("noise", "Prior quality vs demonstration noise (study 1)", _noise_arms(),
           "success falls with the noise: trigger-lever 36.1 / 22.4 / 12.4 %, test-tube-rack "
@@ -141,6 +162,11 @@ STUDIES: dict[str, Study] = {s.name: s for s in (
                 for e in (50, 100, 150, 300)),
           "better with more epochs, flat after about 150 (no numbers in the text)",
           baseline="50 epochs"),
+    Study("consistency", "Priors on consistent subsets of 500 successful episodes (study 5)",
+          _consistency_arms(),
+          "consistency 10 gives the best residual; the best consistency prior 73.8 % against "
+          "68.1 % for the prior on all data; subset similarities 0.9152 (consistency (reward) "
+          "50) / 0.9406 (reward 10) / 0.9639 (consistency 10)", baseline="all 500"),
     Study("block-insertion", "Residual SAC with four gates on block insertion (the seed study)",
           (Arm("promp", _BI, "promp", published=0.0),
            Arm("residual-always", _BI, "residual-always", published=(0.2, 0.3)),
@@ -395,6 +421,109 @@ def write_outputs(study: Study, backend: str, out: Path | str) -> tuple[Path, st
     if rows:
         plot_study(study, rows, root / f"{study.name}-{backend}.png")
     return root, md
+
+
+# ----------------------------------------------------------------------------- consistency
+def _prior_config(arm: Arm):
+    from resbench.baselines.bc_method import DART_PRIOR, BcMethodConfig
+    return BcMethodConfig(**{**DART_PRIOR, **arm.method_overrides.get("prior", {})})
+
+
+def consistency_analysis(backend: str, out: Path | str, dataset_path: Path | str | None = None,
+                         progress=None) -> dict:
+    """Study 5's analysis on ``backend``: the t-SNE map of the pool (the first 500 successful
+    episodes of the study's 2,500-episode collection, collected first if it is not cached),
+    coloured by return, with each arm's subset drawn by the ``bc`` method's own selection
+    (``BcMethod._select``, so the figure shows what the priors train on), and per subset its
+    mean return, similarity and centred similarity beside the published similarity. Writes
+    ``out/consistency/analysis-B.json`` and ``consistency-tsne-B.png``; returns the JSON."""
+    from resbench.baselines.bc_method import BcMethod
+    from resbench.datasets import teacher_dataset_for
+    from resbench.tasks.demos.consistency import pool_map
+    from resbench.tasks.demos.dataset import load_dataset
+    from resbench.tasks.env import make_task
+
+    study = STUDIES["consistency"]
+    cfgs = {a.label: _prior_config(a) for a in study.arms}
+    first = next(iter(cfgs.values()))
+    t0 = time.perf_counter()
+    if dataset_path is None:
+        spec, task = make_task(study.arms[0].task)
+        dataset_path = teacher_dataset_for(spec, task.config, backend, first.demos, first.noise,
+                                           first.dataset_seed, progress=progress)
+    ds = load_dataset(dataset_path)
+    t_data = time.perf_counter() - t0
+    pm = pool_map(ds, first.pool)
+    t1 = time.perf_counter()
+    emb = pm.embedding
+    t_tsne = time.perf_counter() - t1
+    subsets = {}
+    for label, cfg in cfgs.items():
+        ids, st = BcMethod(cfg)._select(ds, np.random.default_rng(0))
+        subsets[label] = {"rule": {"subset": cfg.subset, "subset_n": cfg.subset_n,
+                                   "clusters": cfg.clusters, "pool": cfg.pool},
+                          "episode_ids": ids, **st,
+                          "published_similarity": CONSISTENCY_PUBLISHED_SIMILARITY.get(label)}
+    res = {"study": study.name, "backend": backend, "dataset_id": ds.id,
+           "dataset_episodes": len(ds), "pool": list(pm.ids),
+           "pool_returns": pm.returns.tolist(), "embedding": emb.tolist(),
+           "subsets": subsets, "dataset_s": t_data, "tsne_s": t_tsne,
+           "metric": "mean pairwise cosine similarity of the executed action trajectories "
+                     "resampled to 50 points (resbench.tasks.demos.consistency.similarity); "
+                     "centred: after subtracting the pool's mean trajectory"}
+    root = Path(out) / study.name
+    root.mkdir(parents=True, exist_ok=True)
+    with atomic_write(root / f"analysis-{backend}.json") as f:
+        json.dump(res, f, indent=1)
+    plot_consistency(res, root / f"consistency-tsne-{backend}.png")
+    return res
+
+
+def consistency_markdown(res: dict) -> str:
+    lines = [f"**Consistency subsets** ({res['backend']}, pool of {len(res['pool'])} successful "
+             f"episodes of dataset {res['dataset_id']}; t-SNE {res['tsne_s']:.0f} s)", "",
+             "| subset | rule | n | mean return | similarity | centred similarity | "
+             "published similarity |", "|---|---|---:|---:|---:|---:|---:|"]
+    for label, s in res["subsets"].items():
+        r = s["rule"]
+        rule = f"{r['subset']}" + (f", k = {r['clusters']}" if r["subset"].startswith(
+            "consistency") else "")
+        pub = "—" if s["published_similarity"] is None else f"{s['published_similarity']:.4f}"
+        lines.append(f"| {label} | {rule} | {s['n']} | {s['mean_return']:.2f} | "
+                     f"{_f(s['similarity'], 4)} | {_f(s['centred_similarity'], 4)} | {pub} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_consistency(res: dict, path: Path | str) -> Path:
+    """The pool's t-SNE map coloured by return, each subset's members outlined."""
+    from matplotlib.figure import Figure
+
+    emb = np.asarray(res["embedding"])
+    ret = np.asarray(res["pool_returns"])
+    where = {e: i for i, e in enumerate(res["pool"])}
+    fig = Figure(figsize=(6.4, 5.0), layout="constrained")
+    ax = fig.subplots()
+    sc = ax.scatter(emb[:, 0], emb[:, 1], c=ret, s=12, cmap="viridis", alpha=0.85)
+    fig.colorbar(sc, ax=ax, label="episode return")
+    marks = {"consistency 10": ("o", "C3", 90), "reward 10": ("s", "C1", 70),
+             "consistency (reward) 50": ("D", "C0", 40)}
+    for label, (m, col, size) in marks.items():
+        s = res["subsets"].get(label)
+        if not s:
+            continue
+        rows = [where[i] for i in s["episode_ids"]]
+        ax.scatter(emb[rows, 0], emb[rows, 1], s=size, marker=m, facecolors="none",
+                   edgecolors=col, linewidths=1.2, label=f"{label} (return "
+                                                         f"{s['mean_return']:.1f})")
+    ax.set_title(f"t-SNE of {len(ret)} successful trajectories — {res['backend']}",
+                 fontsize="medium")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.legend(fontsize="x-small", loc="best")
+    path = Path(path)
+    with atomic_write(path, "wb") as f:
+        fig.savefig(f, format="png", dpi=120)
+    return path
 
 
 # ----------------------------------------------------------------------------- transfer

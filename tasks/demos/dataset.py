@@ -537,6 +537,10 @@ class Dataset:
         pairs = self._read(ids, lambda ep: (ep.obs[:-1], pick(ep)))
         return (np.concatenate([o for o, _ in pairs]), np.concatenate([a for _, a in pairs]))
 
+    def episode_actions(self, ids: Sequence[int]) -> list[np.ndarray]:
+        """The executed actions (T_i, act_dim) of each episode of ``ids``, in that order."""
+        return self._read(ids, lambda ep: ep.actions)
+
     def transition_episode_ids(self, ids: Sequence[int]) -> np.ndarray:
         """(N,) int64: the episode id of each row of ``transitions(ids)`` (from the sidecar)."""
         ids = self._ids(ids)

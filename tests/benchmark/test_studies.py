@@ -123,3 +123,41 @@ def test_transfer_table_puts_each_engine_pair_in_its_cell(tmp_path):
     assert all(r["method"] == "residual-variance-gate" and r["seeds"] == [0, 1, 2] for r in rows)
     assert "**residual-variance-gate**" in md and "| sapien | " in md
     assert "residual-distance-gate" not in md          # no records: no table
+
+
+def test_consistency_analysis_draws_each_arm_subset_as_the_prior_would(tmp_path, monkeypatch):
+    """On a toy dataset of three groups (pool shrunk to 44, k to 3): the figure and JSON are
+    written, each subset is the ``bc`` method's own selection, and the consistency subset is
+    more alike than the whole pool."""
+    import dataclasses
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).parents[1] / "tasks"))
+    from test_consistency import _toy_dataset
+
+    ds = _toy_dataset(tmp_path / "toy.h5")
+    small = {"consistency (reward) 50": {"subset_n": 20, "clusters": 3},
+             "reward 10": {}, "consistency 10": {"clusters": 3}, "all 500": {}}
+    base = studies.STUDIES["consistency"]
+    arms = tuple(dataclasses.replace(a, method_overrides={"prior": {
+        **a.method_overrides["prior"], "pool": 44, **small[a.label]}}) for a in base.arms)
+    monkeypatch.setitem(studies.STUDIES, "consistency", dataclasses.replace(base, arms=arms))
+    res = studies.consistency_analysis("pybullet", tmp_path / "out", dataset_path=ds.path)
+    root = tmp_path / "out" / "consistency"
+    assert json.loads((root / "analysis-pybullet.json").read_text())["subsets"] == \
+        json.loads(json.dumps(res["subsets"]))
+    assert (root / "consistency-tsne-pybullet.png").stat().st_size > 10_000
+    sub = res["subsets"]
+    assert [sub[k]["n"] for k in small] == [20, 10, 10, 44]
+    assert max(sub["consistency 10"]["episode_ids"]) < 15          # the tight group
+    assert sub["consistency 10"]["similarity"] > sub["all 500"]["similarity"]
+    assert sub["consistency 10"]["published_similarity"] == 0.9639
+    assert len(res["embedding"]) == 44
+    md = studies.consistency_markdown(res)
+    assert "| consistency 10 | consistency, k = 3 | 10 |" in md
+
+
+def test_analysis_only_is_refused_for_a_study_without_one(capsys, tmp_path):
+    assert main(["study", "noise", "--backend", "pybullet", "--analysis-only",
+                 "--out", str(tmp_path)]) == 2
+    assert "--analysis-only is for the consistency study" in capsys.readouterr().err
