@@ -5,7 +5,7 @@
 Step order of ``resbench.tasks.env.TaskEnv`` (one policy step)::
 
     apply_action(engine, action)            # 10 Hz: set-point for the controller
-    repeat substeps times:                  # 1 kHz
+    run_substeps(engine, substeps):         # 1 kHz, by default repeat substeps times:
         control(engine)                     #   read joints, compute and write torques
         engine.step()
     info = evaluate(engine)                 # success / fail / metrics
@@ -88,6 +88,14 @@ class Task(ABC):
     @abstractmethod
     def control(self, engine: Engine) -> None:
         """One low-level control update before a physics step (1 kHz): the hot path."""
+
+    def run_substeps(self, engine: Engine, n: int) -> None:
+        """``n`` physics steps of one policy step, each ``control(engine)`` then
+        ``engine.step(1)``; a task may run the same loop faster (with the same result)."""
+        control, step = self.control, engine.step
+        for _ in range(n):
+            control(engine)
+            step(1)
 
     @abstractmethod
     def observe(self, engine: Engine, step: int) -> np.ndarray:

@@ -284,6 +284,9 @@ class BlockInsertionTask(RatedTask):
     def control(self, engine: Engine) -> None:
         self.robot.control(engine)   # impedance torques + the plant's joint friction
 
+    def run_substeps(self, engine: Engine, n: int) -> None:
+        self.robot.run(engine, n)    # the same loop, bound once (PandaRobot.run)
+
     def tip_in_target(self, engine: Engine) -> Pose:
         return self.T_target_world * self.robot.frame_pose(engine)
 

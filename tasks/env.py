@@ -78,10 +78,7 @@ class TaskEnv(gym.Env):
             raise ValueError(f"action contains NaN or inf: {action}")
         task, engine = self.task, self.engine
         task.apply_action(engine, action)
-        control, step = task.control, engine.step
-        for _ in range(self._substeps):
-            control(engine)
-            step(1)
+        task.run_substeps(engine, self._substeps)
         self._step += 1
         info = task.evaluate(engine, self._step)
         reward = float(task.reward(engine, info))

@@ -30,7 +30,7 @@ import numpy as np
 
 from resbench.tasks.control.impedance import (
     CartesianImpedanceController, ImpedanceGains, JointFriction)
-from resbench.tasks.control.kernels import add_friction
+from resbench.tasks.control.kernels import add_friction, friction_size
 from resbench.tasks.geometry import Pose
 from resbench.tasks.robots.model import RobotModel
 from resbench.tasks.robots.panda import HELD_BLOCK_LINK, HeldBlock, build_panda_urdf
@@ -48,6 +48,11 @@ class PlantJointFriction:
         self.fc = np.asarray(friction.coulomb, dtype=float)
         self.inv_vs = 1.0 / friction.stribeck_velocity
         self.dt = float(dt)
+        n = len(self.b)
+        self.packed = np.zeros(friction_size(n))
+        """[b, f_c, c₁, c₂, 1 / v_s] (``kernels.impedance_friction_torque``), refreshed in
+        place."""
+        self.packed[0:n], self.packed[n:2 * n], self.packed[4 * n] = self.b, self.fc, self.inv_vs
         self.refresh(np.zeros_like(self.b))
 
     def refresh(self, minv_diag: np.ndarray) -> None:
@@ -56,6 +61,8 @@ class PlantJointFriction:
         alpha = self.fc * self.inv_vs
         self._c1 = 1.0 + a * (self.b + alpha)      # denominator = c₁ − c₂ tanh²(u)
         self._c2 = a * alpha
+        n = len(self.b)
+        self.packed[2 * n:3 * n], self.packed[3 * n:4 * n] = self._c1, self._c2
 
     def add_to(self, tau: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """``tau += τ_f(q̇)`` in place (compiled, ``kernels.add_friction``); returns ``tau``."""
@@ -92,6 +99,7 @@ class PandaRobot:
         self.model: RobotModel | None = None
         self.plant_model: RobotModel | None = None
         self.controller: CartesianImpedanceController | None = None
+        self._loop: tuple | None = None    # (engine, read, torque_step, torque) of ``run``
 
     # -- build / reset -------------------------------------------------------------------------
     def build(self, engine: Engine) -> None:
@@ -102,6 +110,7 @@ class PandaRobot:
         self.model = RobotModel(self.model_urdf, self.frame, joints)
         self.plant_model = RobotModel(self.urdf, self.frame, joints)
         self.controller = CartesianImpedanceController(self.model, self.gains)
+        self._loop = None
 
     def inverse_kinematics(self, pose: Pose, q_ref: np.ndarray = PANDA_READY) -> np.ndarray:
         """Joint configuration putting the controlled frame at world ``pose`` (from ``q_ref``)."""
@@ -127,6 +136,19 @@ class PandaRobot:
         """One physics-rate step: motor torques (clipped) plus the plant's friction."""
         q, qd = engine.get_joint_state(self.name)
         engine.set_joint_torques(self.name, self.friction.add_to(self.controller.torque(q, qd), qd))
+
+    def run(self, engine: Engine, n: int) -> None:
+        """``n`` physics steps, each ``control(engine)`` then ``engine.step(1)`` — the same
+        torques, bit for bit (tested) — through the engine's ``torque_stepper`` and the
+        controller's bound ``torque_fn``: the policy step's hot loop."""
+        if self._loop is None or self._loop[0] is not engine:
+            read, torque_step = engine.torque_stepper(self.name)
+            self._loop = (engine, read, torque_step,
+                          self.controller.torque_fn(self.friction.packed))
+        _, read, torque_step, torque = self._loop
+        for _ in range(n):
+            q, qd = read()
+            torque_step(torque(q, qd))
 
     def frame_pose(self, engine: Engine) -> Pose:
         """World pose of the controlled frame, read from the engine."""

@@ -29,7 +29,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import sqrtm
 
-from resbench.tasks.control.kernels import impedance_torque, set_point_size
+from resbench.tasks.control.kernels import (impedance_friction_torque, impedance_torque,
+                                            set_point_size)
 from resbench.tasks.geometry import Pose, quat_to_matrix
 from resbench.tasks.robots.model import RobotModel
 
@@ -95,6 +96,9 @@ class CartesianImpedanceController:
         self.N = np.eye(model.n)
         self._S = np.zeros(set_point_size(model.n))
         self._C = np.concatenate([self._k_diag, self.tau_max])
+        # A reference into the model's data: pinocchio updates it in place at every call that
+        # computes the frame's placement (``data.oMf`` itself converts all 24 frames, ≈ 3 µs).
+        self._oMf = model.data.oMf[model.frame_id]
 
     def set_target(self, target: Pose, q: np.ndarray) -> None:
         """New set-point (world frame); refreshes D and N at the current ``q``."""
@@ -133,8 +137,25 @@ class CartesianImpedanceController:
         J = pin.computeFrameJacobian(m.model, m.data, q, m.frame_id, m._ref)  # also updates oMf
         g = pin.computeGeneralizedGravity(m.model, m.data, q)
         tau = np.empty(m.n)
-        impedance_torque(J, m.data.oMf[m.frame_id].homogeneous, g, q, qd, self._S, self._C, tau)
+        impedance_torque(J, self._oMf.homogeneous, g, q, qd, self._S, self._C, tau)
         return tau
+
+    def torque_fn(self, friction: np.ndarray):
+        """``f(q, qd)``: ``torque(q, qd)`` plus the plant friction packed in ``friction``
+        (``kernels.impedance_friction_torque``; read at each call, so refreshing it in place
+        takes effect), with every lookup bound once: the arm's hot loop."""
+        m = self.model
+        model, data, fid, ref, n = m.model, m.data, m.frame_id, m._ref, m.n
+        jac, grav = pin.computeFrameJacobian, pin.computeGeneralizedGravity
+        S, C, oMf, empty, kernel = self._S, self._C, self._oMf, np.empty, \
+            impedance_friction_torque
+
+        def f(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+            J = jac(model, data, q, fid, ref)                 # also updates oMf
+            tau = empty(n)
+            kernel(J, oMf.homogeneous, grav(model, data, q), q, qd, S, C, friction, tau)
+            return tau
+        return f
 
 
 @dataclass(frozen=True)

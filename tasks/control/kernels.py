@@ -16,7 +16,8 @@ Packed set-point ``S`` (refreshed at the policy rate by the controller), n = num
     S[12:48]          D (6×6, row-major)     S[48:48+n]     c₀ = k_n N q_n
     S[48+n:48+n+n²]   N_k = k_n N            then n²        N_d = d_n N
 
-Constants ``C``: ``C[0:6]`` the diagonal of K, ``C[6:6+n]`` the torque limits.
+Constants ``C``: ``C[0:6]`` the diagonal of K, ``C[6:6+n]`` the torque limits. Friction ``Fr``
+(``impedance_friction_torque``): ``[b, f_c, c₁, c₂]`` (n each), then 1 / v_s.
 """
 
 from __future__ import annotations
@@ -127,6 +128,21 @@ def add_friction(tau, qd, b, fc, inv_vs, c1, c2):
         tau[j] -= (b[j] * qd[j] + fc[j] * th) / (c1[j] - c2[j] * th * th)
 
 
+def friction_size(n: int) -> int:
+    """Length of the packed friction ``Fr`` for ``n`` joints: b, f_c, c₁, c₂ (n each), 1 / v_s."""
+    return 4 * n + 1
+
+
+@numba.njit(cache=True)
+def impedance_friction_torque(J, H, g, q, qd, S, C, Fr, tau):
+    """``impedance_torque`` then ``add_friction`` in one call (the same operations in the same
+    order, so the same bits), with the friction packed in ``Fr`` = [b, f_c, c₁, c₂, 1 / v_s]:
+    the arm's whole 1 kHz torque for one kernel dispatch instead of two."""
+    n = q.shape[0]
+    impedance_torque(J, H, g, q, qd, S, C, tau)
+    add_friction(tau, qd, Fr[0:n], Fr[n:2 * n], Fr[4 * n], Fr[2 * n:3 * n], Fr[3 * n:4 * n])
+
+
 def warm_up(n: int = 7) -> None:
     """Compile (or load from the cache) every kernel for the argument types the controller
     passes (C-contiguous float64 arrays, as pinocchio and the engines return them), e.g. while
@@ -135,4 +151,7 @@ def warm_up(n: int = 7) -> None:
     impedance_torque(z((6, n)), np.eye(4), z(n), z(n), z(n), z(set_point_size(n)),
                      np.ones(6 + n), z(n))
     add_friction(z(n), z(n), z(n), z(n), 1.0, np.ones(n), z(n))
+    fr = np.ones(friction_size(n))
+    impedance_friction_torque(z((6, n)), np.eye(4), z(n), z(n), z(n), z(set_point_size(n)),
+                              np.ones(6 + n), fr, z(n))
     log3(np.eye(3), z(3))

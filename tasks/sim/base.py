@@ -38,7 +38,7 @@ import difflib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar, Sequence
+from typing import Callable, ClassVar, Sequence
 
 import numpy as np
 
@@ -406,6 +406,23 @@ class Engine(ABC):
     @abstractmethod
     def step(self, n: int = 1) -> None:
         """Advance the world by ``n`` physics steps of ``dt`` seconds, applying the actuation."""
+
+    def torque_stepper(self, name: str) -> tuple[Callable[[], tuple[np.ndarray, np.ndarray]],
+                                                 Callable[[np.ndarray], None]]:
+        """``(read, torque_step)`` for a loop that reads articulation ``name``'s joints and sets
+        its torques at every physics step (a 1 kHz controller): ``read()`` is
+        ``get_joint_state(name)``, ``torque_step(tau)`` is ``set_joint_torques(name, tau)``
+        then ``step(1)``, with exactly their effect (the torque stays held for later steps).
+        ``tau`` must be a float64 array of shape (n,) that the caller does not change
+        afterwards. Engines override it to skip the per-call lookups and conversions where the
+        articulation is the only one actuated; this default composes the public methods."""
+        def read() -> tuple[np.ndarray, np.ndarray]:
+            return self.get_joint_state(name)
+
+        def torque_step(tau: np.ndarray) -> None:
+            self.set_joint_torques(name, tau)
+            self.step(1)
+        return read, torque_step
 
     @abstractmethod
     def contacts(self, a: str, b: str) -> list[Contact]:

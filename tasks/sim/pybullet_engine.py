@@ -445,6 +445,32 @@ class PyBulletEngine(EngineCommon, Engine):
                                             forces=tau, physicsClientId=cid)
             p.stepSimulation(physicsClientId=cid)
 
+    def torque_stepper(self, name: str):
+        """``Engine.torque_stepper``: while ``name`` is the only actuated articulation and has
+        no PD targets or drives, ``torque_step`` sends the torques and steps PyBullet directly
+        (what ``step(1)`` does for it), holding them as ``set_joint_torques`` would."""
+        art = self._arts.get(name) or self._art(name)
+        uid, idx, cid, n = art.uid, art.joint_indices, self._cid, art.act.n
+        get, send, advance = p.getJointStates, p.setJointMotorControlArray, p.stepSimulation
+        torque = p.TORQUE_CONTROL
+
+        def read() -> tuple[np.ndarray, np.ndarray]:
+            states = get(uid, idx, physicsClientId=cid)
+            return np.array(list(map(_FIRST, states))), np.array(list(map(_SECOND, states)))
+
+        def torque_step(tau: np.ndarray) -> None:
+            act = self._actuated
+            if tau.shape != (n,) or len(act) != 1 or act[0] is not art \
+                    or art.act.pd is not None or art.act.drive is not None:
+                self.set_joint_torques(name, tau)        # checks, registers, or other actuation
+                self.step(1)
+                return
+            art.act.tau_ff = tau
+            forces = art.tau_list = tau.tolist()
+            send(uid, idx, torque, forces=forces, physicsClientId=cid)
+            advance(physicsClientId=cid)
+        return read, torque_step
+
     def _joint_state(self, art: _Articulation) -> tuple[np.ndarray, np.ndarray]:
         states = p.getJointStates(art.uid, art.joint_indices, physicsClientId=self._cid)
         return np.array(list(map(_FIRST, states))), np.array(list(map(_SECOND, states)))

@@ -474,6 +474,35 @@ class SapienEngine(EngineCommon, Engine):
                     art.handle.set_qf(tau.astype(np.float32))
             system.step()
 
+    def torque_stepper(self, name: str):
+        """``Engine.torque_stepper``: while ``name`` is the only actuated articulation and has
+        no PD targets, ``torque_step`` sets its joint forces and steps the PhysX system directly
+        (what ``step(1)`` does for it), holding them as ``set_joint_torques`` would. The system
+        and the handle are looked up at each call (``restore`` makes a fresh PhysX scene)."""
+        art = self._arts.get(name) or self._art(name)
+        n, inv = art.act.n, art.inv_perm
+        f64, f32 = np.float64, np.float32
+
+        def read() -> tuple[np.ndarray, np.ndarray]:
+            h = art.handle
+            q, qd = h.get_qpos().astype(f64), h.get_qvel().astype(f64)
+            if art.perm is not None:
+                return q[art.perm], qd[art.perm]
+            return q, qd
+
+        def torque_step(tau: np.ndarray) -> None:
+            act = self._actuated
+            if tau.shape != (n,) or len(act) != 1 or act[0] is not art \
+                    or art.act.pd is not None:
+                self.set_joint_torques(name, tau)        # checks, registers, or other actuation
+                self.step(1)
+                return
+            art.act.tau_ff = tau
+            qf = art.qf = (tau if inv is None else tau[inv]).astype(f32)
+            art.handle.set_qf(qf)
+            self._system.step()
+        return read, torque_step
+
     @staticmethod
     def _joint_state(art: _Articulation) -> tuple[np.ndarray, np.ndarray]:
         q = art.handle.get_qpos().astype(np.float64)

@@ -90,3 +90,35 @@ def test_joints_at_rest_report_the_velocity_their_positions_show(backend):
         assert jitter.max() < 1e-3, jitter
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("backend", ["pybullet", "sapien"])
+def test_the_bound_hot_loop_steps_exactly_like_control_then_step(backend):
+    """``PandaRobot.run`` (the engine's ``torque_stepper`` + the controller's ``torque_fn``)
+    leaves the same joints, bit for bit, as ``control(engine); engine.step(1)``, across
+    set-point changes and a reset (restore) in between."""
+    from resbench.tasks.env import TaskEnv
+
+    def rollout(fast: bool) -> np.ndarray:
+        env = TaskEnv("block-insertion", backend)
+        task = env.task
+        if not fast:
+            def slow(engine, n):
+                for _ in range(n):
+                    task.control(engine)
+                    engine.step(1)
+            task.run_substeps = slow
+        out = []
+        for seed in (3, 4):
+            obs, _ = env.reset(seed=seed)
+            rng = np.random.default_rng(seed)
+            for _ in range(6):
+                action = obs[:7].astype(np.float64) + np.r_[rng.normal(0, 0.01, 3), np.zeros(4)]
+                obs, *_ = env.step(action)
+                out.append(np.concatenate(env.engine.get_joint_state("panda")))
+        env.close()
+        return np.array(out)
+
+    slow, fast = rollout(False), rollout(True)
+    assert np.abs(np.diff(slow[:, :7], axis=0)).max() > 1e-4        # the arm moved
+    assert np.array_equal(slow, fast)

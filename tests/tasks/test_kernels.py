@@ -123,3 +123,26 @@ def test_warm_up_compiles_the_signatures_the_controller_uses():
     after = {k: list(f.signatures) for k, f in
              (("law", kernels.impedance_torque), ("friction", kernels.add_friction))}
     assert after == before and all(before.values()), (before, after)
+
+
+def test_fused_kernel_is_impedance_then_friction_bit_for_bit():
+    from resbench.tasks.control.kernels import (add_friction, friction_size,
+                                                impedance_friction_torque, impedance_torque,
+                                                set_point_size)
+    g = np.random.default_rng(5)
+    n = 7
+    J, H = g.normal(size=(6, n)), np.eye(4)
+    H[:3, 3] = g.normal(size=3)
+    grav, q, qd = g.normal(size=n), g.normal(size=n), g.normal(0, 0.05, size=n)
+    S, C = g.normal(size=set_point_size(n)), np.r_[np.full(6, 300.0), np.full(n, 50.0)]
+    b, fc, c1, c2 = (np.abs(g.normal(size=n)) for _ in range(4))
+    c1 += 1.0
+    inv_vs = 100.0
+    want = np.empty(n)
+    impedance_torque(J, H, grav, q, qd, S, C, want)
+    add_friction(want, qd, b, fc, inv_vs, c1, c2)
+    fr = np.zeros(friction_size(n))
+    fr[:n], fr[n:2 * n], fr[2 * n:3 * n], fr[3 * n:4 * n], fr[4 * n] = b, fc, c1, c2, inv_vs
+    got = np.empty(n)
+    impedance_friction_torque(J, H, grav, q, qd, S, C, fr, got)
+    assert np.array_equal(got, want)
