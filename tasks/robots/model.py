@@ -42,6 +42,7 @@ class RobotModel:
             raise ValueError("only revolute/prismatic joints are supported (nq == nv)")
         self.n = self.model.nv
         self._ref = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        self._lower = np.tril_indices(self.n, -1)
 
     def kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Forward kinematics of the controlled frame.
@@ -62,8 +63,10 @@ class RobotModel:
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Joint-space inertia M(q) (n, n), symmetric."""
-        M = pin.crba(self.model, self.data, q)
-        return np.triu(M) + np.triu(M, 1).T
+        M = pin.crba(self.model, self.data, q).copy()     # crba fills the upper triangle
+        lower = self._lower
+        M[lower] = M.T[lower]
+        return M
 
     def frame_pose(self, q: np.ndarray) -> Pose:
         """World pose of the controlled frame at ``q``."""

@@ -391,9 +391,12 @@ class PyBulletEngine(EngineCommon, Engine):
             s = p.getLinkState(art.uid, index, computeLinkVelocity=1, computeForwardKinematics=1,
                                physicsClientId=cid)
             pose, v, w, com = Pose(np.array(s[4]), _wxyz(s[5])), s[6], s[7], s[0]
-        w = np.array(w)
         # PyBullet reports the COM velocity; move it to the link origin: v_o = v_c + w x (o - c)
-        return np.array(v) + np.cross(w, pose.p - np.array(com)), w
+        # (the cross product written out: np.cross costs ≈ 100 µs per call in its axis handling)
+        rx, ry, rz = pose.p[0] - com[0], pose.p[1] - com[1], pose.p[2] - com[2]
+        wx, wy, wz = w
+        return np.array([v[0] + (wy * rz - wz * ry), v[1] + (wz * rx - wx * rz),
+                         v[2] + (wx * ry - wy * rx)]), np.array(w)
 
     def get_body_pose(self, name: str) -> Pose:
         body = self._bodies.get(name) or self._body(name)
