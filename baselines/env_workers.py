@@ -2,14 +2,17 @@
 
 The process-level half of ``resbench.baselines.vec_env`` (see its docstring for the step
 semantics). This module imports neither torch nor rsl_rl, so a worker process (``multiprocessing``
-"spawn" context) starts in well under a second plus its engine; the env factory travels by
-``cloudpickle`` (as in SB3's ``SubprocVecEnv``), so closures such as ``RunContext.make_env``
-work. Messages are ``(command, data)`` over one ``Pipe`` per worker; a worker answers
+"spawn" context) starts in well under a second plus its engine. The env factory travels as
+JSON when it is an ``EnvSpec`` (``resbench.tasks.env``: task id, config, engine — what the
+runner's ``RunContext.make_env`` is for a registered task), so a worker unpickles no code;
+any other callable (e.g. a test's toy env) travels by ``cloudpickle``, as in SB3's
+``SubprocVecEnv``, from this process to its own child. Messages are ``(command, data)`` over one ``Pipe`` per worker; a worker answers
 ``("ok", result)`` or ``("error", traceback)``, which the pool raises as ``RuntimeError``.
 """
 
 from __future__ import annotations
 
+import json
 import multiprocessing as mp
 import traceback
 from dataclasses import dataclass
@@ -97,12 +100,34 @@ class EnvBatch:
             env.close()
 
 
-def _worker(conn, payload: bytes) -> None:
+def _payload(make_env: EnvFactory, n: int, wrist_of: WristFn | None) -> tuple[str, bytes]:
+    """What a worker needs to build its envs: ``("json", …)`` for an ``EnvSpec`` with the
+    task's wrist hook (or none) — data only —, else ``("cloudpickle", …)`` of the factory (any
+    callable, e.g. the tests' toy envs), built by this process for its own child."""
+    from resbench.tasks.env import EnvSpec
+    if isinstance(make_env, EnvSpec) and wrist_of in (task_wrist, None):
+        return "json", json.dumps({"env": make_env.to_json(), "n": int(n),
+                                   "wrist": None if wrist_of is None else "task"}).encode()
+    return "cloudpickle", cloudpickle.dumps((make_env, n, wrist_of))
+
+
+def _unpack(kind: str, payload: bytes) -> tuple[EnvFactory, int, WristFn | None]:
+    if kind == "json":
+        from resbench.tasks.env import EnvSpec
+        d = json.loads(payload.decode())
+        return EnvSpec.from_json(d["env"]), int(d["n"]), \
+            (task_wrist if d["wrist"] == "task" else None)
+    if kind == "cloudpickle":
+        return cloudpickle.loads(payload)
+    raise ValueError(f"unknown worker payload kind {kind!r}")
+
+
+def _worker(conn, kind: str, payload: bytes) -> None:
     """A worker process: build its ``EnvBatch`` and answer ``(command, data)`` messages with
     ``("ok", result)`` or ``("error", traceback)``."""
     batch = None
     try:
-        make_env, n, wrist_of = cloudpickle.loads(payload)
+        make_env, n, wrist_of = _unpack(kind, payload)
         batch = EnvBatch(make_env, n, wrist_of)
         conn.send(("ok", (batch.obs_dim, batch.act_dim)))
         while True:
@@ -139,8 +164,8 @@ class WorkerPool:
         try:
             for n in self.sizes:
                 parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker, args=(child, cloudpickle.dumps(
-                    (make_env, n, wrist_of))), daemon=True)
+                p = ctx.Process(target=_worker, args=(child, *_payload(make_env, n, wrist_of)),
+                                daemon=True)
                 p.start()
                 child.close()
                 self.conns.append(parent)

@@ -24,8 +24,8 @@ from resbench.datasets import demos_for, teacher_dataset_for
 from resbench.provenance import code_identity
 from resbench.results.records import SCHEMA, now_utc, validate_record, write_json_atomic
 from resbench.tasks.config import apply_overrides, to_dict
-from resbench.tasks.env import TaskEnv
-from resbench.tasks.registry import TaskSpec, load_entry_point
+from resbench.tasks.env import EnvSpec, TaskEnv
+from resbench.tasks.registry import TaskSpec, load_entry_point, resolve
 from resbench.tasks.sim import engine_version
 
 Progress = Callable[[int, int, str], None]
@@ -62,9 +62,15 @@ def build_method(rc: ResolvedCell):
 
 
 def make_env_factory(rc: ResolvedCell) -> Callable[[], TaskEnv]:
-    """A factory of fresh envs of the resolved task config on the cell's engine."""
+    """A factory of fresh envs of the resolved task config on the cell's engine: an
+    ``EnvSpec`` (data, so env worker processes receive it as JSON, not pickled code) where the
+    cell's task is a built-in one (registered in every process), else a closure over the
+    resolved task class."""
+    from resbench.tasks import BUILTIN_TASKS
     spec, cfg = build_task_config(rc)
     task_cls = spec.load_class()
+    if spec.id in BUILTIN_TASKS and resolve(spec.id).load_class() is task_cls:
+        return EnvSpec(spec.id, to_dict(cfg), rc.cell.backend)
     return lambda: TaskEnv(task_cls(cfg), rc.cell.backend)
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -20,6 +22,36 @@ def make_task(task_id: str, overrides: dict | None = None) -> tuple[TaskSpec, Ta
     cfg = apply_overrides(cls.config_class(), spec.config, f"{spec.id} spec config")
     cfg = apply_overrides(cfg, overrides, "task")
     return spec, cls(cfg)
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """A ``TaskEnv`` described as data: a registered task id, its full task config (the
+    ``to_dict`` form) and the engine. Calling it builds the env, so it is an env factory;
+    ``to_json`` / ``from_json`` carry it to a worker process as text instead of pickled code
+    (``resbench.baselines.env_workers``)."""
+
+    task_id: str
+    config: dict
+    backend: str
+
+    def __call__(self) -> "TaskEnv":
+        cls = resolve(self.task_id).load_class()
+        cfg = apply_overrides(cls.config_class(), self.config, f"{self.task_id} env spec config")
+        return TaskEnv(cls(cfg), self.backend)
+
+    def to_json(self) -> str:
+        return json.dumps({"task_id": self.task_id, "config": self.config,
+                           "backend": self.backend}, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> "EnvSpec":
+        d = json.loads(text)
+        if not isinstance(d, dict) or set(d) != {"task_id", "config", "backend"} \
+                or not isinstance(d["config"], dict):
+            raise ValueError(f"an env spec is a JSON object with task_id, config (an object) "
+                             f"and backend; got {text[:200]!r}")
+        return cls(str(d["task_id"]), d["config"], str(d["backend"]))
 
 
 class TaskEnv(gym.Env):

@@ -120,3 +120,37 @@ def test_errors_surface_from_workers(runs):
     assert split_envs(5, 2) == [3, 2]
     with pytest.raises(ValueError):
         split_envs(1, 2)
+
+
+def test_a_registered_task_reaches_its_workers_as_json_not_pickled_code():
+    """``RunContext.make_env`` of a registered task is an ``EnvSpec``: the worker payload is
+    JSON (task id, config, engine), it round-trips, and the env it builds steps exactly like
+    the in-process one; any other factory still travels by cloudpickle."""
+    import json
+
+    from resbench.baselines.env_workers import _payload, _unpack, task_wrist
+    from resbench.tasks.env import EnvSpec, make_task
+    from resbench.tasks.config import to_dict
+
+    _, task = make_task("trigger-lever-v1")
+    spec = EnvSpec("trigger-lever-v1", to_dict(task.config), "pybullet")
+    kind, payload = _payload(spec, 3, task_wrist)
+    assert kind == "json" and json.loads(payload)["n"] == 3
+    make_env, n, wrist = _unpack(kind, payload)
+    assert make_env == spec and n == 3 and wrist is task_wrist
+    a, b = spec(), make_env()
+    try:
+        oa, _ = a.reset(seed=7)
+        ob, _ = b.reset(seed=7)
+        np.testing.assert_array_equal(oa, ob)
+        hold = oa[list(a.unwrapped.hold_obs_indices)].astype(np.float64)
+        for _ in range(3):
+            oa, *_ = a.step(hold)
+            ob, *_ = b.step(hold)
+        np.testing.assert_array_equal(oa, ob)
+    finally:
+        a.close()
+        b.close()
+    assert _payload(lambda: None, 1, task_wrist)[0] == "cloudpickle"
+    with pytest.raises(ValueError, match="task_id, config"):
+        EnvSpec.from_json('{"task_id": "x"}')
