@@ -122,3 +122,26 @@ def test_the_bound_hot_loop_steps_exactly_like_control_then_step(backend):
     slow, fast = rollout(False), rollout(True)
     assert np.abs(np.diff(slow[:, :7], axis=0)).max() > 1e-4        # the arm moved
     assert np.array_equal(slow, fast)
+
+
+@pytest.mark.parametrize("backend", ["pybullet", "sapien"])
+def test_engine_fast_torque_step_equals_the_generic_one(backend):
+    """An engine's ``torque_stepper`` override and the base class's (set_joint_torques +
+    step(1)) leave the same joints, bit for bit, for the same torques."""
+    from resbench.tasks.sim.base import Engine
+
+    def run(stepper_of) -> np.ndarray:
+        env = TaskEnv("block-insertion", backend)
+        env.reset(seed=1)
+        read, torque_step = stepper_of(env.engine, "panda")
+        rng = np.random.default_rng(0)
+        for _ in range(50):
+            q, qd = read()
+            torque_step(-2.0 * qd + rng.normal(0, 1.0, 7))
+        out = np.concatenate(env.engine.get_joint_state("panda"))
+        env.close()
+        return out
+
+    fast = run(lambda eng, name: eng.torque_stepper(name))
+    generic = run(lambda eng, name: Engine.torque_stepper(eng, name))
+    assert np.array_equal(fast, generic)
