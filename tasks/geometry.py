@@ -13,15 +13,23 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
 
 
+def _floats(v):
+    """A float64 array's items as Python floats (the same IEEE doubles; scalar arithmetic on
+    them is several times faster than on numpy scalars); anything else as it is."""
+    return v.tolist() if isinstance(v, np.ndarray) and v.dtype == np.float64 else v
+
+
 def quat_normalize(q: np.ndarray) -> np.ndarray:
     """Unit quaternion with non-negative scalar part (q and -q are the same rotation)."""
     q = np.asarray(q, dtype=float)
-    n = np.linalg.norm(q)
+    n = math.sqrt(q.dot(q)) if q.ndim == 1 else np.linalg.norm(q)   # norm's own formula
     if not np.isfinite(n) or n < 1e-12:
         raise ValueError(f"cannot normalise quaternion {q}: its norm is {n}")
     q = q / n
@@ -30,8 +38,8 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
 
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a ∘ b (wxyz): rotate by b first, then by a."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
+    aw, ax, ay, az = _floats(a)
+    bw, bx, by, bz = _floats(b)
     return np.array([
         aw * bw - ax * bx - ay * by - az * bz,
         aw * bx + ax * bw + ay * bz - az * by,
@@ -47,7 +55,7 @@ def quat_conj(q: np.ndarray) -> np.ndarray:
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """3x3 rotation matrix of a unit wxyz quaternion."""
-    w, x, y, z = q
+    w, x, y, z = _floats(q)
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
