@@ -144,6 +144,11 @@ class SacConfig:
     """Hidden layer sizes of the actor and of each critic."""
     n_critics: int = 2
     """Critics of the clipped double-Q target (the target takes their minimum)."""
+    n_step: int = 1
+    """Decisions per stored transition: with n > 1 each transition is an n-step return across
+    gated decisions, ``(s_t, u_t, Σ_{j<n} (Π_{i<j} γ^{k_i}) R_{t+j}, s_{t+n}, γ^{Σ k})`` with
+    ``R`` and ``k`` each decision's own discounted reward and base steps (the SMDP's n-step
+    target; shorter at the episode's end). 1 = the one-decision SMDP transition."""
     critic_dropout: float = 0.0
     """Dropout rate after each hidden layer of the critics (DroQ, Hiraoka et al., ICLR 2022,
     use 0.01 with layer norm, which keeps a high update-to-data ratio from over-fitting the
@@ -160,7 +165,8 @@ class SacConfig:
     """ProMP hyper-parameters."""
 
     def __post_init__(self) -> None:
-        positive = ("learning_rate", "buffer_size", "batch_size", "gradient_steps", "train_freq")
+        positive = ("learning_rate", "buffer_size", "batch_size", "gradient_steps", "train_freq",
+                    "n_step")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"SacConfig.{name} must be > 0, got {getattr(self, name)!r}")
@@ -192,6 +198,26 @@ class SacConfig:
     def sb3_ent_coef(self) -> str | float:
         """SB3's ``ent_coef`` argument."""
         return f"auto_{self.ent_coef}" if self.learn_ent_coef else float(self.ent_coef)
+
+
+def n_step_transitions(pending: list, next_obs: np.ndarray, done: bool, n: int) -> list:
+    """The transitions ready to store after a decision, taken off ``pending`` (its
+    ``(obs, u, R, d)`` entries, oldest first, the newest just appended with ``d = γᵏ``):
+    ``(obs, u, return, next_obs, done, discount)`` with the n-step return
+    ``Σ_j (Π_{i<j} d_i) R_j`` and discount ``Π d_i`` over the entries it spans. The oldest is
+    ready once ``n`` entries wait; at ``done`` every entry is, each spanning to the end."""
+    out = []
+    while pending and (len(pending) >= n or done):
+        ret, disc = 0.0, 1.0
+        for _, _, r, d in pending[:n]:
+            ret += disc * r
+            disc *= d
+        obs, u = pending[0][0], pending[0][1]
+        out.append((obs, u, ret, next_obs, done and len(pending) <= n, disc))
+        pending.pop(0)
+        if not done:
+            break
+    return out
 
 
 class SmdpReplayBuffer(ReplayBuffer):
@@ -415,6 +441,7 @@ class ResidualSacMethod(Method):
         t0 = clock()
         obs, info = renv.reset()
         counters.sim_s += clock() - t0
+        pending: list = []          # decisions not yet stored (n_step > 1), this episode only
         if info["decision"]:
             done = False
             while not done:
@@ -430,8 +457,10 @@ class ResidualSacMethod(Method):
                 done = terminated or truncated
                 k = info["n_steps"]
                 reward = sum(c.gamma ** i * r for i, r in enumerate(info["rewards"]))
-                buffer.add(obs[None], next_obs[None], u[None], np.array([reward]),
-                           np.array([done]), [{"discount": c.gamma ** k}])
+                pending.append((obs, u, reward, c.gamma ** k))
+                for tr in n_step_transitions(pending, next_obs, done, c.n_step):
+                    buffer.add(tr[0][None], tr[3][None], tr[1][None], np.array([tr[2]]),
+                               np.array([tr[4]]), [{"discount": tr[5]}])
                 counters.decisions += 1
                 model.num_timesteps += 1
                 if counters.decisions >= c.learning_starts and \

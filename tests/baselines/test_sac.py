@@ -121,6 +121,30 @@ def test_smdp_buffer_returns_per_transition_discounts():
     assert set(np.unique(s.rewards.numpy())) == {1.0, 3.0}
 
 
+def test_n_step_transitions_chain_the_smdp_rewards_and_discounts():
+    """Decisions with rewards R_j and discounts d_j = γ^{k_j} (k = 1, 3, 2, 1 base steps):
+    3-step transitions, by hand."""
+    from resbench.baselines.sac import n_step_transitions
+    g = 0.9
+    R, d = [1.0, 2.0, 4.0, 8.0], [g, g ** 3, g ** 2, g]
+    pending, out = [], []
+    for j in range(4):
+        pending.append((np.array([j]), np.array([10 + j]), R[j], d[j]))
+        out += n_step_transitions(pending, np.array([j + 1]), j == 3, 3)
+    assert [int(t[0][0]) for t in out] == [0, 1, 2, 3] and pending == []
+    ret0 = 1.0 + g * 2.0 + g ** 4 * 4.0                        # decisions 0, 1, 2
+    assert out[0][2] == pytest.approx(ret0) and out[0][5] == pytest.approx(g ** 6)
+    assert int(out[0][3][0]) == 3 and out[0][4] is False       # s_3, not the end
+    ret1 = 2.0 + g ** 3 * 4.0 + g ** 5 * 8.0                   # decisions 1, 2, 3 (the end)
+    assert out[1][2] == pytest.approx(ret1) and out[1][4] is True and int(out[1][3][0]) == 4
+    assert out[2][2] == pytest.approx(4.0 + g ** 2 * 8.0) and out[2][4] is True
+    assert out[3][2] == 8.0 and out[3][5] == pytest.approx(g) and out[3][4] is True
+    # n = 1 is the one-decision transition, the same numbers
+    one = n_step_transitions([(np.array([0]), np.array([1]), 2.5, g ** 2)], np.array([1]),
+                             False, 1)
+    assert one[0][2] == 2.5 and one[0][5] == g ** 2 and one[0][4] is False
+
+
 def test_registered_methods_pick_their_gate():
     for name, gate in (("residual-always", "always"), ("residual-distance-gate", "distance"),
                        ("residual-variance-gate", "variance")):
