@@ -573,3 +573,13 @@ def test_local_and_ray_give_identical_records(tmp_path):
         if a["status"] == "failed":  # tracebacks name the same frames
             a["error"].pop("traceback"), b["error"].pop("traceback")
         assert strip_times(a) == strip_times(b)
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).parents[2] / "sweeps").glob("*.toml")),
+                         ids=lambda p: p.name)
+def test_every_sweep_file_of_the_repo_resolves(path):
+    """The sweep files under ``sweeps/`` parse and every cell resolves against the real task
+    and method registries (an override a config does not have is an error there)."""
+    from resbench.tasks.registry import resolve
+    cells = resolve_all(SweepSpec.from_toml(path), resolve_task=lambda t: resolve(t).id)
+    assert cells
