@@ -361,8 +361,10 @@ def cmd_study(args) -> int:
     from resbench import studies
     if args.name == "list":
         for st in studies.STUDIES.values():
+            budget = f"{st.train_episodes} training episodes" if st.train_episodes is not None \
+                else f"{st.budget_steps} env steps"
             print(f"{st.name}: {st.title}; {len(st.arms)} arms x {len(st.seeds)} seeds, "
-                  f"{st.budget_steps} env steps a run")
+                  f"{budget} a run")
             for a in st.arms:
                 print(f"    {a.label}: {a.method} on {a.task} {json.dumps(a.method_overrides)}")
         return EXIT_OK

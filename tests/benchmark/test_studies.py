@@ -94,6 +94,7 @@ def test_cli_lists_studies_and_refuses_unknown_ones(capsys, tmp_path):
     assert main(["study", "list"]) == 0
     out = capsys.readouterr().out
     assert "uncertainty:" in out and "noise 0.005" in out
+    assert "5 seeds, 50 training episodes a run" in out and "3 seeds, 200000 env steps" in out
     assert main(["study", "uncertanity", "--backend", "sapien"]) == 2
     assert "Did you mean uncertainty" in capsys.readouterr().err
     assert main(["study", "uncertainty"]) == 2
