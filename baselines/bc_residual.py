@@ -70,6 +70,11 @@ class ResidualVecEnv(VecEnv):
     def get_observations(self) -> TensorDict:
         return self._obs
 
+    def resync(self) -> TensorDict:
+        """Recompute the observations from the inner env's (after ``inner.restore``)."""
+        self._obs = self._augment(self.inner.get_observations())
+        return self._obs
+
     def step(self, actions: torch.Tensor):
         u = actions.detach().cpu().numpy()
         residual = self.scale * np.tanh(u)

@@ -95,6 +95,24 @@ class EnvBatch:
             wrist[j] = self._wrist(env)
         return StepResult(obs, wrist, rew, term, trunc, succ)
 
+    def replay(self, episodes: Sequence[tuple[int, Sequence[Sequence[float]]]]
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Bring env j back to where its current episode stood: reset it with
+        ``episodes[j][0]`` and step the actions ``episodes[j][1]`` again (each as ``step``
+        gives it, float64). Episodes are deterministic given seed and actions, so this is the
+        same state; (obs, wrist) as ``reset``."""
+        obs, wrist = [], []
+        for env, (seed, actions) in zip(self.envs, episodes, strict=True):
+            o, _ = env.reset(seed=int(seed))
+            for a in actions:
+                o, _, te, tr, _ = env.step(np.asarray(np.asarray(a, np.float32), np.float64))
+                if te or tr:
+                    raise ValueError(f"replaying the episode of seed {seed}: it ended after "
+                                     f"{len(actions)} actions or fewer, so it was not in flight")
+            obs.append(np.asarray(o, dtype=np.float32).ravel())
+            wrist.append(self._wrist(env))
+        return np.stack(obs), np.asarray(wrist, dtype=np.float32)
+
     def close(self) -> None:
         for env in self.envs:
             env.close()
@@ -136,6 +154,8 @@ def _worker(conn, kind: str, payload: bytes) -> None:
                 conn.send(("ok", batch.reset(data)))
             elif cmd == "step":
                 conn.send(("ok", batch.step(*data)))
+            elif cmd == "replay":
+                conn.send(("ok", batch.replay(data)))
             elif cmd == "close":
                 break
             else:
@@ -196,6 +216,12 @@ class WorkerPool:
     def reset(self, seeds: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         for conn, s in zip(self.conns, self._split(list(seeds))):
             conn.send(("reset", s))
+        parts = [self._recv(w) for w in range(len(self.conns))]
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+    def replay(self, episodes: Sequence) -> tuple[np.ndarray, np.ndarray]:
+        for conn, part in zip(self.conns, self._split(list(episodes))):
+            conn.send(("replay", part))
         parts = [self._recv(w) for w in range(len(self.conns))]
         return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 

@@ -55,8 +55,18 @@ checkpoint evaluations), ``env_steps_per_s`` (env steps / (sim + learn)), and th
 
 Randomness: the prior as the ``bc`` method (``SeedSequence([seed, 3])``); rsl_rl draws its
 initial weights, action noise and minibatch permutations from torch's global generator (no
-argument for it), seeded with ``SeedSequence([seed, 4])``. One torch thread. Training does not
-resume from a checkpoint (a killed cell restarts).
+argument for it), seeded with ``SeedSequence([seed, 4])``. One torch thread.
+
+Resume: with a ``work_dir``, every ``RESUME_EVERY`` iterations (before that iteration's update)
+the run writes ``work_dir/resume/ppo_state.safetensors`` (actor, critic, Adam moments, torch's
+generator) and then ``ppo_state.json`` (iteration, learning rate, curve, checkpoints and
+evaluations so far, timers, the identity it belongs to, the tensors' SHA-256, and the vector
+env's state: per env its episode counter, the current episode's seed, return and actions). The
+JSON is written last and atomically; nothing is pickled. ``train`` finding one of the same
+identity retrains the prior (deterministic), restores everything and replays each env's
+in-flight episode from its seed with its actions (the envs are deterministic given both), so
+the continuation is the uninterrupted run, bit for bit (tested); the record says
+``resumed_from_iteration``.
 """
 
 from __future__ import annotations
@@ -87,6 +97,7 @@ from resbench.baselines.bc import BcPolicy, load_bc, save_bc
 from resbench.baselines.bc_method import DART_PRIOR, BcMethod, BcMethodConfig
 from resbench.baselines.bc_residual import ResidualPolicy, ResidualVecEnv, action_bounds
 from resbench.baselines.uncertainty import DemoUncertainty
+from resbench.baselines.torch_state import optimizer_from, optimizer_to
 from resbench.baselines.uncertainty_ppo import UncertaintyLossPPO
 from resbench.baselines.vec_env import TaskVecEnv
 from resbench.tasks.atomic import atomic_write
@@ -100,6 +111,10 @@ POLICY_CLASS = "residual-ppo"
 POLICY_TENSORS = "policy.safetensors"
 POLICY_JSON = "policy.json"
 _RNG_TAG = 4
+RESUME_DIR, RESUME_TENSORS, RESUME_JSON = "resume", "ppo_state.safetensors", "ppo_state.json"
+RESUME_EVERY = 20
+"""Iterations between two resume states (20 × 16 envs × 32 steps ≈ 10k env steps)."""
+_RESUME_FORMAT = 1
 
 
 @dataclass(frozen=True)
@@ -298,6 +313,11 @@ class ResidualPpoMethod(Method):
         curve, checkpoints, evals = [], [], {}
         train_eps: list[dict] = []
         t_update = t_eval = 0.0
+        identity = {"config": to_dict(c), "seed": ctx.seed, "iterations": n_iter,
+                    "steps_per_iteration": per_iter, "max_episode_steps": T,
+                    "curve_budgets": list(ctx.curve_budgets)}
+        resume_dir = Path(ctx.work_dir) / RESUME_DIR if ctx.work_dir is not None else None
+        resumed_from = None
         eval_env = ctx.make_env()
         inner = None
         try:
@@ -320,20 +340,37 @@ class ResidualPpoMethod(Method):
                                  "mean_return": float(np.mean([o.ret for o in outs]))}
                 return evals[it]
 
-            for it in range(n_iter + 1):
-                for b in curve_at.get(it, []):
-                    e = evaluate_now(it)
-                    curve.append(curve_point(b, e["successes"], mean_return=e["mean_return"],
-                                             env_steps=it * per_iter))
-                if it in ckpt_at:
-                    e = evaluate_now(it)
-                    path = save_policy(work / "checkpoints" / f"iter_{it}", self, ctx, prior,
-                                       runner, scale)
-                    checkpoints.append({"iteration": it, "env_steps": it * per_iter,
-                                        "success_rate": float(np.mean(e["successes"])),
-                                        "mean_return": e["mean_return"], "path": str(path)})
+            if resume_dir is not None and (resume_dir / RESUME_JSON).exists():
+                loop = load_resume(resume_dir, identity, runner, inner, venv)
+                resumed_from = loop["iteration"]
+                curve, checkpoints, train_eps = loop["curve"], loop["checkpoints"], \
+                    loop["train_episodes"]
+                evals = {int(k): v for k, v in loop["evals"].items()}
+                t_update, t_eval = loop["learn_time_s"], loop["eval_time_s"]
+            for it in range(resumed_from or 0, n_iter + 1):
+                if it != resumed_from:          # a resumed iteration's are in its state
+                    for b in curve_at.get(it, []):
+                        e = evaluate_now(it)
+                        curve.append(curve_point(b, e["successes"],
+                                                 mean_return=e["mean_return"],
+                                                 env_steps=it * per_iter))
+                    if it in ckpt_at:
+                        e = evaluate_now(it)
+                        path = save_policy(work / "checkpoints" / f"iter_{it}", self, ctx,
+                                           prior, runner, scale)
+                        checkpoints.append({"iteration": it, "env_steps": it * per_iter,
+                                            "success_rate": float(np.mean(e["successes"])),
+                                            "mean_return": e["mean_return"],
+                                            "path": str(path)})
                 if it == n_iter:
                     break
+                if resume_dir is not None and it > 0 and it % RESUME_EVERY == 0 \
+                        and it != resumed_from:
+                    save_resume(resume_dir, identity, runner, inner, venv, {
+                        "iteration": it, "curve": curve, "checkpoints": checkpoints,
+                        "evals": {str(k): v for k, v in evals.items()},
+                        "train_episodes": train_eps, "learn_time_s": t_update,
+                        "eval_time_s": t_eval})
                 sim0 = inner.sim_time_s
                 t0 = time.perf_counter()
                 runner.learn(1)
@@ -363,8 +400,62 @@ class ResidualPpoMethod(Method):
             .mean().item(),
             "uncertainty_bonus_sum": venv.bonus_sum,
             "sigma_points": sigma.n_points, "prior": prior_out.extra,
+            "resumed_from_iteration": resumed_from,
         }
         return Trained(policy=policy, curve=curve, extra=extra, checkpoint=work)
+
+
+# ----------------------------------------------------------------------------- resume
+def save_resume(directory: Path, identity: dict, runner: OnPolicyRunner, inner: TaskVecEnv,
+                venv: ResidualVecEnv, loop: dict) -> None:
+    """The run's state before iteration ``loop["iteration"]``'s update (module docstring):
+    the tensors, then the JSON that commits them."""
+    directory.mkdir(parents=True, exist_ok=True)
+    alg = runner.alg
+    tensors = {f"actor.{k}": v.detach().clone().contiguous()
+               for k, v in alg.actor.state_dict().items()}
+    tensors.update({f"critic.{k}": v.detach().clone().contiguous()
+                    for k, v in alg.critic.state_dict().items()})
+    tensors["rng.torch"] = torch.get_rng_state().clone()
+    optim = optimizer_to("optim", alg.optimizer, tensors)
+    blob = save_tensors(tensors)
+    with atomic_write(directory / RESUME_TENSORS, "wb") as f:
+        f.write(blob)
+    meta = {"format": _RESUME_FORMAT, "identity": identity, "loop": loop,
+            "learning_rate": alg.learning_rate, "optimizer": optim,
+            "env": inner.state(), "bonus_sum": venv.bonus_sum,
+            "tensors_sha256": hashlib.sha256(blob).hexdigest()}
+    with atomic_write(directory / RESUME_JSON) as f:
+        json.dump(meta, f)
+
+
+def load_resume(directory: Path, identity: dict, runner: OnPolicyRunner, inner: TaskVecEnv,
+                venv: ResidualVecEnv) -> dict:
+    """Restore ``runner``, torch's generator and the envs from ``directory`` in place; return
+    the loop's state. ``ValueError`` for another run's state or a damaged file."""
+    meta = json.loads((directory / RESUME_JSON).read_text())
+    if meta.get("format") != _RESUME_FORMAT:
+        raise ValueError(f"{directory / RESUME_JSON}: resume format {meta.get('format')!r}, "
+                         f"expected {_RESUME_FORMAT}; delete {directory} to restart the run")
+    if meta["identity"] != json.loads(json.dumps(identity)):
+        raise ValueError(f"the resume state in {directory} belongs to another configuration, "
+                         f"seed or budget; delete it (or use another work_dir) to start afresh")
+    blob = (directory / RESUME_TENSORS).read_bytes()
+    if hashlib.sha256(blob).hexdigest() != meta["tensors_sha256"]:
+        raise ValueError(f"{directory / RESUME_TENSORS} does not match {RESUME_JSON} "
+                         f"(interrupted write?); delete {directory} to restart the run")
+    tensors = load_tensors(blob)
+    alg = runner.alg
+    for name, model in (("actor", alg.actor), ("critic", alg.critic)):
+        model.load_state_dict({k[len(name) + 1:]: v for k, v in tensors.items()
+                               if k.startswith(f"{name}.")}, strict=True)
+    alg.optimizer.load_state_dict(optimizer_from(meta["optimizer"], tensors))
+    alg.learning_rate = meta["learning_rate"]
+    inner.restore(meta["env"])
+    venv.bonus_sum = meta["bonus_sum"]
+    venv.resync()
+    torch.set_rng_state(tensors["rng.torch"])
+    return meta["loop"]
 
 
 # ----------------------------------------------------------------------------- save / load

@@ -84,6 +84,7 @@ from resbench.baselines.nominal import DemoConfig, fit_promp
 from resbench.baselines.promp import ProMPConfig
 from resbench.baselines.residual import (
     FEATURE_DIM, ResidualComposer, ResidualEnv, ResidualScale, make_gate, residual_policy)
+from resbench.baselines.torch_state import optimizer_from, optimizer_to
 from resbench.tasks.config import to_dict
 from resbench.tasks.atomic import atomic_write
 
@@ -479,28 +480,6 @@ class ResidualSacMethod(Method):
 
 
 # ----------------------------------------------------------------------------- checkpoints
-def _optimizer_to(prefix: str, opt: torch.optim.Optimizer, tensors: dict) -> dict:
-    """Put an optimizer's tensors into ``tensors`` under ``prefix``; return the JSON rest."""
-    sd = opt.state_dict()
-    state = {}
-    for pid, st in sd["state"].items():
-        entry = {}
-        for name, v in st.items():
-            if torch.is_tensor(v):
-                tensors[f"{prefix}.{pid}.{name}"] = v.detach().clone().contiguous()
-                entry[name] = {"tensor": f"{prefix}.{pid}.{name}"}
-            else:
-                entry[name] = {"value": v}
-        state[str(pid)] = entry
-    return {"state": state, "param_groups": sd["param_groups"]}
-
-
-def _optimizer_from(meta: dict, tensors: dict) -> dict:
-    state = {int(pid): {name: tensors[v["tensor"]] if "tensor" in v else v["value"]
-                        for name, v in entry.items()} for pid, entry in meta["state"].items()}
-    return {"state": state, "param_groups": meta["param_groups"]}
-
-
 def _optimizers(model: SAC) -> dict[str, torch.optim.Optimizer]:
     opts = {"actor": model.actor.optimizer, "critic": model.critic.optimizer}
     if model.ent_coef_optimizer is not None:
@@ -522,7 +501,7 @@ def save_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
         tensors[f"policy.{k}"] = v.detach().clone().contiguous()
     if model.log_ent_coef is not None:
         tensors["log_ent_coef"] = model.log_ent_coef.detach().clone().contiguous()
-    opts = {name: _optimizer_to(f"optim.{name}", opt, tensors)
+    opts = {name: optimizer_to(f"optim.{name}", opt, tensors)
             for name, opt in _optimizers(model).items()}
     buf: SmdpReplayBuffer = model.replay_buffer
     n = buf.buffer_size if buf.full else buf.pos
@@ -579,7 +558,7 @@ def load_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
         with torch.no_grad():
             model.log_ent_coef.copy_(tensors["log_ent_coef"])
     for name, opt in _optimizers(model).items():
-        opt.load_state_dict(_optimizer_from(meta["optimizers"][name], tensors))
+        opt.load_state_dict(optimizer_from(meta["optimizers"][name], tensors))
     buf: SmdpReplayBuffer = model.replay_buffer
     n = meta["buffer"]["stored"]
     for name in SmdpReplayBuffer.ARRAYS:

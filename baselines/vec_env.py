@@ -95,6 +95,8 @@ class TaskVecEnv(VecEnv):
         """Wall time spent in batched env steps and resets (simulation + pipes), s."""
         self._returns = np.zeros(self.num_envs)
         self._seeds = np.zeros(self.num_envs, dtype=np.int64)
+        self._actions: list[list[list[float]]] = [[] for _ in range(self.num_envs)]
+        """Env i's actions of its current episode (for ``state`` / ``restore``)."""
         self._obs = self.reset()
 
     # -- rsl_rl's interface ----------------------------------------------------------------------
@@ -115,6 +117,8 @@ class TaskVecEnv(VecEnv):
         done = res.terminated | res.truncated
         self._returns += res.rewards
         self.episode_length_buf += 1
+        for i, row in enumerate(a.tolist()):
+            self._actions[i].append(row)
         for i in np.flatnonzero(done):
             self.completed.append({"env": int(i), "seed": int(self._seeds[i]),
                                    "return": float(self._returns[i]),
@@ -125,6 +129,7 @@ class TaskVecEnv(VecEnv):
             self._seeds[i] = next_seeds[i]
             self.episodes_started[i] += 1
             self.episode_length_buf[i] = 0
+            self._actions[i] = []
         self._obs = self._make_obs(res.obs, res.wrist)
         extras = {"time_outs": torch.from_numpy((res.truncated & ~res.terminated)
                                                 .astype(np.int64))}
@@ -142,6 +147,40 @@ class TaskVecEnv(VecEnv):
         self.episodes_started += 1
         self.episode_length_buf.zero_()
         self._returns[:] = 0.0
+        self._actions = [[] for _ in range(self.num_envs)]
+        self._obs = self._make_obs(obs, wrist)
+        return self._obs
+
+    def state(self) -> dict:
+        """Everything the envs' future depends on, as JSON data: per env the episode counter,
+        the current episode's seed, steps, return and actions, plus the completed episodes not
+        yet popped and the time counter. ``restore`` rebuilds the same envs from it."""
+        return {"episodes_started": self.episodes_started.tolist(),
+                "episode_length": self.episode_length_buf.tolist(),
+                "returns": self._returns.tolist(), "seeds": self._seeds.tolist(),
+                "actions": [list(map(list, acts)) for acts in self._actions],
+                "completed": list(self.completed), "sim_time_s": self.sim_time_s}
+
+    def restore(self, state: dict) -> TensorDict:
+        """Return to ``state`` (of a ``TaskVecEnv`` with the same factory, envs and seeds): each
+        env's in-flight episode is replayed from its seed with its actions (the suite's envs are
+        deterministic given both), so the next steps are those the saved run would take."""
+        n = self.num_envs
+        if len(state["seeds"]) != n:
+            raise ValueError(f"the saved env state has {len(state['seeds'])} envs, this "
+                             f"TaskVecEnv {n}")
+        if [len(a) for a in state["actions"]] != list(state["episode_length"]):
+            raise ValueError("the saved env state is inconsistent: each env's actions must "
+                             "number its episode length")
+        t0 = time.perf_counter()
+        obs, wrist = self._backend.replay(list(zip(state["seeds"], state["actions"])))
+        self.episodes_started = np.asarray(state["episodes_started"], dtype=np.int64)
+        self.episode_length_buf = torch.as_tensor(state["episode_length"], dtype=torch.long)
+        self._returns = np.asarray(state["returns"], dtype=np.float64)
+        self._seeds = np.asarray(state["seeds"], dtype=np.int64)
+        self._actions = [list(map(list, acts)) for acts in state["actions"]]
+        self.completed = list(state["completed"])
+        self.sim_time_s = float(state["sim_time_s"]) + (time.perf_counter() - t0)
         self._obs = self._make_obs(obs, wrist)
         return self._obs
 

@@ -188,3 +188,71 @@ def test_the_methods_run_end_to_end(toy, tmp_path, method):
         load(Path(k["path"]), None, 20)
     with pytest.raises(ValueError, match="20-step episodes"):
         load(tmp_path, None, 30)
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_a_killed_run_resumes_to_the_uninterrupted_result(toy, tmp_path, monkeypatch):
+    """Resume states every iteration; a run stopped after its 4th update resumes from the
+    state before it and ends with the same policy, curve and checkpoints, bit for bit."""
+    import resbench.baselines.residual_ppo as rp
+    monkeypatch.setattr(rp, "RESUME_EVERY", 1)
+    cell = Cell(task="toy-reach", method="uncertainty-loss-ppo", backend="pybullet", seed=3,
+                train_episodes=10, overrides={"method": PPO, "protocol": PROTOCOL})
+    whole = run_cell(cell, work_dir=tmp_path / "whole")
+
+    def stop_at_4(done, total, msg):
+        if msg.startswith("env steps") and done == 4:
+            raise _Stop
+    with pytest.raises(_Stop):
+        run_cell(cell, work_dir=tmp_path / "cut", progress=stop_at_4)
+    state = json.loads((tmp_path / "cut" / "resume" / "ppo_state.json").read_text())
+    assert state["loop"]["iteration"] == 3
+    again = run_cell(cell, work_dir=tmp_path / "cut")
+    assert again["extra"]["resumed_from_iteration"] == 3
+    assert whole["extra"]["resumed_from_iteration"] is None
+    for key in ("success_rate", "curve"):
+        assert again[key] == whole[key]
+    for key in ("score_last_checkpoints", "train_episodes_completed", "train_success_rate",
+                "final_learning_rate", "final_action_std"):
+        assert again["extra"][key] == whole["extra"][key], key
+    assert [k["success_rate"] for k in again["extra"]["checkpoints"]] == \
+        [k["success_rate"] for k in whole["extra"]["checkpoints"]]
+    a = (tmp_path / "whole" / "policy.safetensors").read_bytes()
+    b = (tmp_path / "cut" / "policy.safetensors").read_bytes()
+    assert a == b
+    # a state of another configuration is refused, not resumed
+    other = Cell(task="toy-reach", method="uncertainty-loss-ppo", backend="pybullet", seed=4,
+                 train_episodes=10, overrides={"method": PPO, "protocol": PROTOCOL})
+    with pytest.raises(ValueError, match="another configuration"):
+        run_cell(other, work_dir=tmp_path / "cut")
+
+
+def test_vector_env_state_restores_in_flight_episodes_through_workers():
+    """``TaskVecEnv.state`` / ``restore`` (worker processes): a fresh vector env restored from
+    a mid-episode state steps exactly like the original from there on."""
+    from toy_envs import make_toy_reach
+    seeds = lambda i, k: 100 * i + k  # noqa: E731
+    a = TaskVecEnv(make_toy_reach(5), 4, seeds, workers=2)
+    b = TaskVecEnv(make_toy_reach(5), 4, seeds, workers=2)
+    try:
+        g = torch.Generator().manual_seed(0)
+        for _ in range(7):                    # past some episode ends (toy episodes are short)
+            a.step(torch.rand(4, a.num_actions, generator=g) * 2 - 1)
+        st = json.loads(json.dumps(a.state()))
+        obs = b.restore(st)
+        assert torch.equal(obs["policy"], a.get_observations()["policy"])
+        for _ in range(5):
+            u = torch.rand(4, a.num_actions, generator=g) * 2 - 1
+            oa, ra, da, _ = a.step(u)
+            ob, rb, db, _ = b.step(u)
+            assert torch.equal(oa["policy"], ob["policy"]) and torch.equal(ra, rb) \
+                and torch.equal(da, db)
+        sa, sb = a.state(), b.state()
+        assert sa.pop("sim_time_s") > 0 and sb.pop("sim_time_s") > 0 and sa == sb
+        assert max(sa["episodes_started"]) >= 3 and any(sa["actions"])
+    finally:
+        a.close()
+        b.close()
