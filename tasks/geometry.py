@@ -26,6 +26,14 @@ def _floats(v):
     return v.tolist() if isinstance(v, np.ndarray) and v.dtype == np.float64 else v
 
 
+def cross3(a, b) -> np.ndarray:
+    """a × b of two 3-vectors: ``np.cross``'s formula and bits, without its axis handling
+    (≈ 100 µs a call, on the engines' velocity reads at every policy step)."""
+    ax, ay, az = _floats(np.asarray(a, dtype=float))
+    bx, by, bz = _floats(np.asarray(b, dtype=float))
+    return np.array([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx])
+
+
 def quat_normalize(q: np.ndarray) -> np.ndarray:
     """Unit quaternion with non-negative scalar part (q and -q are the same rotation)."""
     q = np.asarray(q, dtype=float)

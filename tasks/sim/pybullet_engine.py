@@ -57,7 +57,7 @@ from typing import ClassVar
 import numpy as np
 import pybullet as p
 
-from resbench.tasks.geometry import Pose
+from resbench.tasks.geometry import Pose, cross3
 from resbench.tasks.sim.base import (
     DEFAULT_COLOR,
     DEFAULT_FRICTION,
@@ -392,11 +392,8 @@ class PyBulletEngine(EngineCommon, Engine):
                                physicsClientId=cid)
             pose, v, w, com = Pose(np.array(s[4]), _wxyz(s[5])), s[6], s[7], s[0]
         # PyBullet reports the COM velocity; move it to the link origin: v_o = v_c + w x (o - c)
-        # (the cross product written out: np.cross costs ≈ 100 µs per call in its axis handling)
-        rx, ry, rz = pose.p[0] - com[0], pose.p[1] - com[1], pose.p[2] - com[2]
-        wx, wy, wz = w
-        return np.array([v[0] + (wy * rz - wz * ry), v[1] + (wz * rx - wx * rz),
-                         v[2] + (wx * ry - wy * rx)]), np.array(w)
+        w = np.array(w)
+        return np.array(v) + cross3(w, pose.p - np.array(com)), w
 
     def get_body_pose(self, name: str) -> Pose:
         body = self._bodies.get(name) or self._body(name)
@@ -420,7 +417,7 @@ class PyBulletEngine(EngineCommon, Engine):
         if body.inertial is not None:
             pose = self.get_body_pose(name)
             com = pose.transform_point(body.inertial.p)
-            v = v + np.cross(w, pose.p - com)
+            v = v + cross3(w, pose.p - com)
         return v, w
 
     def set_root_pose(self, name: str, pose: Pose) -> None:

@@ -63,7 +63,7 @@ with warnings.catch_warnings():
     import sapien
     from sapien.wrapper.urdf_loader import URDFLoader
 
-from resbench.tasks.geometry import Pose, matrix_to_quat
+from resbench.tasks.geometry import Pose, cross3, matrix_to_quat
 from resbench.tasks.sim.base import (
     DEFAULT_COLOR,
     DEFAULT_FRICTION,
@@ -435,7 +435,7 @@ class SapienEngine(EngineCommon, Engine):
             return v, w
         pose = _rpose(comp.get_entity_pose())
         c = pose.transform_point(np.asarray(com_local, dtype=float))
-        return v + np.cross(w, pose.p - c), w
+        return v + cross3(w, pose.p - c), w
 
     def get_body_pose(self, name: str) -> Pose:
         body = self._bodies.get(name) or self._body(name)
