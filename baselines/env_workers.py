@@ -6,8 +6,9 @@ semantics). This module imports neither torch nor rsl_rl, so a worker process (`
 JSON when it is an ``EnvSpec`` (``resbench.tasks.env``: task id, config, engine — what the
 runner's ``RunContext.make_env`` is for a registered task), so a worker unpickles no code;
 any other callable (e.g. a test's toy env) travels by ``cloudpickle``, as in SB3's
-``SubprocVecEnv``, from this process to its own child. Messages are ``(command, data)`` over one ``Pipe`` per worker; a worker answers
-``("ok", result)`` or ``("error", traceback)``, which the pool raises as ``RuntimeError``.
+``SubprocVecEnv``, from this process to its own child. Messages are ``(command, data)`` over
+one ``Pipe`` per worker; a worker answers ``("ok", result)`` or ``("error", traceback)``,
+which the pool raises as ``RuntimeError``.
 """
 
 from __future__ import annotations

@@ -5,9 +5,10 @@
 
 - ``workers = 0``: all of them in this process (``EnvBatch``), stepped one after another;
 - ``workers = w >= 1``: ``w`` worker processes (``resbench.baselines.env_workers.WorkerPool``:
-  "spawn" context, the factory sent by ``cloudpickle``), each holding an ``EnvBatch`` of
-  ``num_envs / w`` consecutive envs and answering over a ``Pipe``. One step sends every worker its
-  actions first and then collects the answers, so the workers simulate in parallel.
+  "spawn" context, the factory sent as JSON if it is an ``EnvSpec``, else by ``cloudpickle``),
+  each holding an ``EnvBatch`` of ``num_envs / w`` consecutive envs and answering over a
+  ``Pipe``. One step sends every worker its actions first and then collects the answers, so
+  the workers simulate in parallel.
 
 Both modes give the same trajectories for the same actions (tested): env ``i``'s k-th episode
 is reset with ``env.reset(seed=reset_seed(i, k))`` — its seeds are decided here, by index, not
@@ -29,6 +30,10 @@ uncertainty``). ``wrist_of=None`` gives zeros (envs without a wrist).
 Episodes that ended are kept in ``completed`` (env index, seed, return, length, success) until
 the caller drains it (``pop_completed``). ``sim_time_s`` accumulates the wall time of the
 batched env steps (simulation + pipes), for the method's cost split.
+
+``state()`` is the envs' state as JSON data (counters, and per env the current episode's seed,
+return and actions); ``restore(state)`` replays each in-flight episode from its seed with its
+actions, so a resumed training run continues exactly (``resbench.baselines.residual_ppo``).
 """
 
 from __future__ import annotations
@@ -53,7 +58,8 @@ class TaskVecEnv(VecEnv):
     def __init__(self, make_env: EnvFactory, num_envs: int, reset_seed: SeedFn,
                  workers: int = 0, wrist_of: WristFn | None = task_wrist,
                  max_episode_length: int | None = None):
-        """``make_env``: env factory (picklable by cloudpickle when ``workers`` >= 1);
+        """``make_env``: env factory (an ``EnvSpec``, or picklable by cloudpickle, when
+        ``workers`` >= 1);
         ``reset_seed(i, k)``: seed of env i's k-th episode; ``workers``: 0 = in-process, else the
         number of worker processes; ``max_episode_length``: policy steps per episode (default
         the first env's ``spec.max_episode_steps`` or its task's ``max_episode_steps``)."""
