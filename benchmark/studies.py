@@ -604,7 +604,8 @@ def run_transfer(out: Path | str, workers: int = 2, seeds: Sequence[int] | None 
     timing["eval_wall_s"] = time.perf_counter() - t0
     timing["evaluations"] = len(jobs)
     dest.mkdir(parents=True, exist_ok=True)
-    with atomic_write(dest / "timing.json") as f:
+    # one timing file per set of training engines, so one direction never overwrites the other's
+    with atomic_write(dest / f"timing-{'-'.join(trains)}.json") as f:
         json.dump(timing, f, indent=1)
     return timing
 
