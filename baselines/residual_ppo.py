@@ -58,11 +58,13 @@ initial weights, action noise and minibatch permutations from torch's global gen
 argument for it), seeded with ``SeedSequence([seed, 4])``. One torch thread.
 
 Resume: with a ``work_dir``, every ``RESUME_EVERY`` iterations (before that iteration's update)
-the run writes ``work_dir/resume/ppo_state.safetensors`` (actor, critic, Adam moments, torch's
-generator) and then ``ppo_state.json`` (iteration, learning rate, curve, checkpoints and
-evaluations so far, timers, the identity it belongs to, the tensors' SHA-256, and the vector
-env's state: per env its episode counter, the current episode's seed, return and actions). The
-JSON is written last and atomically; nothing is pickled. ``train`` finding one of the same
+the run writes ``work_dir/resume/ppo_state-<hash>.safetensors`` (actor, critic, Adam moments,
+torch's generator; a new file each time, the previous one deleted after) and then
+``ppo_state.json`` (iteration, learning rate, curve, checkpoints and evaluations so far,
+timers, the identity it belongs to, the tensor file's name and SHA-256, and the vector env's
+state: per env its episode counter, the current episode's seed, return and actions). The JSON
+is written last and atomically, so a run killed while saving keeps the previous state whole;
+nothing is pickled. ``train`` finding one of the same
 identity retrains the prior (deterministic), restores everything and replays each env's
 in-flight episode from its seed with its actions (the envs are deterministic given both), so
 the continuation is the uninterrupted run, bit for bit (tested); the record says
@@ -419,14 +421,21 @@ def save_resume(directory: Path, identity: dict, runner: OnPolicyRunner, inner: 
     tensors["rng.torch"] = torch.get_rng_state().clone()
     optim = optimizer_to("optim", alg.optimizer, tensors)
     blob = save_tensors(tensors)
-    with atomic_write(directory / RESUME_TENSORS, "wb") as f:
+    digest = hashlib.sha256(blob).hexdigest()
+    # The tensors go to a new file named by their hash, so a run killed before the JSON below
+    # is replaced still has the previous state whole (its JSON names its own tensor file).
+    name = f"{RESUME_TENSORS.removesuffix('.safetensors')}-{digest[:16]}.safetensors"
+    with atomic_write(directory / name, "wb") as f:
         f.write(blob)
     meta = {"format": _RESUME_FORMAT, "identity": identity, "loop": loop,
             "learning_rate": alg.learning_rate, "optimizer": optim,
             "env": inner.state(), "bonus_sum": venv.bonus_sum,
-            "tensors_sha256": hashlib.sha256(blob).hexdigest()}
+            "tensors_file": name, "tensors_sha256": digest}
     with atomic_write(directory / RESUME_JSON) as f:
         json.dump(meta, f)
+    for old in directory.glob(f"{RESUME_TENSORS.removesuffix('.safetensors')}-*.safetensors"):
+        if old.name != name:
+            old.unlink(missing_ok=True)
 
 
 def load_resume(directory: Path, identity: dict, runner: OnPolicyRunner, inner: TaskVecEnv,
@@ -440,10 +449,15 @@ def load_resume(directory: Path, identity: dict, runner: OnPolicyRunner, inner: 
     if meta["identity"] != json.loads(json.dumps(identity)):
         raise ValueError(f"the resume state in {directory} belongs to another configuration, "
                          f"seed or budget; delete it (or use another work_dir) to start afresh")
-    blob = (directory / RESUME_TENSORS).read_bytes()
+    tpath = directory / meta["tensors_file"]
+    try:
+        blob = tpath.read_bytes()
+    except OSError as e:
+        raise ValueError(f"{tpath}, named by {RESUME_JSON}, is unreadable ({e}); delete "
+                         f"{directory} to restart the run") from None
     if hashlib.sha256(blob).hexdigest() != meta["tensors_sha256"]:
-        raise ValueError(f"{directory / RESUME_TENSORS} does not match {RESUME_JSON} "
-                         f"(interrupted write?); delete {directory} to restart the run")
+        raise ValueError(f"{tpath} does not match {RESUME_JSON} (damaged?); delete "
+                         f"{directory} to restart the run")
     tensors = load_tensors(blob)
     alg = runner.alg
     for name, model in (("actor", alg.actor), ("critic", alg.critic)):

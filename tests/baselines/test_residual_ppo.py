@@ -208,8 +208,12 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(toy, tmp_path, monkeyp
             raise _Stop
     with pytest.raises(_Stop):
         run_cell(cell, work_dir=tmp_path / "cut", progress=stop_at_4)
-    state = json.loads((tmp_path / "cut" / "resume" / "ppo_state.json").read_text())
+    resume = tmp_path / "cut" / "resume"
+    state = json.loads((resume / "ppo_state.json").read_text())
     assert state["loop"]["iteration"] == 3
+    assert [p.name for p in resume.glob("*.safetensors")] == [state["tensors_file"]]
+    # killed between a new tensor file and its JSON: the previous state is still whole
+    (resume / "ppo_state-0000000000000000.safetensors").write_bytes(b"half written")
     again = run_cell(cell, work_dir=tmp_path / "cut")
     assert again["extra"]["resumed_from_iteration"] == 3
     assert whole["extra"]["resumed_from_iteration"] is None
