@@ -3,23 +3,23 @@
 The process-level half of ``resbench.baselines.vec_env`` (see its docstring for the step
 semantics). This module imports neither torch nor rsl_rl, so a worker process (``multiprocessing``
 "spawn" context) starts in well under a second plus its engine. The env factory travels as
-JSON when it is an ``EnvSpec`` (``resbench.tasks.env``: task id, config, engine — what the
-runner's ``RunContext.make_env`` is for a registered task), so a worker unpickles no code;
-any other callable (e.g. a test's toy env) travels by ``cloudpickle``, as in SB3's
-``SubprocVecEnv``, from this process to its own child. Messages are ``(command, data)`` over
+JSON, never pickled: an ``EnvSpec`` (``resbench.tasks.env``: the task class's entry point,
+config, engine — what the runner's ``RunContext.make_env`` is), or a module-level function by
+name with a ``functools.partial``'s JSON arguments (e.g. a test's toy env); the wrist hook by
+name. Anything else is refused with what to pass instead. Messages are ``(command, data)`` over
 one ``Pipe`` per worker; a worker answers ``("ok", result)`` or ``("error", traceback)``,
 which the pool raises as ``RuntimeError``.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import multiprocessing as mp
 import traceback
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
-import cloudpickle
 import gymnasium as gym
 import numpy as np
 
@@ -119,34 +119,58 @@ class EnvBatch:
             env.close()
 
 
-def _payload(make_env: EnvFactory, n: int, wrist_of: WristFn | None) -> tuple[str, bytes]:
-    """What a worker needs to build its envs: ``("json", …)`` for an ``EnvSpec`` with the
-    task's wrist hook (or none) — data only —, else ``("cloudpickle", …)`` of the factory (any
-    callable, e.g. the tests' toy envs), built by this process for its own child."""
+def _ref(fn, what: str) -> str:
+    """``"module:qualname"`` of a module-level function (a worker imports it by that name)."""
+    name = f"{getattr(fn, '__module__', None)}:{getattr(fn, '__qualname__', '')}"
+    try:
+        from resbench.tasks.registry import load_entry_point
+        ok = "<" not in name and load_entry_point(name) is fn
+    except (ImportError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"{what} {fn!r} cannot reach a worker process: worker processes get "
+                         f"data only, so it must be an EnvSpec, a module-level function, or a "
+                         f"functools.partial of one with JSON arguments; or keep the envs in "
+                         f"this process (workers=0)")
+    return name
+
+
+def _payload(make_env: EnvFactory, n: int, wrist_of: WristFn | None) -> str:
+    """What a worker needs to build its envs, as JSON text (nothing pickled): an ``EnvSpec``,
+    or a module-level function by name (with a ``functools.partial``'s JSON arguments), and
+    the wrist hook by name."""
     from resbench.tasks.env import EnvSpec
-    if isinstance(make_env, EnvSpec) and wrist_of in (task_wrist, None):
-        return "json", json.dumps({"env": make_env.to_json(), "n": int(n),
-                                   "wrist": None if wrist_of is None else "task"}).encode()
-    return "cloudpickle", cloudpickle.dumps((make_env, n, wrist_of))
+    if isinstance(make_env, EnvSpec):
+        env = {"spec": make_env.to_json()}
+    elif isinstance(make_env, functools.partial):
+        env = {"call": _ref(make_env.func, "env factory"), "args": list(make_env.args),
+               "kwargs": dict(make_env.keywords)}
+    else:
+        env = {"call": _ref(make_env, "env factory"), "args": [], "kwargs": {}}
+    wrist = None if wrist_of is None else _ref(wrist_of, "wrist function")
+    try:
+        return json.dumps({"env": env, "n": int(n), "wrist": wrist})
+    except TypeError as e:
+        raise ValueError(f"the env factory's arguments must be JSON data to reach a worker "
+                         f"process ({e})") from None
 
 
-def _unpack(kind: str, payload: bytes) -> tuple[EnvFactory, int, WristFn | None]:
-    if kind == "json":
-        from resbench.tasks.env import EnvSpec
-        d = json.loads(payload.decode())
-        return EnvSpec.from_json(d["env"]), int(d["n"]), \
-            (task_wrist if d["wrist"] == "task" else None)
-    if kind == "cloudpickle":
-        return cloudpickle.loads(payload)
-    raise ValueError(f"unknown worker payload kind {kind!r}")
+def _unpack(payload: str) -> tuple[EnvFactory, int, WristFn | None]:
+    from resbench.tasks.env import EnvSpec
+    from resbench.tasks.registry import load_entry_point
+    d = json.loads(payload)
+    env = d["env"]
+    make_env = EnvSpec.from_json(env["spec"]) if "spec" in env else \
+        functools.partial(load_entry_point(env["call"]), *env["args"], **env["kwargs"])
+    return make_env, int(d["n"]), None if d["wrist"] is None else load_entry_point(d["wrist"])
 
 
-def _worker(conn, kind: str, payload: bytes) -> None:
+def _worker(conn, payload: str) -> None:
     """A worker process: build its ``EnvBatch`` and answer ``(command, data)`` messages with
     ``("ok", result)`` or ``("error", traceback)``."""
     batch = None
     try:
-        make_env, n, wrist_of = _unpack(kind, payload)
+        make_env, n, wrist_of = _unpack(payload)
         batch = EnvBatch(make_env, n, wrist_of)
         conn.send(("ok", (batch.obs_dim, batch.act_dim)))
         while True:
@@ -185,7 +209,7 @@ class WorkerPool:
         try:
             for n in self.sizes:
                 parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker, args=(child, *_payload(make_env, n, wrist_of)),
+                p = ctx.Process(target=_worker, args=(child, _payload(make_env, n, wrist_of)),
                                 daemon=True)
                 p.start()
                 child.close()

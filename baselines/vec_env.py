@@ -5,7 +5,7 @@
 
 - ``workers = 0``: all of them in this process (``EnvBatch``), stepped one after another;
 - ``workers = w >= 1``: ``w`` worker processes (``resbench.baselines.env_workers.WorkerPool``:
-  "spawn" context, the factory sent as JSON if it is an ``EnvSpec``, else by ``cloudpickle``),
+  "spawn" context, the factory sent as JSON: an ``EnvSpec`` or a module-level function by name),
   each holding an ``EnvBatch`` of ``num_envs / w`` consecutive envs and answering over a
   ``Pipe``. One step sends every worker its actions first and then collects the answers, so
   the workers simulate in parallel.
@@ -58,8 +58,8 @@ class TaskVecEnv(VecEnv):
     def __init__(self, make_env: EnvFactory, num_envs: int, reset_seed: SeedFn,
                  workers: int = 0, wrist_of: WristFn | None = task_wrist,
                  max_episode_length: int | None = None):
-        """``make_env``: env factory (an ``EnvSpec``, or picklable by cloudpickle, when
-        ``workers`` >= 1);
+        """``make_env``: env factory (with ``workers`` >= 1: an ``EnvSpec``, a module-level
+        function, or a ``functools.partial`` of one with JSON arguments);
         ``reset_seed(i, k)``: seed of env i's k-th episode; ``workers``: 0 = in-process, else the
         number of worker processes; ``max_episode_length``: policy steps per episode (default
         the first env's ``spec.max_episode_steps`` or its task's ``max_episode_steps``)."""

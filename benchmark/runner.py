@@ -25,7 +25,7 @@ from resbench.provenance import code_identity
 from resbench.results.records import SCHEMA, now_utc, validate_record, write_json_atomic
 from resbench.tasks.config import apply_overrides, to_dict
 from resbench.tasks.env import EnvSpec, TaskEnv
-from resbench.tasks.registry import TaskSpec, load_entry_point, resolve
+from resbench.tasks.registry import TaskSpec, load_entry_point
 from resbench.tasks.sim import engine_version
 
 Progress = Callable[[int, int, str], None]
@@ -61,17 +61,11 @@ def build_method(rc: ResolvedCell):
     return cls(cfg)
 
 
-def make_env_factory(rc: ResolvedCell) -> Callable[[], TaskEnv]:
+def make_env_factory(rc: ResolvedCell) -> EnvSpec:
     """A factory of fresh envs of the resolved task config on the cell's engine: an
-    ``EnvSpec`` (data, so env worker processes receive it as JSON, not pickled code) where the
-    cell's task is a built-in one (registered in every process), else a closure over the
-    resolved task class."""
-    from resbench.tasks import BUILTIN_TASKS
+    ``EnvSpec`` (data, so env worker processes receive it as JSON, not pickled code)."""
     spec, cfg = build_task_config(rc)
-    task_cls = spec.load_class()
-    if spec.id in BUILTIN_TASKS and resolve(spec.id).load_class() is task_cls:
-        return EnvSpec(spec.id, to_dict(cfg), rc.cell.backend)
-    return lambda: TaskEnv(task_cls(cfg), rc.cell.backend)
+    return EnvSpec(spec.entry_point, to_dict(cfg), rc.cell.backend)
 
 
 def make_teacher_dataset(rc: ResolvedCell, spec: TaskSpec, task_cfg,

@@ -58,8 +58,4 @@ register(TaskSpec(
     teacher_entry_point="resbench.tasks.demos.test_tube_rack:make_teacher",
 ))
 
-BUILTIN_TASKS = frozenset(registry)
-"""Ids of the tasks every process registers on import (a task registered later, e.g. by a
-test, exists only in the process that registered it)."""
-
-__all__ = ["BUILTIN_TASKS", "TaskSpec", "aliases", "register", "registry", "resolve"]
+__all__ = ["TaskSpec", "aliases", "register", "registry", "resolve"]

@@ -26,32 +26,34 @@ def make_task(task_id: str, overrides: dict | None = None) -> tuple[TaskSpec, Ta
 
 @dataclass(frozen=True)
 class EnvSpec:
-    """A ``TaskEnv`` described as data: a registered task id, its full task config (the
-    ``to_dict`` form) and the engine. Calling it builds the env, so it is an env factory;
-    ``to_json`` / ``from_json`` carry it to a worker process as text instead of pickled code
-    (``resbench.baselines.env_workers``)."""
+    """A ``TaskEnv`` described as data: the task class's entry point (``"module:Class"``), its
+    full task config (the ``to_dict`` form) and the engine. Calling it builds the env, so it is
+    an env factory; ``to_json`` / ``from_json`` carry it to a worker process as text instead of
+    pickled code (``resbench.baselines.env_workers``)."""
 
-    task_id: str
+    entry_point: str
     config: dict
     backend: str
 
     def __call__(self) -> "TaskEnv":
-        cls = resolve(self.task_id).load_class()
-        cfg = apply_overrides(cls.config_class(), self.config, f"{self.task_id} env spec config")
+        from resbench.tasks.registry import load_entry_point
+        cls = load_entry_point(self.entry_point)
+        cfg = apply_overrides(cls.config_class(), self.config,
+                              f"{self.entry_point} env spec config")
         return TaskEnv(cls(cfg), self.backend)
 
     def to_json(self) -> str:
-        return json.dumps({"task_id": self.task_id, "config": self.config,
+        return json.dumps({"entry_point": self.entry_point, "config": self.config,
                            "backend": self.backend}, sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> "EnvSpec":
         d = json.loads(text)
-        if not isinstance(d, dict) or set(d) != {"task_id", "config", "backend"} \
+        if not isinstance(d, dict) or set(d) != {"entry_point", "config", "backend"} \
                 or not isinstance(d["config"], dict):
-            raise ValueError(f"an env spec is a JSON object with task_id, config (an object) "
-                             f"and backend; got {text[:200]!r}")
-        return cls(str(d["task_id"]), d["config"], str(d["backend"]))
+            raise ValueError(f"an env spec is a JSON object with entry_point, config (an "
+                             f"object) and backend; got {text[:200]!r}")
+        return cls(str(d["entry_point"]), d["config"], str(d["backend"]))
 
 
 class TaskEnv(gym.Env):

@@ -122,21 +122,23 @@ def test_errors_surface_from_workers(runs):
         split_envs(1, 2)
 
 
-def test_a_registered_task_reaches_its_workers_as_json_not_pickled_code():
-    """``RunContext.make_env`` of a registered task is an ``EnvSpec``: the worker payload is
-    JSON (task id, config, engine), it round-trips, and the env it builds steps exactly like
-    the in-process one; any other factory still travels by cloudpickle."""
+def test_workers_get_their_env_factory_as_json_never_pickled():
+    """The worker payload is JSON text: an ``EnvSpec`` (task entry point, config, engine)
+    round-trips and builds an env that steps exactly like the in-process one; a
+    ``functools.partial`` of a module-level function goes by name with its arguments; a lambda
+    or closure is refused with what to pass instead."""
+    import functools
     import json
 
     from resbench.baselines.env_workers import _payload, _unpack, task_wrist
-    from resbench.tasks.env import EnvSpec, make_task
     from resbench.tasks.config import to_dict
+    from resbench.tasks.env import EnvSpec, make_task
 
-    _, task = make_task("trigger-lever-v1")
-    spec = EnvSpec("trigger-lever-v1", to_dict(task.config), "pybullet")
-    kind, payload = _payload(spec, 3, task_wrist)
-    assert kind == "json" and json.loads(payload)["n"] == 3
-    make_env, n, wrist = _unpack(kind, payload)
+    spec_, task = make_task("trigger-lever-v1")
+    spec = EnvSpec(spec_.entry_point, to_dict(task.config), "pybullet")
+    payload = _payload(spec, 3, task_wrist)
+    assert isinstance(payload, str) and json.loads(payload)["n"] == 3
+    make_env, n, wrist = _unpack(payload)
     assert make_env == spec and n == 3 and wrist is task_wrist
     a, b = spec(), make_env()
     try:
@@ -151,6 +153,16 @@ def test_a_registered_task_reaches_its_workers_as_json_not_pickled_code():
     finally:
         a.close()
         b.close()
-    assert _payload(lambda: None, 1, task_wrist)[0] == "cloudpickle"
-    with pytest.raises(ValueError, match="task_id, config"):
+    toy = json.loads(_payload(make_env_toy := make_toy_reach(7, "pybullet"), 2, None))
+    assert toy["env"] == {"call": "toy_envs:_toy_reach", "args": [7, "pybullet"], "kwargs": {}}
+    back, _, no_wrist = _unpack(json.dumps(toy))
+    assert isinstance(back, functools.partial) and back.func is make_env_toy.func \
+        and no_wrist is None
+    with pytest.raises(ValueError, match="must be an EnvSpec, a module-level function"):
+        _payload(lambda: None, 1, task_wrist)
+    with pytest.raises(ValueError, match="wrist function"):
+        _payload(spec, 1, lambda env: env)
+    with pytest.raises(ValueError, match="JSON arguments|JSON data"):
+        _payload(functools.partial(make_toy_reach, object()), 1, None)
+    with pytest.raises(ValueError, match="entry_point, config"):
         EnvSpec.from_json('{"task_id": "x"}')

@@ -85,14 +85,14 @@ def test_resolve_cell_refuses_bad_cells(cell, error, match):
                              **cell}))
 
 
-def test_a_builtin_task_env_factory_is_data():
-    """The runner's env factory of a built-in task is an ``EnvSpec`` (task id, the resolved
+def test_the_env_factory_is_data():
+    """The runner's env factory is an ``EnvSpec`` (the task class's entry point, the resolved
     config, engine), which env worker processes receive as JSON."""
     from resbench.runner import make_env_factory
     from resbench.tasks.env import EnvSpec
     rc = resolve_cell(Cell(task="block-insertion", method="promp", backend="pybullet", seed=0,
                            overrides={"task": {"gains": {"translational_stiffness": 250.0}}}))
     f = make_env_factory(rc)
-    assert isinstance(f, EnvSpec) and f.task_id == "block-insertion-v1"
+    assert isinstance(f, EnvSpec) and f.entry_point == rc.task["spec"]["entry_point"]
     assert f.config == rc.task["config"] and f.config["gains"]["translational_stiffness"] == 250.0
     assert EnvSpec.from_json(f.to_json()) == f
