@@ -182,13 +182,15 @@ class BcMethod(Method):
             path = Path(ctx.teacher_dataset(c.demos, c.noise))
         return load_dataset(path)
 
-    def _select(self, ds, rng: np.random.Generator) -> tuple[list[int], dict | None]:
+    def _select(self, ds, rng: np.random.Generator, pm=None) -> tuple[list[int], dict | None]:
         """Episode ids of the configured subset, and (with a pool) the subset's mean return and
-        trajectory similarity (``PoolMap.describe``)."""
+        trajectory similarity (``PoolMap.describe``); ``pm``: the pool's ``PoolMap`` if the
+        caller has it (its t-SNE is then computed once for several subsets)."""
         c = self.config
         if not c.pool:
             return select_episodes(ds, c.subset, c.subset_n or None, rng=rng), None
-        pm = pool_map(ds, c.pool)
+        if pm is None or len(pm.ids) != c.pool:
+            pm = pool_map(ds, c.pool)
         if c.subset in CONSISTENCY_SELECTIONS:
             ids = pm.select(c.subset, c.subset_n, c.clusters)
         else:

@@ -459,7 +459,7 @@ def consistency_analysis(backend: str, out: Path | str, dataset_path: Path | str
     t_tsne = time.perf_counter() - t1
     subsets = {}
     for label, cfg in cfgs.items():
-        ids, st = BcMethod(cfg)._select(ds, np.random.default_rng(0))
+        ids, st = BcMethod(cfg)._select(ds, np.random.default_rng(0), pm)
         subsets[label] = {"rule": {"subset": cfg.subset, "subset_n": cfg.subset_n,
                                    "clusters": cfg.clusters, "pool": cfg.pool},
                           "episode_ids": ids, **st,

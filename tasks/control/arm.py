@@ -44,25 +44,23 @@ class PlantJointFriction:
     """The plant's joint friction, linearly implicit in q̇ (module docstring)."""
 
     def __init__(self, friction: JointFriction, dt: float):
-        self.b = np.asarray(friction.viscous, dtype=float)
-        self.fc = np.asarray(friction.coulomb, dtype=float)
-        self.inv_vs = 1.0 / friction.stribeck_velocity
-        self.dt = float(dt)
-        n = len(self.b)
+        n = len(friction.viscous)
         self.packed = np.zeros(friction_size(n))
-        """[b, f_c, c₁, c₂, 1 / v_s] (``kernels.impedance_friction_torque``), refreshed in
-        place."""
-        self.packed[0:n], self.packed[n:2 * n], self.packed[4 * n] = self.b, self.fc, self.inv_vs
-        self.refresh(np.zeros_like(self.b))
+        """[b, f_c, c₁, c₂, 1 / v_s] (``kernels.impedance_friction_torque``); ``b``, ``fc``,
+        ``_c1`` and ``_c2`` are views of it, so ``refresh`` updates it in place."""
+        self.b, self.fc = self.packed[0:n], self.packed[n:2 * n]
+        self._c1, self._c2 = self.packed[2 * n:3 * n], self.packed[3 * n:4 * n]
+        self.b[:], self.fc[:] = friction.viscous, friction.coulomb
+        self.inv_vs = self.packed[4 * n] = 1.0 / friction.stribeck_velocity
+        self.dt = float(dt)
+        self.refresh(np.zeros(n))
 
     def refresh(self, minv_diag: np.ndarray) -> None:
         """Take the plant's ``(M⁻¹)ⱼⱼ`` (n,) at the current configuration."""
         a = self.dt * np.asarray(minv_diag, dtype=float)
         alpha = self.fc * self.inv_vs
-        self._c1 = 1.0 + a * (self.b + alpha)      # denominator = c₁ − c₂ tanh²(u)
-        self._c2 = a * alpha
-        n = len(self.b)
-        self.packed[2 * n:3 * n], self.packed[3 * n:4 * n] = self._c1, self._c2
+        self._c1[:] = 1.0 + a * (self.b + alpha)      # denominator = c₁ − c₂ tanh²(u)
+        self._c2[:] = a * alpha
 
     def add_to(self, tau: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """``tau += τ_f(q̇)`` in place (compiled, ``kernels.add_friction``); returns ``tau``."""
@@ -99,7 +97,7 @@ class PandaRobot:
         self.model: RobotModel | None = None
         self.plant_model: RobotModel | None = None
         self.controller: CartesianImpedanceController | None = None
-        self._loop: tuple | None = None    # (engine, read, torque_step, torque) of ``run``
+        self._loop: tuple | None = None    # (engine, read, torque_step) of ``run``
 
     # -- build / reset -------------------------------------------------------------------------
     def build(self, engine: Engine) -> None:
@@ -110,6 +108,8 @@ class PandaRobot:
         self.model = RobotModel(self.model_urdf, self.frame, joints)
         self.plant_model = RobotModel(self.urdf, self.frame, joints)
         self.controller = CartesianImpedanceController(self.model, self.gains)
+        # the law plus the plant friction, one kernel call with every lookup bound
+        self._torque = self.controller.torque_fn(self.friction.packed)
         self._loop = None
 
     def inverse_kinematics(self, pose: Pose, q_ref: np.ndarray = PANDA_READY) -> np.ndarray:
@@ -135,17 +135,16 @@ class PandaRobot:
     def control(self, engine: Engine) -> None:
         """One physics-rate step: motor torques (clipped) plus the plant's friction."""
         q, qd = engine.get_joint_state(self.name)
-        engine.set_joint_torques(self.name, self.friction.add_to(self.controller.torque(q, qd), qd))
+        engine.set_joint_torques(self.name, self._torque(q, qd))
 
     def run(self, engine: Engine, n: int) -> None:
         """``n`` physics steps, each ``control(engine)`` then ``engine.step(1)`` — the same
-        torques, bit for bit (tested) — through the engine's ``torque_stepper`` and the
-        controller's bound ``torque_fn``: the policy step's hot loop."""
+        torques, bit for bit (tested) — through the engine's ``torque_stepper``: the policy
+        step's hot loop."""
         if self._loop is None or self._loop[0] is not engine:
-            read, torque_step = engine.torque_stepper(self.name)
-            self._loop = (engine, read, torque_step,
-                          self.controller.torque_fn(self.friction.packed))
-        _, read, torque_step, torque = self._loop
+            self._loop = (engine, *engine.torque_stepper(self.name))
+        _, read, torque_step = self._loop
+        torque = self._torque
         for _ in range(n):
             q, qd = read()
             torque_step(torque(q, qd))
