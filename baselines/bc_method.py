@@ -42,7 +42,7 @@ from resbench.baselines.bc import (POLICY_CLASS, POLICY_JSON, BcConfig, bc_check
                                    load_bc, save_bc, train_bc)
 from resbench.tasks.atomic import atomic_write
 from resbench.tasks.config import to_dict
-from resbench.tasks.demos.consistency import CONSISTENCY_SELECTIONS, pool_ids, pool_map
+from resbench.tasks.demos.consistency import CONSISTENCY_SELECTIONS, pool_map
 from resbench.tasks.demos.dataset import SELECTIONS, load_dataset, select_episodes
 
 _WHOLE = ("all", "successful")
@@ -194,7 +194,7 @@ class BcMethod(Method):
         if c.subset in CONSISTENCY_SELECTIONS:
             ids = pm.select(c.subset, c.subset_n, c.clusters)
         else:
-            pool = [ds.episodes[i] for i in pool_ids(ds.episodes, c.pool)]
+            pool = [ds.episodes[i] for i in pm.ids]
             ids = select_episodes(pool, c.subset, c.subset_n or None, rng=rng)
         return ids, pm.describe(ids)
 

@@ -47,6 +47,7 @@ Modelling choices (see ``base.py`` for the ones shared by all engines):
 
 from __future__ import annotations
 
+import functools
 import math
 import weakref
 from operator import itemgetter
@@ -451,12 +452,8 @@ class PyBulletEngine(EngineCommon, Engine):
         (what ``step(1)`` does for it), holding them as ``set_joint_torques`` would."""
         art = self._arts.get(name) or self._art(name)
         uid, idx, cid, n = art.uid, art.joint_indices, self._cid, art.act.n
-        get, send, advance = p.getJointStates, p.setJointMotorControlArray, p.stepSimulation
-        torque = p.TORQUE_CONTROL
-
-        def read() -> tuple[np.ndarray, np.ndarray]:
-            states = get(uid, idx, physicsClientId=cid)
-            return np.array(list(map(_FIRST, states))), np.array(list(map(_SECOND, states)))
+        send, advance, torque = p.setJointMotorControlArray, p.stepSimulation, p.TORQUE_CONTROL
+        read = functools.partial(self._joint_state, art)
 
         def torque_step(tau: np.ndarray) -> None:
             act = self._actuated

@@ -50,6 +50,7 @@ apart (they empty the contact caches, not the slot order).
 
 from __future__ import annotations
 
+import functools
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -480,15 +481,8 @@ class SapienEngine(EngineCommon, Engine):
         (what ``step(1)`` does for it), holding them as ``set_joint_torques`` would. The system
         and the handle are looked up at each call (``restore`` makes a fresh PhysX scene)."""
         art = self._arts.get(name) or self._art(name)
-        n, inv = art.act.n, art.inv_perm
-        f64, f32 = np.float64, np.float32
-
-        def read() -> tuple[np.ndarray, np.ndarray]:
-            h = art.handle
-            q, qd = h.get_qpos().astype(f64), h.get_qvel().astype(f64)
-            if art.perm is not None:
-                return q[art.perm], qd[art.perm]
-            return q, qd
+        n, inv, f32 = art.act.n, art.inv_perm, np.float32
+        read = functools.partial(self._joint_state, art)
 
         def torque_step(tau: np.ndarray) -> None:
             act = self._actuated
