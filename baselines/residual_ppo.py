@@ -158,6 +158,15 @@ class ResidualPpoConfig:
     """Adam step size (initial value: the adaptive schedule adjusts it to ``desired_kl``)."""
     desired_kl: float = 0.01
     """Target KL of rsl_rl's adaptive learning-rate schedule."""
+    critic_learning_rate: float = 0.0
+    """The critic's own fixed Adam step size; 0 (the default): rsl_rl's one step size for
+    actor and critic. With the small exploration std the hand priors need, KL(old ‖ new)
+    exceeds 2 × ``desired_kl`` even at the schedule's floor of 1e-5 (write-on-paper and
+    trigger-lever, SAPIEN: 0.02–0.07 per minibatch at 1e-5), so the shared step size sits at
+    1e-5 from the first update on, for the critic too."""
+    clipped_value_loss: bool = True
+    """rsl_rl's clipped value loss (the value may move ±``clip_param`` per update where that
+    helps the loss; in return units)."""
     clip_param: float = 0.2
     """PPO ratio clip ε."""
     gamma: float = 0.99
@@ -192,6 +201,10 @@ class ResidualPpoConfig:
                                           for s in self.residual_scale):
             raise ValueError(f"residual_scale must list positive numbers, got "
                              f"{self.residual_scale!r}")
+        if not (isinstance(self.critic_learning_rate, (int, float))
+                and math.isfinite(self.critic_learning_rate) and self.critic_learning_rate >= 0):
+            raise ValueError(f"critic_learning_rate must be > 0, or 0 for the actor's step "
+                             f"size, got {self.critic_learning_rate!r}")
         for name in ("init_std", "learning_rate", "clip_param", "desired_kl", "max_grad_norm"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
@@ -238,11 +251,13 @@ def train_cfg(c: ResidualPpoConfig, act_dim: int) -> dict:
                  "clip_param": c.clip_param, "gamma": c.gamma, "lam": c.lam,
                  "value_loss_coef": c.value_loss_coef, "entropy_coef": c.entropy_coef,
                  "learning_rate": c.learning_rate, "max_grad_norm": c.max_grad_norm,
-                 "schedule": "adaptive", "desired_kl": c.desired_kl}
-    if c.uncertainty_loss_coef > 0:
+                 "schedule": "adaptive", "desired_kl": c.desired_kl,
+                 "use_clipped_value_loss": c.clipped_value_loss}
+    if c.uncertainty_loss_coef > 0 or c.critic_learning_rate > 0:
         algorithm.update({"class_name": "resbench.baselines.uncertainty_ppo:UncertaintyLossPPO",
                           "uncertainty_coef": c.uncertainty_loss_coef,
-                          "residual_scale": c.scale_vector(act_dim).tolist()})
+                          "residual_scale": c.scale_vector(act_dim).tolist(),
+                          "critic_learning_rate": c.critic_learning_rate or None})
     critic = {k: v for k, v in _actor_cfg(c).items() if k != "distribution_cfg"}
     return {"num_steps_per_env": c.num_steps_per_env, "save_interval": 10 ** 9,
             "obs_groups": {"actor": ["policy"], "critic": ["policy"]},

@@ -22,11 +22,16 @@ class UncertaintyLossPPO(PPO):
     """rsl_rl's PPO with the loss term −λ E_b[σ(s_b) ‖c ⊙ tanh(μ_θ(s_b))‖] (module docstring).
 
     Extra arguments (through the runner config's ``algorithm`` block): ``uncertainty_coef`` λ,
-    ``residual_scale`` c (A,) and ``sigma_key``, the observation group holding σ(s) (B, 1).
+    ``residual_scale`` c (A,), ``sigma_key``, the observation group holding σ(s) (B, 1), and
+    ``critic_learning_rate``: if given, the critic has its own Adam parameter group at this
+    fixed step size and only the actor's follows the KL-adaptive schedule (upstream: one step
+    size for both, so when a small exploration std drives the actor's step to the schedule's
+    floor of 1e-5 the critic is frozen with it); None is upstream's single group.
     Feed-forward models only, one device, no RND / symmetry / mixed precision (refused)."""
 
     def __init__(self, actor, critic, storage, uncertainty_coef: float = 0.0,
-                 residual_scale: list[float] | None = None, sigma_key: str = "sigma", **kwargs):
+                 residual_scale: list[float] | None = None, sigma_key: str = "sigma",
+                 critic_learning_rate: float | None = None, **kwargs):
         for key in ("rnd_cfg", "symmetry_cfg", "multi_gpu_cfg"):
             if kwargs.get(key):
                 raise ValueError(f"UncertaintyLossPPO does not support {key}")
@@ -39,6 +44,13 @@ class UncertaintyLossPPO(PPO):
         self.residual_scale = torch.as_tensor(residual_scale, dtype=torch.float32,
                                               device=self.device)
         self.sigma_key = sigma_key
+        self.critic_learning_rate = None if critic_learning_rate is None \
+            else float(critic_learning_rate)
+        if self.critic_learning_rate is not None:
+            # two parameter groups: the actor's follows the KL schedule, the critic's is fixed
+            self.optimizer = type(self.optimizer)([
+                {"params": list(self.actor.parameters()), "lr": self.learning_rate},
+                {"params": list(self.critic.parameters()), "lr": self.critic_learning_rate}])
 
     def update(self) -> dict[str, float]:
         """``PPO.update`` (feed-forward branch) with the uncertainty term added to the loss."""
@@ -100,5 +112,6 @@ class UncertaintyLossPPO(PPO):
                 self.learning_rate = max(1e-5, self.learning_rate / 1.5)
             elif kl_mean < self.desired_kl / 2.0 and kl_mean > 0.0:
                 self.learning_rate = min(1e-2, self.learning_rate * 1.5)
-            for group in self.optimizer.param_groups:
+            groups = self.optimizer.param_groups
+            for group in groups[:1] if self.critic_learning_rate is not None else groups:
                 group["lr"] = self.learning_rate

@@ -104,6 +104,31 @@ def test_the_subclass_with_lambda_zero_is_rsl_rl_ppo_bit_for_bit():
         assert torch.equal(base[k], ours[k]), k
 
 
+def test_a_separate_critic_step_size_leaves_the_actor_on_the_kl_schedule():
+    """``critic_learning_rate``: the critic's Adam group keeps its fixed step size while the
+    actor's follows the KL schedule; 0 is upstream's single group."""
+    venv = point_venv(ConstantPrior(0.0))
+    shared = make_runner(venv, ResidualPpoConfig(**SMALL), 5)
+    assert len(shared.alg.optimizer.param_groups) == 1
+    cfg = ResidualPpoConfig(**{**SMALL, "learning_rate": 5e-4, "desired_kl": 1e-6},
+                            critic_learning_rate=2e-3)
+    runner = make_runner(venv, cfg, 5)
+    assert isinstance(runner.alg, UncertaintyLossPPO)
+    actor_group, critic_group = runner.alg.optimizer.param_groups
+    assert {id(p) for p in actor_group["params"]} == {id(p) for p in runner.alg.actor.parameters()}
+    assert {id(p) for p in critic_group["params"]} == \
+        {id(p) for p in runner.alg.critic.parameters()}
+    before = {k: v.clone() for k, v in runner.alg.critic.state_dict().items()}
+    runner.learn(2)
+    venv.close()
+    assert actor_group["lr"] < 5e-4            # a tiny KL target: the schedule cut it
+    assert runner.alg.learning_rate == actor_group["lr"]
+    assert critic_group["lr"] == 2e-3
+    assert any(not torch.equal(before[k], v) for k, v in runner.alg.critic.state_dict().items())
+    with pytest.raises(ValueError, match="critic_learning_rate"):
+        ResidualPpoConfig(critic_learning_rate=-1.0)
+
+
 def test_the_uncertainty_loss_enlarges_the_residual_where_sigma_is_large():
     sizes = {}
     for lam in (0.0, 50.0):
