@@ -40,11 +40,14 @@ they cannot be passed as arguments here); torch runs single-threaded on the CPU.
 machine → the same record up to wall times (``wall_time_s`` and ``extra.time_split_s``, where
 the run's time went: env, gradient steps, actor, curve evaluations).
 
-When ``ctx.work_dir`` is set, each curve point and the end of training write ``residual_sac.safetensors`` (policy =
-actor + critic + target critic, ``log_ent_coef``, the three Adam optimizers' tensors, the replay
-buffer's arrays) and then ``residual_sac.json`` (config, counters, curve, the
-optimizers' hyper-parameters, every RNG state as JSON lists, the SHA-256 of the tensor file). The
-JSON is written last and atomically, so it marks a complete checkpoint. Nothing is pickled.
+When ``ctx.work_dir`` is set, each curve point and the end of training write
+``residual_sac-<hash>.safetensors`` (policy = actor + critic + target critic, ``log_ent_coef``,
+the three Adam optimizers' tensors, the replay buffer's arrays; a new file named by the first
+16 hex digits of its SHA-256) and then ``residual_sac.json`` (config, counters, curve, the
+optimizers' hyper-parameters, every RNG state as JSON lists, the tensor file's name and
+SHA-256). The JSON is written last and atomically, so it marks a complete checkpoint; a run
+killed between the two files still has the previous checkpoint whole (its JSON names its own
+tensor file), and older tensor files go only after the new JSON is in place. Nothing is pickled.
 ``train`` resumes from a checkpoint in ``work_dir``: it rebuilds the model from the same seed, loads
 every state and continues from the checkpoint's episode; the continuation is bit-identical to
 the uninterrupted run (tested), because everything a run's future depends on — weights, optimizer
@@ -69,6 +72,7 @@ from typing import Callable, Literal
 import gymnasium as gym
 import numpy as np
 import torch
+from safetensors.torch import load as load_tensors
 from safetensors.torch import load_file
 from safetensors.torch import save as save_tensors
 from stable_baselines3 import SAC
@@ -90,6 +94,8 @@ from resbench.tasks.atomic import atomic_write
 
 CHECKPOINT_JSON = "residual_sac.json"
 CHECKPOINT_TENSORS = "residual_sac.safetensors"
+"""The tensor file's name before it was named by its hash (still read, removed on saving)."""
+_TENSORS_STEM = "residual_sac"
 _CHECKPOINT_FORMAT = 2
 
 
@@ -509,9 +515,10 @@ def save_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
         arr = np.ascontiguousarray(getattr(buf, name)[:n])
         tensors[f"buffer.{name}"] = torch.from_numpy(arr.astype(np.float32, copy=False).copy())
     blob = save_tensors(tensors)
-    with atomic_write(work_dir / CHECKPOINT_TENSORS, "wb") as f:
-        f.write(blob)
     digest = hashlib.sha256(blob).hexdigest()
+    name = f"{_TENSORS_STEM}-{digest[:16]}.safetensors"
+    with atomic_write(work_dir / name, "wb") as f:
+        f.write(blob)
     np_state = np.random.get_state()
     py_state = random.getstate()
     meta = {
@@ -529,10 +536,21 @@ def save_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
             "explore": explore.bit_generator.state,
         },
         "curve": curve,
+        "tensors_file": name,
         "tensors_sha256": digest,
     }
     with atomic_write(work_dir / CHECKPOINT_JSON) as f:
         json.dump(meta, f)
+    for old in [*work_dir.glob(f"{_TENSORS_STEM}-*.safetensors"), work_dir / CHECKPOINT_TENSORS]:
+        if old.name != name:
+            old.unlink(missing_ok=True)
+
+
+def checkpoint_tensors(work_dir: Path) -> Path:
+    """The tensor file that ``work_dir``'s checkpoint JSON commits (older checkpoints, without
+    ``tensors_file``, used the fixed name ``CHECKPOINT_TENSORS``)."""
+    meta = json.loads((Path(work_dir) / CHECKPOINT_JSON).read_text())
+    return Path(work_dir) / meta.get("tensors_file", CHECKPOINT_TENSORS)
 
 
 def load_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, model: SAC,
@@ -547,11 +565,16 @@ def load_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
     if meta["identity"] != _identity(method, ctx):
         raise ValueError(f"the checkpoint in {work_dir} was written by another configuration or "
                          f"seed ({meta['identity']}); delete it or use another work_dir")
-    tpath = work_dir / CHECKPOINT_TENSORS
-    if hashlib.sha256(tpath.read_bytes()).hexdigest() != meta["tensors_sha256"]:
-        raise ValueError(f"{tpath} does not match {CHECKPOINT_JSON} (interrupted write?); "
-                         "delete both to restart")
-    tensors = load_file(str(tpath))
+    tpath = work_dir / meta.get("tensors_file", CHECKPOINT_TENSORS)
+    try:
+        blob = tpath.read_bytes()
+    except OSError as e:
+        raise ValueError(f"{tpath}, named by {CHECKPOINT_JSON}, is unreadable ({e}); delete "
+                         f"{CHECKPOINT_JSON} to restart the run") from None
+    if hashlib.sha256(blob).hexdigest() != meta["tensors_sha256"]:
+        raise ValueError(f"{tpath} does not match {CHECKPOINT_JSON} (damaged?); "
+                         f"delete {CHECKPOINT_JSON} to restart the run")
+    tensors = load_tensors(blob)
     model.policy.load_state_dict({k[len("policy."):]: v for k, v in tensors.items()
                                   if k.startswith("policy.")})
     if model.log_ent_coef is not None:

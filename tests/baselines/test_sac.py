@@ -13,7 +13,7 @@ from safetensors.torch import load_file
 from resbench.baselines.methods import resolve_method
 from resbench.baselines.promp import ProMPConfig
 from resbench.baselines.sac import (
-    CHECKPOINT_JSON, CHECKPOINT_TENSORS, ResidualSacMethod, SacConfig, SmdpReplayBuffer)
+    CHECKPOINT_JSON, ResidualSacMethod, SacConfig, SmdpReplayBuffer, checkpoint_tensors)
 
 from resbench.baselines.base import evaluate
 from test_residual import fake_context
@@ -75,6 +75,10 @@ def test_resume_after_an_interruption_gives_the_uninterrupted_curve(tmp_path):
                                                             progress=crash_at_5))
     meta = json.loads((work / CHECKPOINT_JSON).read_text())
     assert meta["counters"]["episodes"] == 4          # the last checkpoint (curve point at 4)
+    assert [p.name for p in work.glob("*.safetensors") if p.name.startswith("residual_sac")] \
+        == [meta["tensors_file"]]                     # the earlier checkpoints' files are gone
+    # killed between a new tensor file and its JSON: the committed checkpoint is still whole
+    (work / "residual_sac-0000000000000000.safetensors").write_bytes(b"half written")
     resumed = ResidualSacMethod(tiny_config()).train(fake_context(6, seed=1, work_dir=work))
     assert resumed.extra["resumed_from_episode"] == 4
     assert resumed.curve == full.curve
@@ -82,15 +86,15 @@ def test_resume_after_an_interruption_gives_the_uninterrupted_curve(tmp_path):
     for key in ("decisions", "base_steps", "gradient_steps"):
         assert resumed.extra[key] == full.extra[key]
     # identical weights at the end, too
-    wa = load_file(str(tmp_path / "a" / CHECKPOINT_TENSORS))
-    wb = load_file(str(work / CHECKPOINT_TENSORS))
+    wa = load_file(str(checkpoint_tensors(tmp_path / "a")))
+    wb = load_file(str(checkpoint_tensors(work)))
     assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
 
 
 def test_checkpoint_is_safetensors_and_json_and_guards_its_config(tmp_path):
     cfg = tiny_config(learning_starts=5)
     ResidualSacMethod(cfg).train(fake_context(2, seed=0, work_dir=tmp_path))
-    tensors = load_file(str(tmp_path / CHECKPOINT_TENSORS))
+    tensors = load_file(str(checkpoint_tensors(tmp_path)))
     assert any(k.startswith("policy.actor.") for k in tensors)
     assert any(k.startswith("policy.critic_target.") for k in tensors)
     assert any(k.startswith("optim.critic.") for k in tensors)
@@ -104,6 +108,12 @@ def test_checkpoint_is_safetensors_and_json_and_guards_its_config(tmp_path):
     with pytest.raises(ValueError, match="another configuration"):
         ResidualSacMethod(tiny_config(learning_starts=5, gamma=0.9)).train(
             fake_context(2, seed=0, work_dir=tmp_path))
+    checkpoint_tensors(tmp_path).write_bytes(b"damaged")
+    with pytest.raises(ValueError, match="does not match residual_sac.json"):
+        ResidualSacMethod(cfg).train(fake_context(2, seed=0, work_dir=tmp_path))
+    checkpoint_tensors(tmp_path).unlink()
+    with pytest.raises(ValueError, match="named by residual_sac.json, is unreadable"):
+        ResidualSacMethod(cfg).train(fake_context(2, seed=0, work_dir=tmp_path))
 
 
 def test_smdp_buffer_returns_per_transition_discounts():
@@ -192,7 +202,7 @@ def test_load_policy_rebuilds_the_trained_policy_from_its_checkpoint(tmp_path):
     assert again == final_eval(trained, ctx)
     assert ident["class"] == "residual-sac" and ident["seed"] == 0
     # The saved policy alone is enough: the training state can go.
-    (tmp_path / CHECKPOINT_TENSORS).unlink()
+    checkpoint_tensors(tmp_path).unlink()
     (tmp_path / CHECKPOINT_JSON).unlink()
     policy, _ = load_policy(tmp_path, ctx.demos, ctx.max_episode_steps)
     assert [o.to_record() for o in evaluate(ctx.make_env(), policy, ctx.curve_seeds)] == again
