@@ -97,7 +97,6 @@ class PandaRobot:
         self.model: RobotModel | None = None
         self.plant_model: RobotModel | None = None
         self.controller: CartesianImpedanceController | None = None
-        self._loop: tuple | None = None    # (engine, read, torque_step) of ``run``
 
     # -- build / reset -------------------------------------------------------------------------
     def build(self, engine: Engine) -> None:
@@ -110,7 +109,6 @@ class PandaRobot:
         self.controller = CartesianImpedanceController(self.model, self.gains)
         # the law plus the plant friction, one kernel call with every lookup bound
         self._torque = self.controller.torque_fn(self.friction.packed)
-        self._loop = None
 
     def inverse_kinematics(self, pose: Pose, q_ref: np.ndarray = PANDA_READY) -> np.ndarray:
         """Joint configuration putting the controlled frame at world ``pose`` (from ``q_ref``)."""
@@ -139,15 +137,9 @@ class PandaRobot:
 
     def run(self, engine: Engine, n: int) -> None:
         """``n`` physics steps, each ``control(engine)`` then ``engine.step(1)`` — the same
-        torques, bit for bit (tested) — through the engine's ``torque_stepper``: the policy
+        torques, bit for bit (tested) — through the engine's ``torque_loop``: the policy
         step's hot loop."""
-        if self._loop is None or self._loop[0] is not engine:
-            self._loop = (engine, *engine.torque_stepper(self.name))
-        _, read, torque_step = self._loop
-        torque = self._torque
-        for _ in range(n):
-            q, qd = read()
-            torque_step(torque(q, qd))
+        engine.torque_loop(self.name, self._torque, n)
 
     def frame_pose(self, engine: Engine) -> Pose:
         """World pose of the controlled frame, read from the engine."""

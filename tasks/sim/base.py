@@ -407,22 +407,19 @@ class Engine(ABC):
     def step(self, n: int = 1) -> None:
         """Advance the world by ``n`` physics steps of ``dt`` seconds, applying the actuation."""
 
-    def torque_stepper(self, name: str) -> tuple[Callable[[], tuple[np.ndarray, np.ndarray]],
-                                                 Callable[[np.ndarray], None]]:
-        """``(read, torque_step)`` for a loop that reads articulation ``name``'s joints and sets
-        its torques at every physics step (a 1 kHz controller): ``read()`` is
-        ``get_joint_state(name)``, ``torque_step(tau)`` is ``set_joint_torques(name, tau)``
-        then ``step(1)``, with exactly their effect (the torque stays held for later steps).
-        ``tau`` must be a float64 array of shape (n,) that the caller does not change
-        afterwards. Engines override it to skip the per-call lookups and conversions where the
-        articulation is the only one actuated; this default composes the public methods."""
-        def read() -> tuple[np.ndarray, np.ndarray]:
-            return self.get_joint_state(name)
-
-        def torque_step(tau: np.ndarray) -> None:
-            self.set_joint_torques(name, tau)
+    def torque_loop(self, name: str, torque: Callable[[np.ndarray, np.ndarray], np.ndarray],
+                    n: int) -> None:
+        """``n`` physics steps of a joint-torque controller on articulation ``name`` (a 1 kHz
+        law): each step is ``q, qd = get_joint_state(name)``, ``set_joint_torques(name,
+        torque(q, qd))``, ``step(1)``, with exactly their effect (the last torque stays held
+        for later steps). ``torque`` must return a new float64 array of shape (n,) and must not
+        use the engine. Engines override it with the loop inlined (every lookup bound once)
+        where the articulation is the only one actuated; this default composes the public
+        methods."""
+        for _ in range(n):
+            q, qd = self.get_joint_state(name)
+            self.set_joint_torques(name, torque(q, qd))
             self.step(1)
-        return read, torque_step
 
     @abstractmethod
     def contacts(self, a: str, b: str) -> list[Contact]:

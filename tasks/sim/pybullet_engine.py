@@ -47,7 +47,6 @@ Modelling choices (see ``base.py`` for the ones shared by all engines):
 
 from __future__ import annotations
 
-import functools
 import math
 import weakref
 from operator import itemgetter
@@ -446,33 +445,32 @@ class PyBulletEngine(EngineCommon, Engine):
                                             forces=tau, physicsClientId=cid)
             p.stepSimulation(physicsClientId=cid)
 
-    def torque_stepper(self, name: str):
-        """``Engine.torque_stepper``: while ``name`` is the only actuated articulation and has
-        no PD targets or drives, ``torque_step`` sends the torques and steps PyBullet directly
-        (what ``step(1)`` does for it), holding them as ``set_joint_torques`` would."""
+    def torque_loop(self, name: str, torque, n: int) -> None:
+        """``Engine.torque_loop`` with the loop inlined while ``name`` is the only actuated
+        articulation and has no PD targets or drives: ``getJointStates``, then
+        ``setJointMotorControlArray`` and ``stepSimulation`` directly (what ``step(1)`` does for
+        it); the last torque is held as ``set_joint_torques`` holds it. Otherwise (and for a
+        first step that registers the torques) it takes the base loop."""
         art = self._arts.get(name) or self._art(name)
-        uid, idx, cid, n = art.uid, art.joint_indices, self._cid, art.act.n
+        done = 0
+        while done < n and not (len(self._actuated) == 1 and self._actuated[0] is art
+                                and art.act.pd is None and art.act.drive is None):
+            Engine.torque_loop(self, name, torque, 1)
+            done += 1
+        if done == n:
+            return
+        uid, idx, cid, shape = art.uid, art.joint_indices, self._cid, (art.act.n,)
         get, send, advance = p.getJointStates, p.setJointMotorControlArray, p.stepSimulation
-        torque = p.TORQUE_CONTROL
-
-        def read() -> tuple[np.ndarray, np.ndarray]:
-            # _joint_state's body with its lookups bound, not a partial of it: measured back
-            # to back, the partial ran at 77-78 % of raw, this at 78-79 % (bench_env_speed.py)
+        mode, first, second, array = p.TORQUE_CONTROL, _FIRST, _SECOND, np.array
+        for _ in range(n - done):
             states = get(uid, idx, physicsClientId=cid)
-            return np.array(list(map(_FIRST, states))), np.array(list(map(_SECOND, states)))
-
-        def torque_step(tau: np.ndarray) -> None:
-            act = self._actuated
-            if tau.shape != (n,) or len(act) != 1 or act[0] is not art \
-                    or art.act.pd is not None or art.act.drive is not None:
-                self.set_joint_torques(name, tau)        # checks, registers, or other actuation
-                self.step(1)
-                return
-            art.act.tau_ff = tau
-            forces = art.tau_list = tau.tolist()
-            send(uid, idx, torque, forces=forces, physicsClientId=cid)
+            tau = torque(array(list(map(first, states))), array(list(map(second, states))))
+            if tau.shape != shape:
+                raise ValueError(f"{name!r}: the torque must have shape {shape}, got {tau.shape}")
+            forces = tau.tolist()
+            send(uid, idx, mode, forces=forces, physicsClientId=cid)
             advance(physicsClientId=cid)
-        return read, torque_step
+        art.act.tau_ff, art.tau_list = tau, forces
 
     def _joint_state(self, art: _Articulation) -> tuple[np.ndarray, np.ndarray]:
         states = p.getJointStates(art.uid, art.joint_indices, physicsClientId=self._cid)

@@ -50,7 +50,6 @@ apart (they empty the contact caches, not the slot order).
 
 from __future__ import annotations
 
-import functools
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -475,27 +474,31 @@ class SapienEngine(EngineCommon, Engine):
                     art.handle.set_qf(tau.astype(np.float32))
             system.step()
 
-    def torque_stepper(self, name: str):
-        """``Engine.torque_stepper``: while ``name`` is the only actuated articulation and has
-        no PD targets, ``torque_step`` sets its joint forces and steps the PhysX system directly
-        (what ``step(1)`` does for it), holding them as ``set_joint_torques`` would. The system
-        and the handle are looked up at each call (``restore`` makes a fresh PhysX scene)."""
+    def torque_loop(self, name: str, torque, n: int) -> None:
+        """``Engine.torque_loop`` with the loop inlined while ``name`` is the only actuated
+        articulation, has no PD targets and its joints are in PhysX's order: ``get_qpos`` /
+        ``get_qvel`` (as float64), ``set_qf`` and the PhysX step directly (what ``step(1)``
+        does for it); the last torque is held as ``set_joint_torques`` holds it. Otherwise
+        (and for a first step that registers the torques) it takes the base loop."""
         art = self._arts.get(name) or self._art(name)
-        n, inv, f32 = art.act.n, art.inv_perm, np.float32
-        read = functools.partial(self._joint_state, art)
-
-        def torque_step(tau: np.ndarray) -> None:
-            act = self._actuated
-            if tau.shape != (n,) or len(act) != 1 or act[0] is not art \
-                    or art.act.pd is not None:
-                self.set_joint_torques(name, tau)        # checks, registers, or other actuation
-                self.step(1)
-                return
-            art.act.tau_ff = tau
-            qf = art.qf = (tau if inv is None else tau[inv]).astype(f32)
-            art.handle.set_qf(qf)
-            self._system.step()
-        return read, torque_step
+        done = 0
+        while done < n and not (len(self._actuated) == 1 and self._actuated[0] is art
+                                and art.act.pd is None and art.perm is None):
+            Engine.torque_loop(self, name, torque, 1)
+            done += 1
+        if done == n:
+            return
+        shape, f32, f64 = (art.act.n,), np.float32, np.float64
+        h, step = art.handle, self._system.step
+        get_q, get_qd, set_qf = h.get_qpos, h.get_qvel, h.set_qf
+        for _ in range(n - done):
+            tau = torque(get_q().astype(f64), get_qd().astype(f64))
+            if tau.shape != shape:
+                raise ValueError(f"{name!r}: the torque must have shape {shape}, got {tau.shape}")
+            qf = tau.astype(f32)
+            set_qf(qf)
+            step()
+        art.act.tau_ff, art.qf = tau, qf
 
     @staticmethod
     def _joint_state(art: _Articulation) -> tuple[np.ndarray, np.ndarray]:

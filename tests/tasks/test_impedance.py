@@ -94,7 +94,7 @@ def test_joints_at_rest_report_the_velocity_their_positions_show(backend):
 
 @pytest.mark.parametrize("backend", ["pybullet", "sapien"])
 def test_the_bound_hot_loop_steps_exactly_like_control_then_step(backend):
-    """``PandaRobot.run`` (the engine's ``torque_stepper`` + the controller's ``torque_fn``)
+    """``PandaRobot.run`` (the engine's ``torque_loop`` + the controller's ``torque_fn``)
     leaves the same joints, bit for bit, as ``control(engine); engine.step(1)``, across
     set-point changes and a reset (restore) in between."""
     from resbench.tasks.env import TaskEnv
@@ -125,23 +125,34 @@ def test_the_bound_hot_loop_steps_exactly_like_control_then_step(backend):
 
 
 @pytest.mark.parametrize("backend", ["pybullet", "sapien"])
-def test_engine_fast_torque_step_equals_the_generic_one(backend):
-    """An engine's ``torque_stepper`` override and the base class's (set_joint_torques +
-    step(1)) leave the same joints, bit for bit, for the same torques."""
+def test_engine_fast_torque_loop_equals_the_generic_one(backend):
+    """An engine's ``torque_loop`` override and the base class's (get_joint_state,
+    set_joint_torques, step(1) per step) leave the same joints and the same held torque, bit
+    for bit, for the same torque law, from a fresh env (the first step registers the
+    torques) and across loops; a torque of the wrong shape is refused."""
     from resbench.tasks.sim.base import Engine
 
-    def run(stepper_of) -> np.ndarray:
+    def run(loop) -> np.ndarray:
         env = TaskEnv("block-insertion", backend)
         env.reset(seed=1)
-        read, torque_step = stepper_of(env.engine, "panda")
         rng = np.random.default_rng(0)
-        for _ in range(50):
-            q, qd = read()
-            torque_step(-2.0 * qd + rng.normal(0, 1.0, 7))
-        out = np.concatenate(env.engine.get_joint_state("panda"))
+        noise = rng.normal(0, 1.0, (50, 7))
+        k = iter(range(50))
+
+        def law(q, qd):
+            return -2.0 * qd - 0.5 * (q - q0) + noise[next(k)]
+        q0 = env.engine.get_joint_state("panda")[0]
+        for n in (1, 9, 40):
+            loop(env.engine, "panda", law, n)
+        env.engine.step(3)                        # the last torque stays held
+        q, qd = env.engine.get_joint_state("panda")
+        assert np.abs(q - q0).max() > 1e-3                      # the law moved the arm
+        out = np.concatenate([q, qd, env.engine._arts["panda"].act.tau_ff])
+        with pytest.raises(ValueError, match="must have shape"):
+            loop(env.engine, "panda", lambda q, qd: np.zeros(6), 2)
         env.close()
         return out
 
-    fast = run(lambda eng, name: eng.torque_stepper(name))
-    generic = run(lambda eng, name: Engine.torque_stepper(eng, name))
+    fast = run(lambda eng, name, law, n: eng.torque_loop(name, law, n))
+    generic = run(lambda eng, name, law, n: Engine.torque_loop(eng, name, law, n))
     assert np.array_equal(fast, generic)
