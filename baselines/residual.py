@@ -72,6 +72,15 @@ problem is Markov again and a residual can act like an integral term (u_t = u_{t
 memoryless proportional correction leaves millimetres of error, too much for a 1 mm clearance.
 The gate is not a feature: at every decision β = 1 by construction.
 
+Incremental residual (``SacConfig.residual_mode = "incremental"``)
+------------------------------------------------------------------
+The learner's action a_t ∈ [-1, 1]⁶ is a change of the residual: u_t = clip(u_{t−1} + r a_t,
+±1), r = ``residual_increment``, and u_t (not a_t) sets the set-point and the next features'
+u_{t−1} (reset to zero after a β = 0 step, as in the absolute mode). Holding a correction is the
+zero action and a proportional map a_t = −k e_t is the integral term itself, the form of
+``scripts/scripted_residual.py`` (u ← u − k e, 70–80 % on the variance gate). The semi-MDP is the
+same: u_{t−1} is in the state.
+
 Reference: [C22] J. Carvalho, D. Koert, M. Daniv, J. Peters, "Residual Robot Learning for
 Object-Centric Probabilistic Movement Primitives", arXiv:2203.03918, 2022.
 """
@@ -163,9 +172,16 @@ class ResidualComposer:
     """
 
     def __init__(self, promp: ProMP, gate: Gate, scale: ResidualScale, n_steps: int,
-                 last_action_feature: bool = True):
+                 last_action_feature: bool = True, increment: float | None = None):
         if n_steps < 2:
             raise ValueError(f"n_steps must be >= 2, got {n_steps}")
+        if increment is not None:
+            if not (np.isfinite(increment) and 0 < increment <= 1):
+                raise ValueError(f"increment must be in (0, 1], got {increment!r}")
+            if not last_action_feature:
+                raise ValueError("an incremental residual needs its accumulated correction "
+                                 "u_{t-1} among the features (last_action_feature=True)")
+        self.increment = increment
         self.nominal = NominalPolicy(promp, n_steps)
         self.gate = gate
         self.scale = scale
@@ -203,13 +219,19 @@ class ResidualComposer:
 
     def action(self, step: int, beta: int, u: np.ndarray | None) -> np.ndarray:
         """Set-point of ``step``: the nominal composed with the residual ``u`` (ignored, and may
-        be None, when β = 0)."""
+        be None, when β = 0). With an ``increment`` the learner's ``u`` is a change:
+        the residual applied is ``clip(u_{t−1} + increment · clip(u, ±1), ±1)`` (module
+        docstring, "Incremental residual")."""
         nom = self.nominal_action(step)
         if beta == 0:
             self.last_u = np.zeros(6)
             return compose(nom, 0, np.zeros(3), np.zeros(3))
         if u is None:
             raise ValueError(f"step {step} is gated (beta = 1) but no residual action was given")
+        if self.increment is not None:
+            self.scale.delta(u)                                     # shape and finiteness
+            u = np.clip(self.last_u + self.increment * np.clip(np.asarray(u, dtype=float),
+                                                               -1.0, 1.0), -1.0, 1.0)
         dp, dw = self.scale.delta(u)
         self.last_u = np.clip(np.asarray(u, dtype=float), -1.0, 1.0)
         return compose(nom, 1, dp, dw)
@@ -238,9 +260,10 @@ class ResidualEnv(gym.Wrapper):
 
     def __init__(self, env: gym.Env, promp: ProMP, gate: Gate, scale: ResidualScale,
                  n_steps: int, reset_seeds: list[int] | None = None,
-                 last_action_feature: bool = True):
+                 last_action_feature: bool = True, increment: float | None = None):
         super().__init__(env)
-        self.composer = ResidualComposer(promp, gate, scale, n_steps, last_action_feature)
+        self.composer = ResidualComposer(promp, gate, scale, n_steps, last_action_feature,
+                                         increment)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.composer.feature_dim,),
                                                 np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)

@@ -117,6 +117,13 @@ class SacConfig:
     last_action_feature: bool = True
     """Give the residual its previous action u_{t−1} as a feature (see ``baselines/residual.py``:
     it lets the residual hold a correction, like an integral term)."""
+    residual_mode: Literal["absolute", "incremental"] = "absolute"
+    """``absolute``: the learner's action u_t is the residual. ``incremental``: it is a change,
+    u_t = clip(u_{t−1} + ``residual_increment`` · a_t, ±1) (``baselines/residual.py``,
+    "Incremental residual"): the integral term by construction. Needs ``last_action_feature``."""
+    residual_increment: float = 0.1
+    """Largest change of u per decision in the incremental mode, as a fraction of the scale
+    (0.1: 2.5 mm of translation per 10 Hz step at the 2.5 cm scale)."""
     learning_rate: float = 3e-4
     """Adam learning rate of actor, critics and entropy coefficient."""
     buffer_size: int = 100_000
@@ -196,10 +203,21 @@ class SacConfig:
         for name in ("residual_position_scale", "residual_rotation_scale", "init_mean_scale"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"SacConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+        if not 0 < self.residual_increment <= 1:
+            raise ValueError(f"SacConfig.residual_increment must be in (0, 1], got "
+                             f"{self.residual_increment!r}")
+        if self.residual_mode == "incremental" and not self.last_action_feature:
+            raise ValueError("SacConfig: residual_mode = 'incremental' needs "
+                             "last_action_feature = true (u_{t-1} is part of the state)")
 
     @property
     def scale(self) -> ResidualScale:
         return ResidualScale(self.residual_position_scale, self.residual_rotation_scale)
+
+    @property
+    def increment(self) -> float | None:
+        """The composer's ``increment``: None in the absolute mode."""
+        return self.residual_increment if self.residual_mode == "incremental" else None
 
     @property
     def sb3_ent_coef(self) -> str | float:
@@ -392,12 +410,14 @@ class ResidualSacMethod(Method):
                 raise ValueError(f"the checkpoint in {work_dir} has {counters.episodes} "
                                  f"training episodes, more than the {ctx.train_episodes} asked "
                                  f"for; use a fresh work_dir")
-        policy = residual_policy(ResidualComposer(promp, gate, c.scale, T, c.last_action_feature),
+        policy = residual_policy(ResidualComposer(promp, gate, c.scale, T, c.last_action_feature,
+                                                  c.increment),
                                  _deterministic_actor(model))
         env = ctx.make_env()
         try:
             renv = ResidualEnv(env, promp, gate, c.scale, T, reset_seeds=ctx.train_seeds,
-                               last_action_feature=c.last_action_feature)
+                               last_action_feature=c.last_action_feature,
+                               increment=c.increment)
             renv.seeds_used = counters.episodes
             budgets = set(ctx.curve_budgets)
 
@@ -666,6 +686,7 @@ def load_policy(work_dir: Path, demos: Callable[[int, int], np.ndarray],
         raise ValueError(f"{tpath}: the weights do not fit the policy's network ({e})") from None
     promp = fit_promp(_DemoSource(demos), c.demos, c.promp)
     gate = make_gate(c.gate, promp, max_episode_steps, radius=c.gate_radius, eps=c.gate_eps)
-    composer = ResidualComposer(promp, gate, c.scale, max_episode_steps, c.last_action_feature)
+    composer = ResidualComposer(promp, gate, c.scale, max_episode_steps, c.last_action_feature,
+                                c.increment)
     return residual_policy(composer, _deterministic_actor(model)), {
         "class": "residual-sac", "seed": meta["seed"], "config": meta["config"]}

@@ -191,6 +191,37 @@ def test_features_carry_the_last_applied_residual(promp):
     assert short.feature_dim == FEATURE_DIM - 6 == short.features(obs, 0).shape[0]
 
 
+def test_incremental_residual_accumulates_the_learner_changes(promp):
+    """``increment`` r: u_t = clip(u_{t-1} + r clip(a_t, ±1), ±1) sets the set-point and the
+    next features' u_{t-1}; zero action holds the correction; β = 0 and a new episode reset it."""
+    comp = ResidualComposer(promp, AlwaysGate(), ResidualScale(), 20, increment=0.25)
+    obs, _ = FakeInsertionEnv().reset(seed=3)
+    comp.begin(obs)
+    a = np.array([1.0, -3.0, 0.0, 0.0, 0.0, 0.0])
+    got = comp.action(0, 1, a)
+    np.testing.assert_allclose(got[:3], comp.nominal_action(0)[:3] + 0.025 * np.array(
+        [0.25, -0.25, 0.0]), atol=1e-15)
+    for step in (1, 2, 3, 4, 5):
+        got = comp.action(step, 1, a)
+    u = np.array([1.0, -1.0, 0, 0, 0, 0])                    # 6 × 0.25, clipped at ±1
+    np.testing.assert_allclose(comp.features(obs, 6)[27:], u, rtol=1e-6)
+    np.testing.assert_allclose(got[:3], comp.nominal_action(5)[:3] + 0.025 * u[:3], atol=1e-15)
+    held = comp.action(6, 1, np.zeros(6))                    # the zero action holds it
+    np.testing.assert_allclose(held[:3], comp.nominal_action(6)[:3] + 0.025 * u[:3], atol=1e-15)
+    back = comp.action(7, 1, np.array([-1.0, 0, 0, 0, 0, 0]))
+    np.testing.assert_allclose(back[:3] - comp.nominal_action(7)[:3],
+                               0.025 * np.array([0.75, -1.0, 0.0]), atol=1e-15)
+    comp.action(8, 0, None)
+    assert np.array_equal(comp.features(obs, 9)[27:], np.zeros(6))
+    with pytest.raises(ValueError, match="NaN"):
+        comp.action(9, 1, np.full(6, np.nan))
+    with pytest.raises(ValueError, match="last_action_feature"):
+        ResidualComposer(promp, AlwaysGate(), ResidualScale(), 20, last_action_feature=False,
+                         increment=0.1)
+    with pytest.raises(ValueError, match="increment"):
+        ResidualComposer(promp, AlwaysGate(), ResidualScale(), 20, increment=0.0)
+
+
 # ----------------------------------------------------------------------------- gates
 def test_make_gate_builds_the_documented_gates(promp):
     assert isinstance(make_gate("none", promp, 20), NoGate)

@@ -192,6 +192,27 @@ def test_gate_none_gives_no_transitions_and_the_nominal():
     assert len({p["mean_return"] for p in [*r.curve, final]}) == 1  # nothing changed the policy
 
 
+def test_the_incremental_residual_trains_and_its_saved_policy_replays(tmp_path):
+    """``residual_mode = "incremental"`` end to end: training, the final evaluation and
+    ``load_policy`` apply the same accumulated residual; the mode needs u_{t-1}."""
+    from resbench.baselines.sac import load_policy
+    cfg = tiny_config(learning_starts=5, residual_mode="incremental", residual_increment=0.2)
+    assert cfg.increment == 0.2 and tiny_config().increment is None
+    ctx = fake_context(3, seed=0, work_dir=tmp_path)
+    trained = ResidualSacMethod(cfg).train(ctx)
+    assert trained.extra["gradient_steps"] > 0
+    policy, _ = load_policy(tmp_path, ctx.demos, ctx.max_episode_steps)
+    again = [o.to_record() for o in evaluate(ctx.make_env(), policy, ctx.curve_seeds)]
+    assert again == final_eval(trained, ctx)
+    absolute = ResidualSacMethod(tiny_config(learning_starts=5)).train(
+        fake_context(3, seed=0, work_dir=tmp_path / "abs"))
+    assert final_eval(absolute, ctx) != again             # the mode changes what is applied
+    with pytest.raises(ValueError, match="last_action_feature"):
+        tiny_config(residual_mode="incremental", last_action_feature=False)
+    with pytest.raises(ValueError, match="residual_increment"):
+        tiny_config(residual_increment=1.5)
+
+
 def test_load_policy_rebuilds_the_trained_policy_from_its_checkpoint(tmp_path):
     from resbench.baselines.sac import load_policy
     ctx = fake_context(3, seed=0, work_dir=tmp_path)
