@@ -426,10 +426,15 @@ def cmd_study(args) -> int:
                 executor = LocalExecutor(args.workers)
         except ExecutorError as e:
             raise UsageError(str(e)) from None
-        timing = studies.run_study(study, args.backend, args.out, executor, seeds=seeds,
-                                   budget_steps=args.budget_steps, reuse_stale=args.reuse_stale,
-                                   progress=Progress())
-        say(f"study {study.name} on {args.backend}: {timing['wall_s'] / 60:.1f} min")
+        if not args.score_checkpoints:
+            timing = studies.run_study(study, args.backend, args.out, executor, seeds=seeds,
+                                       budget_steps=args.budget_steps,
+                                       reuse_stale=args.reuse_stale, progress=Progress())
+            say(f"study {study.name} on {args.backend}: {timing['wall_s'] / 60:.1f} min")
+        t = studies.score_checkpoints(study, args.backend, args.out,
+                                      workers=max(2, args.workers), progress=Progress())
+        say(f"checkpoints: {t['evaluations']} scored on the whole evaluation set in "
+            f"{t['wall_s']:.0f} s")
     root, md = studies.write_outputs(study, args.backend, args.out)
     print(md)
     say(f"table and figure in {root}")
@@ -550,6 +555,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--analysis-only", action="store_true",
                    help="consistency study: write the t-SNE figure and the subsets' returns "
                         "and similarities, train nothing")
+    s.add_argument("--score-checkpoints", action="store_true",
+                   help="train nothing: score the saved checkpoints of the records there on "
+                        "the whole evaluation set (the study's score), then write the table "
+                        "(a full study run does this after its sweeps)")
     s.set_defaults(func=cmd_study)
 
     from resbench.leaderboard.cli import add_leaderboard_parsers

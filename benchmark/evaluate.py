@@ -92,7 +92,10 @@ def locate_policy(text: str) -> PolicyRef:
             "kind": "checkpoint", "policy_class": cls, "weights_sha256": digest,
             "trained": {k: meta.get(k) for k in ("method", "task", "trained_on", "seed",
                                                   "train_episodes", "spec_hash")}},
-            f"{meta.get('method')}@{meta.get('trained_on')}")
+            # an intermediate checkpoint's policy.json has no run provenance (the runner adds
+            # it to the final policy's only): its class and the weights' hash name it
+            f"{meta.get('method')}@{meta.get('trained_on')}" if meta.get("method") else
+            f"{cls}-checkpoint.{digest[:12]}")
     if _FACTORY_RE.match(text):
         module, attr = text.split(":")
         try:

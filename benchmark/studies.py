@@ -9,8 +9,11 @@ states its budget (env steps per run, seeds) and the run records its wall time
 says which budget its records had).
 
 **Score.** A residual-PPO run's score is the study's: the success rate averaged over the **last
-three checkpoints** (``Trained.extra["score_last_checkpoints"]``, each on the protocol's curve
-subset); the table also gives the final policy's success on the whole 50-episode evaluation set.
+three checkpoints**, each on the protocol's whole 50-episode evaluation set of its seed
+(``score_checkpoints``, run after the sweeps and by ``--score-checkpoints``; training itself
+scores them on the 10-episode curve subset, ``Trained.extra["score_last_checkpoints"]``, which
+the table falls back to, and says so, where the checkpoints are not scored yet); the table also
+gives the final policy's success on the whole evaluation set.
 Across seeds: IQM with a stratified-bootstrap 95 % CI, mean ± std, and, against the study's
 baseline arm on the same task, the probability of improvement with its CI (``results.stats``).
 
@@ -288,7 +291,117 @@ def arm_records(arm: Arm, backend: str, records: list[dict]) -> list[dict]:
 
 
 # ----------------------------------------------------------------------------- scoring
-def _score(rec: dict) -> float:
+def checkpoint_dir(study: Study, out: Path | str) -> Path:
+    """Where ``score_checkpoints`` keeps its evaluation records and scores: beside the study's
+    records (``out/NAME-checkpoint-evals``), so the study's tables never read them as cells."""
+    return Path(out) / f"{study.name}-checkpoint-evals"
+
+
+def _scores_path(study: Study, backend: str, out: Path | str) -> Path:
+    return checkpoint_dir(study, out) / f"scores-{backend}.json"
+
+
+def load_checkpoint_scores(study: Study, backend: str, out: Path | str) -> dict:
+    """``{record key: {"iterations", "success", "score"}}`` written by ``score_checkpoints``
+    (empty if it has not run); the key is ``seed<seed>-<key_hash>-<spec_hash[:12]>``."""
+    try:
+        return json.loads(_scores_path(study, backend, out).read_text())["records"]
+    except FileNotFoundError:
+        return {}
+
+
+def _record_key(rec: dict) -> str:
+    return f"seed{rec['cell']['seed']}-{rec['cell']['key_hash']}-{rec['spec_hash'][:12]}"
+
+
+def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int = 1,
+                      progress=None) -> dict:
+    """Score every saved checkpoint of the study's records on ``backend`` on the protocol's
+    **whole** evaluation set of its seed (50 episodes; ``benchmark eval``'s machinery), where
+    training scored them on the 10-episode curve subset only. The final checkpoint is the
+    final policy, which the runner already scored on the whole set: its record's
+    ``success_rate`` is taken, not recomputed. Resumable (one eval record per checkpoint under
+    ``checkpoint_dir``); writes ``scores-BACKEND.json`` there, which ``study_table`` then
+    uses. Records whose checkpoint files are gone (another machine) keep the curve-subset
+    score. Returns the timing."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    from resbench.evaluate import locate_policy, resolve_eval_cell
+    from resbench.results.records import load_record, record_path, write_json_atomic
+
+    records, _ = load_cells(Path(out) / study.name)
+    dest = checkpoint_dir(study, out)
+    scores, jobs, missing = {}, [], 0
+    for arm in study.arms:
+        for rec in arm_records(arm, backend, records):
+            cks = rec.get("extra", {}).get("checkpoints") or []
+            if not cks:
+                continue
+            entry = {"iterations": [], "success": [], "eval_records": []}
+            for ck in cks:
+                entry["iterations"].append(ck["iteration"])
+                if ck["iteration"] == rec["extra"].get("iterations"):
+                    entry["success"].append(float(rec["success_rate"]))    # the final policy
+                    entry["eval_records"].append(None)
+                    continue
+                if not (Path(ck["path"]) / "policy.json").is_file():
+                    entry = None
+                    missing += 1
+                    break
+                # One record per checkpoint: a record's path is its cell (not the policy), so
+                # the name carries the run (method, key) and the iteration.
+                name = f"{rec['cell']['method']}@{backend}.{rec['cell']['key_hash']}" \
+                       f".it{ck['iteration']}"
+                rc = resolve_eval_cell(rec["cell"]["task"], backend, rec["cell"]["seed"],
+                                       locate_policy(ck["path"]), name, {})
+                path = record_path(dest, rc.cell)
+                entry["eval_records"].append(str(path))
+                entry["success"].append(None)
+                try:
+                    if load_record(path)["spec_hash"] == rc.spec_hash:
+                        continue                         # scored before
+                except Exception:
+                    pass
+                jobs.append((ck["path"], rec["cell"]["task"], backend, rec["cell"]["seed"],
+                             path, rc.cell.method))
+            if entry is not None:
+                scores[_record_key(rec)] = entry
+    t0 = time.perf_counter()
+
+    def done(i: int, job: tuple, rec: dict) -> None:
+        write_json_atomic(job[4], rec)
+        if progress is not None:
+            progress.note(f"checkpoints: {i}/{len(jobs)} scored (seed {job[3]}, "
+                          f"success {rec['success_rate']:.2f})")
+    if jobs and workers <= 1:                  # in this process (tests, or one core)
+        for i, job in enumerate(jobs, 1):
+            done(i, job, _eval_one(*job[:4], job[5]))
+    elif jobs:
+        with cf.ProcessPoolExecutor(max_workers=workers,
+                                    mp_context=mp.get_context("spawn")) as pool:
+            futures = {pool.submit(_eval_one, *job[:4], job[5]): job for job in jobs}
+            for i, fut in enumerate(cf.as_completed(futures), 1):
+                done(i, futures[fut], fut.result())
+    for entry in scores.values():
+        entry["success"] = [s if s is not None else float(load_record(Path(p))["success_rate"])
+                            for s, p in zip(entry["success"], entry["eval_records"])]
+        entry["score"] = float(np.mean(entry["success"]))
+    dest.mkdir(parents=True, exist_ok=True)
+    timing = {"evaluations": len(jobs), "wall_s": time.perf_counter() - t0,
+              "records_without_checkpoint_files": missing}
+    with atomic_write(_scores_path(study, backend, out)) as f:
+        json.dump({"study": study.name, "backend": backend, "records": scores,
+                   "timing": timing}, f, indent=1)
+    return timing
+
+
+def _score(rec: dict, full: dict | None = None) -> float:
+    """The study's score of one record: the mean of its last checkpoints on the whole
+    evaluation set where ``score_checkpoints`` has them (``full``), else on the curve subset
+    (``extra.score_last_checkpoints``), else the final policy's success."""
+    if full is not None and _record_key(rec) in full:
+        return float(full[_record_key(rec)]["score"])
     s = rec.get("extra", {}).get("score_last_checkpoints")
     return float(rec["success_rate"] if s is None else s)
 
@@ -303,12 +416,19 @@ def study_table(study: Study, backend: str, out: Path | str, rng_seed: int = 0,
         return rows, [f"no records under {root}"]
     records, skipped = load_cells(root)
     notes += [f"left out {p}: {why}" for p, why in skipped]
+    full = load_checkpoint_scores(study, backend, out)
     for arm in study.arms:
         recs = arm_records(arm, backend, records)
         if not recs:
             notes.append(f"{arm.label}: no records on {backend}")
             continue
-        x = np.array([_score(r) for r in recs])[:, None]
+        x = np.array([_score(r, full) for r in recs])[:, None]
+        on_full = sum(_record_key(r) in full for r in recs)
+        if any(r.get("extra", {}).get("checkpoints") for r in recs) and on_full < len(recs):
+            notes.append(f"{arm.label}: {len(recs) - on_full} of {len(recs)} runs scored on "
+                         f"the 10-episode curve subset (their checkpoints not yet on the whole "
+                         f"evaluation set: `benchmark study {study.name} --backend {backend} "
+                         f"--score-checkpoints`)")
         scores[arm.label] = (arm.task, x)
         ss_iqm, _ = stats.derive_seed(rng_seed, study.name, arm.label, backend).spawn(2)
         lo, hi = stats.stratified_bootstrap_ci(x, stats.iqm, np.random.default_rng(ss_iqm),
@@ -326,6 +446,7 @@ def study_table(study: Study, backend: str, out: Path | str, rng_seed: int = 0,
                      "train_episodes": recs[0]["cell"]["train_episodes"],
                      "wall_s_per_run": float(np.mean([w for w in walls if w is not None]))
                      if any(w is not None for w in walls) else None,
+                     "score_on_full_set": on_full,
                      "published": arm.published, "poi": math.nan, "poi_ci_low": math.nan,
                      "poi_ci_high": math.nan})
     if study.baseline and study.baseline in scores:
@@ -531,14 +652,16 @@ TRANSFER_METHODS = ("residual-variance-gate", "residual-distance-gate")
 """The gates whose policies are moved across engines (``benchmark study transfer``)."""
 
 
-def _eval_one(checkpoint: str, task: str, backend: str, seed: int) -> dict:
-    """Worker: the record of the saved policy ``checkpoint`` scored on ``backend``."""
+def _eval_one(checkpoint: str, task: str, backend: str, seed: int,
+              name: str | None = None) -> dict:
+    """Worker: the record of the saved policy ``checkpoint`` scored on ``backend`` (records
+    named ``name``, default the policy's own ``<method>@<engine>``)."""
     import torch
 
     from resbench.evaluate import locate_policy, resolve_eval_cell, run_eval
     torch.set_num_threads(1)
     ref = locate_policy(checkpoint)
-    return run_eval(resolve_eval_cell(task, backend, seed, ref, None, {}), ref)
+    return run_eval(resolve_eval_cell(task, backend, seed, ref, name, {}), ref)
 
 
 def run_transfer(out: Path | str, workers: int = 2, seeds: Sequence[int] | None = None,
