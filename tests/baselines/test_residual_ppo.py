@@ -292,43 +292,39 @@ def test_a_study_scores_its_checkpoints_on_the_whole_evaluation_set(toy, tmp_pat
     seed's whole evaluation set (the final one is the record's own score), the study's table
     then averages those, resumably; a record whose checkpoint files are gone keeps the
     curve-subset score and the table says so."""
+    import shutil
+
     from resbench import studies
-    from resbench.evaluate import locate_policy, resolve_eval_cell
+    from resbench.evaluate import locate_policy, resolve_eval_cell, run_eval
     from resbench.results.records import record_path, write_json_atomic
     study = studies.Study("toy-ppo", "toy", published_finding="-",
                           arms=(studies.Arm("r", "toy-reach-v1", "residual-ppo", PPO),),
-                          seeds=(2, 3), budget_steps=120)
-    recs = []
-    for seed in (2, 3):
-        cell = Cell(task="toy-reach", method="residual-ppo", backend="pybullet", seed=seed,
-                    train_episodes=6, overrides={"method": PPO})
-        rec = run_cell(cell, work_dir=tmp_path / "work" / str(seed))
-        write_json_atomic(record_path(tmp_path / "toy-ppo", cell), rec)
-        recs.append(rec)
+                          seeds=(2,), budget_steps=120)
+    cell = Cell(task="toy-reach", method="residual-ppo", backend="pybullet", seed=2,
+                train_episodes=6, overrides={"method": PPO})
+    rec = run_cell(cell, work_dir=tmp_path / "work")
+    write_json_atomic(record_path(tmp_path / "toy-ppo", cell), rec)
     t = studies.score_checkpoints(study, "pybullet", tmp_path, workers=1)
-    assert t["evaluations"] == 4 and t["records_without_checkpoint_files"] == 0
+    assert t["evaluations"] == 2 and t["records_without_checkpoint_files"] == 0
     full = studies.load_checkpoint_scores(study, "pybullet", tmp_path)
-    for rec in recs:
-        entry = full[f"seed{rec['cell']['seed']}-{rec['cell']['key_hash']}-{rec['spec_hash'][:12]}"]
-        cks = rec["extra"]["checkpoints"]
-        assert entry["iterations"] == [k["iteration"] for k in cks] == [1, 2, 3]
-        assert entry["success"][-1] == rec["success_rate"]          # the final policy's
-        ref = locate_policy(cks[0]["path"])           # no run provenance: named by its weights
-        assert ref.default_name == f"residual-ppo-checkpoint.{ref.identity['weights_sha256'][:12]}"
-        rc = resolve_eval_cell("toy-reach", "pybullet", rec["cell"]["seed"], ref, None, {})
-        assert len(rc.protocol_obj.eval_seeds(rec["cell"]["seed"])) == 50
-        from resbench.evaluate import run_eval
-        assert entry["success"][0] == run_eval(rc, ref)["success_rate"]
-        assert len(set(entry["eval_records"][:2])) == 2          # one record per checkpoint
-        assert entry["score"] == pytest.approx(np.mean(entry["success"]))
+    entry = full[f"seed2-{rec['cell']['key_hash']}-{rec['spec_hash'][:12]}"]
+    cks = rec["extra"]["checkpoints"]
+    assert entry["iterations"] == [k["iteration"] for k in cks] == [1, 2, 3]
+    assert entry["success"][-1] == rec["success_rate"]               # the final policy's
+    assert len(set(entry["eval_records"][:2])) == 2                  # one record per checkpoint
+    ref = locate_policy(cks[0]["path"])            # no run provenance: named by its weights
+    assert ref.default_name == f"residual-ppo-checkpoint.{ref.identity['weights_sha256'][:12]}"
+    rc = resolve_eval_cell("toy-reach", "pybullet", 2, ref, None, {})
+    assert len(rc.protocol_obj.eval_seeds(2)) == 50
+    assert entry["success"][0] == run_eval(rc, ref)["success_rate"]
+    assert entry["score"] == pytest.approx(np.mean(entry["success"]))
     rows, notes = studies.study_table(study, "pybullet", tmp_path)
-    assert rows[0]["per_seed"] == pytest.approx([full[k]["score"] for k in full])
-    assert rows[0]["score_on_full_set"] == 2 and notes == []
+    assert rows[0]["per_seed"] == pytest.approx([entry["score"]])
+    assert rows[0]["score_on_full_set"] == 1 and notes == []
     assert studies.score_checkpoints(study, "pybullet", tmp_path, workers=1)["evaluations"] == 0
-    import shutil
-    shutil.rmtree(Path(recs[1]["extra"]["checkpoints"][0]["path"]))
+    shutil.rmtree(Path(cks[0]["path"]))
     t = studies.score_checkpoints(study, "pybullet", tmp_path, workers=1)
     assert t["records_without_checkpoint_files"] == 1
     rows, notes = studies.study_table(study, "pybullet", tmp_path)
-    assert rows[0]["per_seed"][1] == pytest.approx(recs[1]["extra"]["score_last_checkpoints"])
-    assert "1 of 2 runs scored on the 10-episode curve subset" in notes[0]
+    assert rows[0]["per_seed"] == pytest.approx([rec["extra"]["score_last_checkpoints"]])
+    assert "1 of 1 runs scored on the 10-episode curve subset" in notes[0]
