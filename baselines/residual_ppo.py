@@ -99,7 +99,7 @@ from resbench.baselines.bc import BcPolicy, load_bc, save_bc
 from resbench.baselines.bc_method import DART_PRIOR, BcMethod, BcMethodConfig
 from resbench.baselines.bc_residual import ResidualPolicy, ResidualVecEnv, action_bounds
 from resbench.baselines.uncertainty import DemoUncertainty
-from resbench.baselines.torch_state import optimizer_from, optimizer_to
+from resbench.baselines.torch_state import optimizer_from, optimizer_to, read_state, write_state
 from resbench.baselines.uncertainty_ppo import UncertaintyLossPPO
 from resbench.baselines.vec_env import TaskVecEnv
 from resbench.tasks.atomic import atomic_write
@@ -435,22 +435,11 @@ def save_resume(directory: Path, identity: dict, runner: OnPolicyRunner, inner: 
                     for k, v in alg.critic.state_dict().items()})
     tensors["rng.torch"] = torch.get_rng_state().clone()
     optim = optimizer_to("optim", alg.optimizer, tensors)
-    blob = save_tensors(tensors)
-    digest = hashlib.sha256(blob).hexdigest()
-    # The tensors go to a new file named by their hash, so a run killed before the JSON below
-    # is replaced still has the previous state whole (its JSON names its own tensor file).
-    name = f"{RESUME_TENSORS.removesuffix('.safetensors')}-{digest[:16]}.safetensors"
-    with atomic_write(directory / name, "wb") as f:
-        f.write(blob)
-    meta = {"format": _RESUME_FORMAT, "identity": identity, "loop": loop,
-            "learning_rate": alg.learning_rate, "optimizer": optim,
-            "env": inner.state(), "bonus_sum": venv.bonus_sum,
-            "tensors_file": name, "tensors_sha256": digest}
-    with atomic_write(directory / RESUME_JSON) as f:
-        json.dump(meta, f)
-    for old in directory.glob(f"{RESUME_TENSORS.removesuffix('.safetensors')}-*.safetensors"):
-        if old.name != name:
-            old.unlink(missing_ok=True)
+    # a new tensor file named by its hash, then the JSON that commits it (kill-safe)
+    write_state(directory, RESUME_TENSORS.removesuffix(".safetensors"), tensors,
+                {"format": _RESUME_FORMAT, "identity": identity, "loop": loop,
+                 "learning_rate": alg.learning_rate, "optimizer": optim,
+                 "env": inner.state(), "bonus_sum": venv.bonus_sum}, RESUME_JSON)
 
 
 def load_resume(directory: Path, identity: dict, runner: OnPolicyRunner, inner: TaskVecEnv,
@@ -464,16 +453,7 @@ def load_resume(directory: Path, identity: dict, runner: OnPolicyRunner, inner: 
     if meta["identity"] != json.loads(json.dumps(identity)):
         raise ValueError(f"the resume state in {directory} belongs to another configuration, "
                          f"seed or budget; delete it (or use another work_dir) to start afresh")
-    tpath = directory / meta["tensors_file"]
-    try:
-        blob = tpath.read_bytes()
-    except OSError as e:
-        raise ValueError(f"{tpath}, named by {RESUME_JSON}, is unreadable ({e}); delete "
-                         f"{directory} to restart the run") from None
-    if hashlib.sha256(blob).hexdigest() != meta["tensors_sha256"]:
-        raise ValueError(f"{tpath} does not match {RESUME_JSON} (damaged?); delete "
-                         f"{directory} to restart the run")
-    tensors = load_tensors(blob)
+    tensors = read_state(directory, meta, RESUME_JSON, f"delete {directory} to restart the run")
     alg = runner.alg
     for name, model in (("actor", alg.actor), ("critic", alg.critic)):
         model.load_state_dict({k[len(name) + 1:]: v for k, v in tensors.items()

@@ -61,7 +61,6 @@ those two files — the ProMP is refitted from the same demonstrations — for `
 
 from __future__ import annotations
 
-import hashlib
 import json
 import random
 import time
@@ -72,7 +71,6 @@ from typing import Callable, Literal
 import gymnasium as gym
 import numpy as np
 import torch
-from safetensors.torch import load as load_tensors
 from safetensors.torch import load_file
 from safetensors.torch import save as save_tensors
 from stable_baselines3 import SAC
@@ -88,7 +86,7 @@ from resbench.baselines.nominal import DemoConfig, fit_promp
 from resbench.baselines.promp import ProMPConfig
 from resbench.baselines.residual import (
     FEATURE_DIM, ResidualComposer, ResidualEnv, ResidualScale, make_gate, residual_policy)
-from resbench.baselines.torch_state import optimizer_from, optimizer_to
+from resbench.baselines.torch_state import optimizer_from, optimizer_to, read_state, write_state
 from resbench.tasks.config import to_dict
 from resbench.tasks.atomic import atomic_write
 
@@ -534,11 +532,6 @@ def save_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
     for name in SmdpReplayBuffer.ARRAYS:
         arr = np.ascontiguousarray(getattr(buf, name)[:n])
         tensors[f"buffer.{name}"] = torch.from_numpy(arr.astype(np.float32, copy=False).copy())
-    blob = save_tensors(tensors)
-    digest = hashlib.sha256(blob).hexdigest()
-    name = f"{_TENSORS_STEM}-{digest[:16]}.safetensors"
-    with atomic_write(work_dir / name, "wb") as f:
-        f.write(blob)
     np_state = np.random.get_state()
     py_state = random.getstate()
     meta = {
@@ -556,14 +549,9 @@ def save_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
             "explore": explore.bit_generator.state,
         },
         "curve": curve,
-        "tensors_file": name,
-        "tensors_sha256": digest,
     }
-    with atomic_write(work_dir / CHECKPOINT_JSON) as f:
-        json.dump(meta, f)
-    for old in [*work_dir.glob(f"{_TENSORS_STEM}-*.safetensors"), work_dir / CHECKPOINT_TENSORS]:
-        if old.name != name:
-            old.unlink(missing_ok=True)
+    write_state(work_dir, _TENSORS_STEM, tensors, meta, CHECKPOINT_JSON,
+                also_remove=(CHECKPOINT_TENSORS,))
 
 
 def checkpoint_tensors(work_dir: Path) -> Path:
@@ -585,16 +573,8 @@ def load_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
     if meta["identity"] != _identity(method, ctx):
         raise ValueError(f"the checkpoint in {work_dir} was written by another configuration or "
                          f"seed ({meta['identity']}); delete it or use another work_dir")
-    tpath = work_dir / meta.get("tensors_file", CHECKPOINT_TENSORS)
-    try:
-        blob = tpath.read_bytes()
-    except OSError as e:
-        raise ValueError(f"{tpath}, named by {CHECKPOINT_JSON}, is unreadable ({e}); delete "
-                         f"{CHECKPOINT_JSON} to restart the run") from None
-    if hashlib.sha256(blob).hexdigest() != meta["tensors_sha256"]:
-        raise ValueError(f"{tpath} does not match {CHECKPOINT_JSON} (damaged?); "
-                         f"delete {CHECKPOINT_JSON} to restart the run")
-    tensors = load_tensors(blob)
+    tensors = read_state(work_dir, meta, CHECKPOINT_JSON,
+                         f"delete {CHECKPOINT_JSON} to restart the run", CHECKPOINT_TENSORS)
     model.policy.load_state_dict({k[len("policy."):]: v for k, v in tensors.items()
                                   if k.startswith("policy.")})
     if model.log_ent_coef is not None:
