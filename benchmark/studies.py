@@ -387,9 +387,11 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
         entry["success"] = [s if s is not None else float(load_record(Path(p))["success_rate"])
                             for s, p in zip(entry["success"], entry["eval_records"])]
         entry["score"] = float(np.mean(entry["success"]))
-    dest.mkdir(parents=True, exist_ok=True)
     timing = {"evaluations": len(jobs), "wall_s": time.perf_counter() - t0,
               "records_without_checkpoint_files": missing}
+    if not scores and not missing:
+        return timing                     # no run of this study saves checkpoints (e.g. SAC)
+    dest.mkdir(parents=True, exist_ok=True)
     with atomic_write(_scores_path(study, backend, out)) as f:
         json.dump({"study": study.name, "backend": backend, "records": scores,
                    "timing": timing}, f, indent=1)
