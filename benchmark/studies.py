@@ -324,11 +324,8 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
     ``checkpoint_dir``); writes ``scores-BACKEND.json`` there, which ``study_table`` then
     uses. Records whose checkpoint files are gone (another machine) keep the curve-subset
     score. Returns the timing."""
-    import concurrent.futures as cf
-    import multiprocessing as mp
-
     from resbench.evaluate import locate_policy, resolve_eval_cell
-    from resbench.results.records import load_record, record_path, write_json_atomic
+    from resbench.results.records import load_record, record_path
 
     records, _ = load_cells(Path(out) / study.name)
     dest = checkpoint_dir(study, out)
@@ -364,25 +361,13 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
                 except Exception:
                     pass
                 jobs.append((ck["path"], rec["cell"]["task"], backend, rec["cell"]["seed"],
-                             path, rc.cell.method))
+                             rc.cell.method, path))
             if entry is not None:
                 scores[_record_key(rec)] = entry
     t0 = time.perf_counter()
-
-    def done(i: int, job: tuple, rec: dict) -> None:
-        write_json_atomic(job[4], rec)
-        if progress is not None:
-            progress.note(f"checkpoints: {i}/{len(jobs)} scored (seed {job[3]}, "
-                          f"success {rec['success_rate']:.2f})")
-    if jobs and workers <= 1:                  # in this process (tests, or one core)
-        for i, job in enumerate(jobs, 1):
-            done(i, job, _eval_one(*job[:4], job[5]))
-    elif jobs:
-        with cf.ProcessPoolExecutor(max_workers=workers,
-                                    mp_context=mp.get_context("spawn")) as pool:
-            futures = {pool.submit(_eval_one, *job[:4], job[5]): job for job in jobs}
-            for i, fut in enumerate(cf.as_completed(futures), 1):
-                done(i, futures[fut], fut.result())
+    _run_evals(jobs, workers, progress, lambda i, job, rec: (
+        f"checkpoints: {i}/{len(jobs)} scored (seed {job[3]}, "
+        f"success {rec['success_rate']:.2f})"))
     for entry in scores.values():
         entry["success"] = [s if s is not None else float(load_record(Path(p))["success_rate"])
                             for s, p in zip(entry["success"], entry["eval_records"])]
@@ -666,6 +651,31 @@ def _eval_one(checkpoint: str, task: str, backend: str, seed: int,
     return run_eval(resolve_eval_cell(task, backend, seed, ref, name, {}), ref)
 
 
+def _run_evals(jobs: list[tuple], workers: int, progress, describe) -> None:
+    """Score each job ``(checkpoint, task, backend, seed, name, path)`` with ``_eval_one`` — in
+    this process with ``workers <= 1``, else in a pool of ``workers`` spawned processes —
+    writing each record atomically to ``path`` as it finishes, and telling ``progress`` (a
+    ``sweeps.progress.Progress``, or None) ``describe(i, job, record)``."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    from resbench.results.records import write_json_atomic
+
+    def done(i: int, job: tuple, rec: dict) -> None:
+        write_json_atomic(job[5], rec)
+        if progress is not None:
+            progress.note(describe(i, job, rec))
+    if jobs and workers <= 1:
+        for i, job in enumerate(jobs, 1):
+            done(i, job, _eval_one(*job[:5]))
+    elif jobs:
+        with cf.ProcessPoolExecutor(max_workers=workers,
+                                    mp_context=mp.get_context("spawn")) as pool:
+            futures = {pool.submit(_eval_one, *job[:5]): job for job in jobs}
+            for i, fut in enumerate(cf.as_completed(futures), 1):
+                done(i, futures[fut], fut.result())
+
+
 def run_transfer(out: Path | str, workers: int = 2, seeds: Sequence[int] | None = None,
                  progress=None, train_backends: Sequence[str] | None = None,
                  reuse_stale: bool = False) -> dict:
@@ -675,11 +685,8 @@ def run_transfer(out: Path | str, workers: int = 2, seeds: Sequence[int] | None 
     ``out/transfer/``. ``train_backends`` limits the training engines (one direction of the
     transfer); ``reuse_stale`` keeps trained records made by other code (the sweep's rule).
     Resumable on both steps; returns the timing."""
-    import concurrent.futures as cf
-    import multiprocessing as mp
-
     from resbench.evaluate import locate_policy, resolve_eval_cell
-    from resbench.results.records import load_record, record_path, write_json_atomic
+    from resbench.results.records import load_record, record_path
     from resbench.sweeps.executors import LocalExecutor
 
     base = STUDIES["block-insertion"]
@@ -714,18 +721,11 @@ def run_transfer(out: Path | str, workers: int = 2, seeds: Sequence[int] | None 
                         continue                  # scored before, same policy and protocol
                 except Exception:                 # missing or unreadable: score it
                     pass
-                jobs.append((ckpt, rec["cell"]["task"], other, rec["cell"]["seed"], path))
+                jobs.append((ckpt, rec["cell"]["task"], other, rec["cell"]["seed"], None, path))
     t0 = time.perf_counter()
-    with cf.ProcessPoolExecutor(max_workers=workers,
-                                mp_context=mp.get_context("spawn")) as pool:
-        futures = {pool.submit(_eval_one, *job[:4]): job for job in jobs}
-        for i, fut in enumerate(cf.as_completed(futures), 1):
-            job = futures[fut]
-            rec = fut.result()
-            write_json_atomic(job[4], rec)
-            if progress is not None:       # a sweeps.progress.Progress
-                progress.note(f"transfer: {i}/{len(jobs)} scored on {job[2]} (seed {job[3]}, "
-                              f"success {rec['success_rate']:.2f})")
+    _run_evals(jobs, workers, progress, lambda i, job, rec: (
+        f"transfer: {i}/{len(jobs)} scored on {job[2]} (seed {job[3]}, "
+        f"success {rec['success_rate']:.2f})"))
     timing["eval_wall_s"] = time.perf_counter() - t0
     timing["evaluations"] = len(jobs)
     dest.mkdir(parents=True, exist_ok=True)
