@@ -170,7 +170,7 @@ def curve_point(train_episodes: int, successes: list[bool], **extra: float) -> d
             "eval_episodes": len(successes), **extra}
 
 
-_STANDARD_INFO = {"success", "fail"}
+_STANDARD_INFO = {"success", "fail", "success_possible"}
 
 
 def final_metrics(info: dict) -> dict:

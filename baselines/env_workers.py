@@ -57,11 +57,15 @@ class StepResult:
 class EnvBatch:
     """``n`` envs in this process, stepped in order, auto-resetting (module docstring)."""
 
-    def __init__(self, make_env: EnvFactory, n: int, wrist_of: WristFn | None = task_wrist):
+    def __init__(self, make_env: EnvFactory, n: int, wrist_of: WristFn | None = task_wrist,
+                 end_lost: bool = False):
         if n < 1:
             raise ValueError(f"an EnvBatch needs n >= 1 envs, got {n}")
         self.envs = [make_env() for _ in range(n)]
         self.wrist_of = wrist_of
+        self.end_lost = bool(end_lost)
+        """End an episode (``terminated``) at the step whose ``info["success_possible"]`` is
+        False: it can no longer succeed (``resbench.tasks.base.Task.evaluate``)."""
         space = self.envs[0].observation_space
         self.obs_dim = int(np.prod(space.shape))
         self.act_dim = int(np.prod(self.envs[0].action_space.shape))
@@ -88,6 +92,8 @@ class EnvBatch:
             np.zeros(n, bool)
         for j, env in enumerate(self.envs):
             o, r, te, tr, info = env.step(np.asarray(actions[j], dtype=np.float64))
+            if self.end_lost and not info.get("success_possible", True):
+                te = True
             rew[j], term[j], trunc[j] = r, te, tr
             succ[j] = bool(info.get("success", False))
             if te or tr:
@@ -106,8 +112,9 @@ class EnvBatch:
         for env, (seed, actions) in zip(self.envs, episodes, strict=True):
             o, _ = env.reset(seed=int(seed))
             for a in actions:
-                o, _, te, tr, _ = env.step(np.asarray(np.asarray(a, np.float32), np.float64))
-                if te or tr:
+                o, _, te, tr, info = env.step(np.asarray(np.asarray(a, np.float32),
+                                                         np.float64))
+                if te or tr or (self.end_lost and not info.get("success_possible", True)):
                     raise ValueError(f"replaying the episode of seed {seed}: it ended after "
                                      f"{len(actions)} actions or fewer, so it was not in flight")
             obs.append(np.asarray(o, dtype=np.float32).ravel())
@@ -135,7 +142,8 @@ def _ref(fn, what: str) -> str:
     return name
 
 
-def _payload(make_env: EnvFactory, n: int, wrist_of: WristFn | None) -> str:
+def _payload(make_env: EnvFactory, n: int, wrist_of: WristFn | None,
+             end_lost: bool = False) -> str:
     """What a worker needs to build its envs, as JSON text (nothing pickled): an ``EnvSpec``,
     or a module-level function by name (with a ``functools.partial``'s JSON arguments), and
     the wrist hook by name."""
@@ -149,20 +157,21 @@ def _payload(make_env: EnvFactory, n: int, wrist_of: WristFn | None) -> str:
         env = {"call": _ref(make_env, "env factory"), "args": [], "kwargs": {}}
     wrist = None if wrist_of is None else _ref(wrist_of, "wrist function")
     try:
-        return json.dumps({"env": env, "n": int(n), "wrist": wrist})
+        return json.dumps({"env": env, "n": int(n), "wrist": wrist, "end_lost": end_lost})
     except TypeError as e:
         raise ValueError(f"the env factory's arguments must be JSON data to reach a worker "
                          f"process ({e})") from None
 
 
-def _unpack(payload: str) -> tuple[EnvFactory, int, WristFn | None]:
+def _unpack(payload: str) -> tuple[EnvFactory, int, WristFn | None, bool]:
     from resbench.tasks.env import EnvSpec
     from resbench.tasks.registry import load_entry_point
     d = json.loads(payload)
     env = d["env"]
     make_env = EnvSpec.from_json(env["spec"]) if "spec" in env else \
         functools.partial(load_entry_point(env["call"]), *env["args"], **env["kwargs"])
-    return make_env, int(d["n"]), None if d["wrist"] is None else load_entry_point(d["wrist"])
+    return (make_env, int(d["n"]), None if d["wrist"] is None else load_entry_point(d["wrist"]),
+            bool(d["end_lost"]))
 
 
 def _worker(conn, payload: str) -> None:
@@ -170,8 +179,8 @@ def _worker(conn, payload: str) -> None:
     ``("ok", result)`` or ``("error", traceback)``."""
     batch = None
     try:
-        make_env, n, wrist_of = _unpack(payload)
-        batch = EnvBatch(make_env, n, wrist_of)
+        make_env, n, wrist_of, end_lost = _unpack(payload)
+        batch = EnvBatch(make_env, n, wrist_of, end_lost)
         conn.send(("ok", (batch.obs_dim, batch.act_dim)))
         while True:
             cmd, data = conn.recv()
@@ -202,14 +211,14 @@ class WorkerPool:
     """``len(sizes)`` worker processes, worker w holding ``sizes[w]`` envs (module docstring)."""
 
     def __init__(self, make_env: EnvFactory, sizes: Sequence[int],
-                 wrist_of: WristFn | None = task_wrist):
+                 wrist_of: WristFn | None = task_wrist, end_lost: bool = False):
         ctx = mp.get_context("spawn")
         self.sizes = list(sizes)
         self.conns, self.procs = [], []
         try:
             for n in self.sizes:
                 parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker, args=(child, _payload(make_env, n, wrist_of)),
+                p = ctx.Process(target=_worker, args=(child, _payload(make_env, n, wrist_of, end_lost)),
                                 daemon=True)
                 p.start()
                 child.close()

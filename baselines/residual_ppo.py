@@ -189,6 +189,13 @@ class ResidualPpoConfig:
     """Bootstrap at the episode's time limit (rsl_rl's ``time_outs``). Off: the suite's tasks
     observe their phase t / T, so the horizon is part of the state and its end a true terminal
     (as in residual SAC)."""
+    end_lost_episodes: bool = False
+    """End a training episode at the step where the task reports that it can no longer
+    succeed (``info["success_possible"]`` False: a per-step tracking bound of its success
+    condition broke), as a true terminal (no bootstrap): the early termination of
+    motion-tracking RL (DeepMimic, Peng et al. 2018; ManipTrans). The hand tasks' dense
+    rewards still pay most of their value past a broken bound, so without it PPO raises the
+    return and not the success (results/README.md). Evaluation always runs whole episodes."""
     max_curve_points: int = 20
     """At most this many curve points below the budget (module docstring)."""
     score_checkpoints: int = 3
@@ -340,7 +347,8 @@ class ResidualPpoMethod(Method):
         try:
             inner = TaskVecEnv(ctx.make_env, n_env,
                                lambda i, k: seeds[(k * n_env + i) % len(seeds)],
-                               workers=c.workers, max_episode_length=T)
+                               workers=c.workers, max_episode_length=T,
+                               end_lost=c.end_lost_episodes)
             venv = ResidualVecEnv(inner, prior.act, scale, sigma, low, high,
                                   c.uncertainty_reward_coef, c.bootstrap_time_outs)
             seed = int(np.random.SeedSequence([ctx.seed, _RNG_TAG]).generate_state(1)[0])

@@ -57,12 +57,14 @@ class TaskVecEnv(VecEnv):
 
     def __init__(self, make_env: EnvFactory, num_envs: int, reset_seed: SeedFn,
                  workers: int = 0, wrist_of: WristFn | None = task_wrist,
-                 max_episode_length: int | None = None):
+                 max_episode_length: int | None = None, end_lost: bool = False):
         """``make_env``: env factory (with ``workers`` >= 1: an ``EnvSpec``, a module-level
         function, or a ``functools.partial`` of one with JSON arguments);
         ``reset_seed(i, k)``: seed of env i's k-th episode; ``workers``: 0 = in-process, else the
         number of worker processes; ``max_episode_length``: policy steps per episode (default
-        the first env's ``spec.max_episode_steps`` or its task's ``max_episode_steps``)."""
+        the first env's ``spec.max_episode_steps`` or its task's ``max_episode_steps``);
+        ``end_lost``: end an episode where the task says it can no longer succeed
+        (``EnvBatch``)."""
         self.num_envs: int = int(num_envs)
         """Number of envs N."""
         self.device: str = "cpu"
@@ -74,7 +76,7 @@ class TaskVecEnv(VecEnv):
         if workers < 0:
             raise ValueError(f"workers must be >= 0, got {workers}")
         if workers == 0:
-            self._backend = EnvBatch(make_env, self.num_envs, wrist_of)
+            self._backend = EnvBatch(make_env, self.num_envs, wrist_of, end_lost)
             if max_episode_length is None:
                 max_episode_length = _episode_length(self._backend.envs[0])
         else:
@@ -84,7 +86,8 @@ class TaskVecEnv(VecEnv):
                     max_episode_length = _episode_length(probe)
                 finally:
                     probe.close()
-            self._backend = WorkerPool(make_env, split_envs(self.num_envs, workers), wrist_of)
+            self._backend = WorkerPool(make_env, split_envs(self.num_envs, workers), wrist_of,
+                                       end_lost)
         self.num_actions: int = self._backend.act_dim
         """Action dimension A."""
         self.num_obs: int = self._backend.obs_dim

@@ -105,6 +105,11 @@ class Task(ABC):
     def evaluate(self, engine: Engine, step: int) -> dict:
         """``{"success": bool, "fail": bool, ...metrics}`` after ``step`` policy steps.
 
+        An optional bool ``"success_possible"`` says whether the episode can still succeed
+        (False once a per-step bound of the success condition was broken, e.g. a tracking
+        tolerance; absent means no such bound): a learner may end its training episodes there
+        (``resbench.baselines.env_workers.EnvBatch``'s ``end_lost``); evaluation never does.
+
         Numeric entries are the task's metrics (records keep those of the last step); entries
         whose key starts with ``_`` are private values for the task's own ``reward`` and are
         not recorded."""

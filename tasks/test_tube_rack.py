@@ -430,6 +430,7 @@ class TestTubeRackTask(HandTask):
         last = step >= self._n_steps
         success = last and self._ok and placed
         return {"success": bool(success and finite), "fail": not finite,
+                "success_possible": bool(self._ok and finite),
                 "position_error": err, "max_position_error": self._max_pos_err,
                 "tilt_deg": math.degrees(ang), "max_tilt_deg": math.degrees(self._max_tilt),
                 "in_hole": float(placed), "contact": float(contact),

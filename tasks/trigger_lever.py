@@ -267,6 +267,7 @@ class TriggerLeverTask(HandTask):
         success = (last and self._ok and self._max_angle >= c.target_angle - c.reach_tol
                    and abs(theta) <= c.release_tol and not contact)
         return {"success": bool(success and finite), "fail": not finite,
+                "success_possible": bool(self._ok and finite),
                 "angle_error": err, "max_angle_error": self._max_err,
                 "max_angle": self._max_angle, "angle": theta, "contact": float(contact),
                 "_ref": ref, "_ref_d": ref_d, "_theta_d": theta_d, "_t": t}

@@ -347,7 +347,11 @@ class WriteOnPaperTask(HandTask):
         coverage = self._covered / c.stroke_length
         last = step >= self._n_steps
         success = last and self._ok and coverage >= c.coverage
+        # the stroke still ahead can add at most |b − a| − ℓ(t) to the covered length
+        possible = self._ok and self._covered + c.stroke_length - ell >= \
+            c.coverage * c.stroke_length - 1e-12
         return {"success": bool(success and finite), "fail": not finite,
+                "success_possible": bool(possible and finite),
                 "tip_error": err, "max_tip_error": self._max_err, "coverage": coverage,
                 "on_paper": float(on_paper), "grasp_contact": float(grasp),
                 "tip_height": float(tip[2]),

@@ -138,8 +138,9 @@ def test_workers_get_their_env_factory_as_json_never_pickled():
     spec = EnvSpec(spec_.entry_point, to_dict(task.config), "pybullet")
     payload = _payload(spec, 3, task_wrist)
     assert isinstance(payload, str) and json.loads(payload)["n"] == 3
-    make_env, n, wrist = _unpack(payload)
-    assert make_env == spec and n == 3 and wrist is task_wrist
+    make_env, n, wrist, end_lost = _unpack(payload)
+    assert make_env == spec and n == 3 and wrist is task_wrist and end_lost is False
+    assert _unpack(_payload(spec, 3, task_wrist, end_lost=True))[3] is True
     a, b = spec(), make_env()
     try:
         oa, _ = a.reset(seed=7)
@@ -155,7 +156,7 @@ def test_workers_get_their_env_factory_as_json_never_pickled():
         b.close()
     toy = json.loads(_payload(make_env_toy := make_toy_reach(7, "pybullet"), 2, None))
     assert toy["env"] == {"call": "toy_envs:_toy_reach", "args": [7, "pybullet"], "kwargs": {}}
-    back, _, no_wrist = _unpack(json.dumps(toy))
+    back, _, no_wrist, _ = _unpack(json.dumps(toy))
     assert isinstance(back, functools.partial) and back.func is make_env_toy.func \
         and no_wrist is None
     with pytest.raises(ValueError, match="must be an EnvSpec, a module-level function"):
