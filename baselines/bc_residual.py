@@ -27,6 +27,7 @@ from resbench.baselines.vec_env import TaskVecEnv
 class ResidualVecEnv(VecEnv):
     """The residual's MDP over a ``TaskVecEnv``: rsl_rl's action u becomes
     a = clip(π_IL(o) + c ⊙ tanh(u)); the reward gets α σ(s) ‖a_res‖ (α = ``reward_coef``);
+    the step that ends a successful episode gets ``success_bonus`` more;
     observations get the groups ``"sigma"`` (N, 1): σ(s) of ``sigma`` at the wrist, and
     ``"prior_action"`` (N, A): π_IL(o) (neither is an input of the networks); without
     ``bootstrap_time_outs`` the ``time_outs`` are dropped (the horizon is a true terminal)."""
@@ -34,7 +35,7 @@ class ResidualVecEnv(VecEnv):
     def __init__(self, inner: TaskVecEnv, prior: Callable[[np.ndarray], np.ndarray],
                  scale: np.ndarray, sigma: DemoUncertainty, action_low: np.ndarray | None,
                  action_high: np.ndarray | None, reward_coef: float = 0.0,
-                 bootstrap_time_outs: bool = False):
+                 bootstrap_time_outs: bool = False, success_bonus: float = 0.0):
         self.inner = inner
         self.prior = prior
         """``prior(obs (N, obs_dim)) -> (N, A)``: π_IL."""
@@ -43,6 +44,7 @@ class ResidualVecEnv(VecEnv):
         self.low, self.high = action_low, action_high
         self.reward_coef = float(reward_coef)
         self.bootstrap_time_outs = bootstrap_time_outs
+        self.success_bonus = float(success_bonus)
         self.num_envs, self.num_actions = inner.num_envs, inner.num_actions
         self.max_episode_length, self.device = inner.max_episode_length, inner.device
         self.cfg = {**inner.cfg, "residual_scale": self.scale.tolist(),
@@ -87,6 +89,8 @@ class ResidualVecEnv(VecEnv):
             bonus = self.reward_coef * uncertainty_bonus(sigma, residual)
             rewards = rewards + torch.from_numpy(bonus.astype(np.float32))
             self.bonus_sum += float(bonus.sum())
+        if self.success_bonus:
+            rewards = rewards + self.success_bonus * extras["successes"].to(rewards.dtype)
         if not self.bootstrap_time_outs:
             extras = {k: v for k, v in extras.items() if k != "time_outs"}
         self._obs = self._augment(obs)

@@ -196,6 +196,9 @@ class ResidualPpoConfig:
     motion-tracking RL (DeepMimic, Peng et al. 2018; ManipTrans). The hand tasks' dense
     rewards still pay most of their value past a broken bound, so without it PPO raises the
     return and not the success (results/README.md). Evaluation always runs whole episodes."""
+    success_bonus: float = 0.0
+    """Reward added at the step that ends a successful training episode (the task's
+    ``info["success"]``), in the task reward's units; 0: the task's reward alone."""
     max_curve_points: int = 20
     """At most this many curve points below the budget (module docstring)."""
     score_checkpoints: int = 3
@@ -216,6 +219,7 @@ class ResidualPpoConfig:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("init_mean_scale", "uncertainty_loss_coef", "uncertainty_reward_coef",
+                     "success_bonus",
                      "entropy_coef", "value_loss_coef"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
@@ -350,7 +354,8 @@ class ResidualPpoMethod(Method):
                                workers=c.workers, max_episode_length=T,
                                end_lost=c.end_lost_episodes)
             venv = ResidualVecEnv(inner, prior.act, scale, sigma, low, high,
-                                  c.uncertainty_reward_coef, c.bootstrap_time_outs)
+                                  c.uncertainty_reward_coef, c.bootstrap_time_outs,
+                                  c.success_bonus)
             seed = int(np.random.SeedSequence([ctx.seed, _RNG_TAG]).generate_state(1)[0])
             runner = make_runner(venv, c, seed)
             policy = ResidualPolicy(prior, runner.alg.get_policy(), scale, low, high)

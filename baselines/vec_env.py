@@ -19,6 +19,7 @@ Step semantics (rsl_rl's, IsaacLab-style auto-reset)::
     obs, rewards, dones, extras = venv.step(actions)        # actions (N, A) float tensor
     dones[i] = terminated_i or truncated_i                   # (N,) long
     extras["time_outs"][i] = truncated_i and not terminated_i  # (N,) long: bootstrap these
+    extras["successes"][i] = done_i and info_i["success"]       # (N,) long: episodes that succeeded
     # env i that is done was reset at once: obs[i] is the first observation of its next episode
 
 Observations are a ``TensorDict`` with ``batch_size=[N]`` and float32 groups
@@ -141,7 +142,8 @@ class TaskVecEnv(VecEnv):
             self._actions[i] = []
         self._obs = self._make_obs(res.obs, res.wrist)
         extras = {"time_outs": torch.from_numpy((res.truncated & ~res.terminated)
-                                                .astype(np.int64))}
+                                                .astype(np.int64)),
+                  "successes": torch.from_numpy((done & res.success).astype(np.int64))}
         return (self._obs, torch.from_numpy(res.rewards.astype(np.float32)),
                 torch.from_numpy(done.astype(np.int64)), extras)
 

@@ -70,6 +70,33 @@ def test_composition_executes_the_prior_plus_the_bounded_residual():
     venv.close()
 
 
+def test_the_success_bonus_is_paid_on_the_step_that_ends_a_successful_episode():
+    """``success_bonus``: the reward of the step whose episode ends in success gets the bonus;
+    every other step's reward is the task's. The prior steers the point mass onto its goal."""
+    class Homing:
+        def act(self, obs):
+            o = np.atleast_2d(obs)
+            return np.clip((o[:, 1:2] - o[:, :1]) / 0.25, -1, 1).astype(np.float32)
+
+    def rewards(bonus: float) -> tuple[np.ndarray, np.ndarray]:
+        inner = TaskVecEnv(lambda: PointMass(10), 3, lambda i, k: 1000 * i + k,
+                           wrist_of=point_wrist)
+        venv = ResidualVecEnv(inner, Homing().act, np.ones(1, np.float32),
+                              DemoUncertainty(np.zeros((1, 3))), LOW, HIGH, success_bonus=bonus)
+        try:
+            out = [venv.step(torch.zeros(3, 1)) for _ in range(10)]
+        finally:
+            venv.close()
+        return np.stack([o[1].numpy() for o in out]), np.stack([o[3]["successes"].numpy()
+                                                                for o in out])
+
+    plain, succ = rewards(0.0)
+    with_bonus, succ_b = rewards(7.0)
+    np.testing.assert_array_equal(succ, succ_b)
+    assert succ[-1].sum() >= 1 and succ[:-1].sum() == 0       # success only at the time limit
+    np.testing.assert_allclose(with_bonus - plain, 7.0 * succ, atol=1e-6)
+
+
 def _run_one_iteration(algorithm_override: dict | None) -> dict[str, torch.Tensor]:
     venv = point_venv(ConstantPrior(0.0))
     cfg = ResidualPpoConfig(**SMALL)

@@ -167,3 +167,33 @@ def test_workers_get_their_env_factory_as_json_never_pickled():
         _payload(functools.partial(make_toy_reach, object()), 1, None)
     with pytest.raises(ValueError, match="entry_point, config"):
         EnvSpec.from_json('{"task_id": "x"}')
+
+
+def test_end_lost_ends_an_episode_where_it_can_no_longer_succeed():
+    """With ``end_lost`` an episode ends (terminated, no time-out to bootstrap) at the step whose
+    ``info["success_possible"]`` is False, and the env restarts with its next seed; without it
+    the same episode runs to its time limit."""
+    from toy_envs import PointMass, point_wrist
+
+    def run(end_lost: bool) -> tuple[list, list]:
+        venv = TaskVecEnv(lambda: PointMass(10, lost_beyond=1.0), 1, lambda i, k: 50 + k,
+                          wrist_of=point_wrist, end_lost=end_lost)
+        dones, time_outs = [], []
+        try:
+            for _ in range(12):                    # a = +1: x grows 0.25 a step from |x0| ≤ 0.1
+                _, _, d, extras = venv.step(torch.ones(1, 1))
+                dones.append(int(d[0]))
+                time_outs.append(int(extras["time_outs"][0]))
+            return dones, time_outs, venv.pop_completed()
+        finally:
+            venv.close()
+
+    dones, time_outs, completed = run(True)
+    # |x| > 1 first at the 4th step (x0 + 1.0 with x0 > 0) or the 5th (x0 ≤ 0)
+    lost = dones.index(1) + 1
+    assert lost in (4, 5) and time_outs[lost - 1] == 0
+    assert completed[0]["terminated"] and completed[0]["length"] == lost
+    assert completed[0]["seed"] == 50 and completed[1]["seed"] == 51   # restarted with the next
+    dones, time_outs, completed = run(False)
+    assert dones.index(1) == 9 and time_outs[9] == 1 and completed[0]["length"] == 10
+    assert not completed[0]["terminated"]

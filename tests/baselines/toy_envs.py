@@ -32,10 +32,14 @@ def make_toy_reach(T: int = 20, backend: str = "pybullet"):
 class PointMass(gym.Env):
     """x' = x + 0.25 a, a ∈ [−1, 1]; goal g ~ U(−1, 1), x0 ~ U(−0.1, 0.1); obs (x, g, t/T);
     reward −|x' − g|; success |x − g| < 0.05 at the last of ``T`` steps. The "wrist" is (x, 0, 0).
+    ``success_possible`` is False from the first step with |x| > ``lost_beyond`` on (a per-step
+    bound, as the hand tasks' tracking tolerances).
     """
 
-    def __init__(self, T: int = 10):
+    def __init__(self, T: int = 10, lost_beyond: float = np.inf):
         self.T = T
+        self.lost_beyond = lost_beyond
+        self.lost = False
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (3,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.spec = gym.envs.registration.EnvSpec("PointMass-v0", max_episode_steps=T)
@@ -50,6 +54,7 @@ class PointMass(gym.Env):
         self.g = float(self.np_random.uniform(-1, 1))
         self.x = float(self.np_random.uniform(-0.1, 0.1))
         self.t = 0
+        self.lost = False
         return self._obs(), {}
 
     def step(self, action):
@@ -58,7 +63,10 @@ class PointMass(gym.Env):
         self.t += 1
         err = abs(self.x - self.g)
         done = self.t >= self.T
-        return self._obs(), -err, False, done, {"success": bool(done and err < 0.05)}
+        self.lost = self.lost or abs(self.x) > self.lost_beyond
+        return self._obs(), -err, False, done, {
+            "success": bool(done and err < 0.05 and not self.lost),
+            "success_possible": not self.lost}
 
 
 def point_wrist(env: PointMass) -> np.ndarray:

@@ -72,10 +72,11 @@ def env(request):
 def _run_teacher(env, teacher, seed, strategy, steps=None):
     env.reset(seed=seed)
     teacher.reset(env, strategy, np.random.default_rng(seed))
-    info = {}
+    info, possible = {}, []
     for step in range(env.task.max_episode_steps if steps is None else steps):
         _, _, term, trunc, info = env.step(teacher.act(env, step))
-    return term, trunc, info
+        possible.append(info["success_possible"])
+    return term, trunc, {**info, "possible_at_every_step": all(possible)}
 
 
 def test_teacher_succeeds_with_both_strategies_and_holding_still_fails(env):
@@ -84,11 +85,16 @@ def test_teacher_succeeds_with_both_strategies_and_holding_still_fails(env):
         term, trunc, info = _run_teacher(env, teacher, seed, strategy)
         assert trunc and not term
         assert info["success"], (env.backend, strategy, info)
+        assert info["possible_at_every_step"]   # never "lost" in a successful episode
         assert info["in_hole"] and info["tilt_deg"] <= 10 and info["max_position_error"] <= 0.03
     obs, _ = env.reset(seed=3)
     hold = env.task.robot.rest_action(obs[:6])
+    possible = []
     for _ in range(env.task.max_episode_steps):
         _, _, _, _, info = env.step(hold)
+        possible.append(info["success_possible"])
+    lost = possible.index(False)                # the reference lifted away from the tube
+    assert possible[:lost] == [True] * lost and not any(possible[lost:])
     assert not info["success"] and not info["in_hole"]
     assert abs(info["lift"]) < 0.005                          # the tube never moved
     assert info["max_position_error"] > 0.1                    # while its reference went away

@@ -41,13 +41,18 @@ def test_teacher_succeeds_with_both_strategies_and_holding_still_fails(backend):
             teacher.reset(env, strategy, np.random.default_rng(seed))
             for step in range(env.task.max_episode_steps):
                 _, _, term, trunc, info = env.step(teacher.act(env, step))
+                assert info["success_possible"], (strategy, step, info)
             assert trunc and not term
             assert info["success"], (strategy, info)
             assert info["max_angle"] >= 0.42 and abs(info["angle"]) <= 0.05
         obs, _ = env.reset(seed=3)
         hold = env.task.robot.rest_action(obs[:6])
+        possible = []
         for _ in range(env.task.max_episode_steps):
             _, _, _, _, info = env.step(hold)
+            possible.append(info["success_possible"])
+        lost = possible.index(False)            # the reference left the lever behind
+        assert possible[:lost] == [True] * lost and not any(possible[lost:])
         assert not info["success"] and info["max_angle"] < 0.05   # the lever never moved
         assert info["max_angle_error"] == pytest.approx(0.5, abs=0.02)
     finally:

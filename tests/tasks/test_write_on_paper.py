@@ -54,6 +54,7 @@ def _episode(env, teacher, seed, strategy):
     teacher.reset(env, strategy, np.random.default_rng(seed))
     for step in range(env.task.max_episode_steps):
         _, _, term, trunc, info = env.step(teacher.act(env, step))
+        assert info["success_possible"], (step, info)   # never "lost" in a successful episode
     assert trunc and not term
     return info
 
@@ -71,8 +72,13 @@ def test_teacher_draws_with_both_strategies_holding_still_fails_and_the_pen_is_f
         # do nothing: hold the start configuration; the marker stays in its holder
         obs, _ = env.reset(seed=3)
         hold = env.task.robot.rest_action(obs[:6])
+        possible = []
         for _ in range(env.task.max_episode_steps):
             _, _, _, _, info = env.step(hold)
+            possible.append(info["success_possible"])
+        # lost at the stroke's first step (the tip is far from p_ref), and lost for good
+        first = env.task.config.stroke_times[0] * env.task.config.policy_hz
+        assert possible == [k < round(first) for k in range(1, len(possible) + 1)]
         assert not info["success"] and info["coverage"] == 0.0
         assert info["max_tip_error"] > 0.1 and not info["fail"]
         # no attachment: opening the hand while carrying drops the marker
