@@ -47,7 +47,8 @@ evaluation set (the record's ``success_rate``); a study that wants each checkpoi
 set runs ``benchmark eval --policy`` on the saved directories. (Targets that fall in the same
 iteration count once, so a budget under 2 intervals averages fewer checkpoints.)
 
-``Trained.extra`` also holds the cost split: ``sim_time_s`` (batched env steps and resets:
+``Trained.extra`` also holds ``train_curve`` (the training episodes' success rate and return
+in tenths of the run) and the cost split: ``sim_time_s`` (batched env steps and resets:
 physics, task code, pipes), ``learn_time_s`` (the rest of ``OnPolicyRunner.learn``: policy
 inference during the rollout, prior and σ(s), PPO's update), ``eval_time_s`` (curve and
 checkpoint evaluations), ``env_steps_per_s`` (env steps / (sim + learn)), and the run's
@@ -289,6 +290,23 @@ def make_runner(venv: VecEnv, c: ResidualPpoConfig, seed: int) -> OnPolicyRunner
     return runner
 
 
+def train_curve(episodes: list[dict], n_iter: int, per_iter: int, parts: int = 10) -> list[dict]:
+    """The training episodes (stochastic policy) in ``parts`` equal spans of the run's
+    iterations: per span its last env step, episodes ended, their success rate and mean return
+    (``None`` where none ended) — whether the learner improves, on every training episode
+    rather than the few curve episodes."""
+    out = []
+    for k in range(parts):
+        lo, hi = n_iter * k // parts, n_iter * (k + 1) // parts
+        span = [e for e in episodes if lo <= e.get("iteration", -1) < hi]
+        out.append({"env_steps": hi * per_iter, "episodes": len(span),
+                    "success_rate": float(np.mean([e["success"] for e in span]))
+                    if span else None,
+                    "mean_return": float(np.mean([e["return"] for e in span]))
+                    if span else None})
+    return out
+
+
 def _schedule(budgets: list[int], max_points: int) -> list[int]:
     """At most ``max_points`` of ``budgets``, evenly spaced, the first included."""
     if len(budgets) <= max_points:
@@ -405,7 +423,7 @@ class ResidualPpoMethod(Method):
                 t0 = time.perf_counter()
                 runner.learn(1)
                 t_update += (time.perf_counter() - t0) - (inner.sim_time_s - sim0)
-                train_eps.extend(inner.pop_completed())
+                train_eps.extend({**e, "iteration": it} for e in inner.pop_completed())
                 ctx.progress(it + 1, n_iter, f"env steps {(it + 1) * per_iter}, train success "
                              f"{np.mean([e['success'] for e in train_eps[-64:]] or [0]):.0%}")
             save_policy(work, self, ctx, prior, runner, scale)
@@ -422,6 +440,7 @@ class ResidualPpoMethod(Method):
             "workers": c.workers, "train_episodes_completed": len(train_eps),
             "train_success_rate": float(np.mean([e["success"] for e in train_eps]))
             if train_eps else None,
+            "train_curve": train_curve(train_eps, n_iter, per_iter),
             "sim_time_s": inner.sim_time_s, "learn_time_s": t_update, "eval_time_s": t_eval,
             "wall_time_s": wall, "env_steps_per_s": steps / max(inner.sim_time_s + t_update,
                                                                 1e-9),

@@ -272,7 +272,7 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(toy, tmp_path, monkeyp
     for key in ("success_rate", "curve"):
         assert again[key] == whole[key]
     for key in ("score_last_checkpoints", "train_episodes_completed", "train_success_rate",
-                "final_learning_rate", "final_action_std"):
+                "train_curve", "final_learning_rate", "final_action_std"):
         assert again["extra"][key] == whole["extra"][key], key
     assert [k["success_rate"] for k in again["extra"]["checkpoints"]] == \
         [k["success_rate"] for k in whole["extra"]["checkpoints"]]
@@ -355,3 +355,13 @@ def test_a_study_scores_its_checkpoints_on_the_whole_evaluation_set(toy, tmp_pat
     rows, notes = studies.study_table(study, "pybullet", tmp_path)
     assert rows[0]["per_seed"] == pytest.approx([rec["extra"]["score_last_checkpoints"]])
     assert "1 of 1 runs scored on the 10-episode curve subset" in notes[0]
+
+
+def test_train_curve_splits_the_training_episodes_by_iteration():
+    from resbench.baselines.residual_ppo import train_curve
+    eps = [{"iteration": it, "success": ok, "return": r}
+           for it, ok, r in ((0, False, 1.0), (1, True, 3.0), (1, False, 2.0), (3, True, 5.0))]
+    out = train_curve(eps, n_iter=4, per_iter=10, parts=2)        # iterations 0-1 | 2-3
+    assert out == [{"env_steps": 20, "episodes": 3, "success_rate": 1 / 3, "mean_return": 2.0},
+                   {"env_steps": 40, "episodes": 1, "success_rate": 1.0, "mean_return": 5.0}]
+    assert train_curve([], 4, 10, parts=2)[0]["success_rate"] is None
