@@ -68,6 +68,9 @@ class Trained:
     """Method-specific diagnostics (JSON-ready), stored in the record."""
     checkpoint: Path | None = None
     """Where the trained policy was saved (``benchmark eval --policy`` reads it), if it was."""
+    dataset: Path | None = None
+    """The demonstration file the method trained on, if any: for a method that builds on
+    this one (residual PPO reads its prior's data); not recorded (a path on this machine)."""
 
 
 @dataclass

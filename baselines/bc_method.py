@@ -233,7 +233,10 @@ class BcMethod(Method):
         ctx.progress(1, 1, f"bc: train MSE {res.train_mse[-1]:.3g}")
         episodes = ds.episodes
         extra = {
-            "dataset_id": ds.id, "dataset_path": str(ds.path), "dataset_episodes": len(ds),
+            # the file by its cache folder and name (no machine path in records); its content
+            # is identified by dataset_id
+            "dataset_id": ds.id, "dataset_file": f"{ds.path.parent.name}/{ds.path.name}",
+            "dataset_episodes": len(ds),
             "teacher_success_rate": sum(e["success"] for e in episodes) / len(episodes),
             "subset": c.subset, "subset_n": c.subset_n, "pool": c.pool, "episode_ids": ids,
             "subset_stats": subset_stats,
@@ -241,7 +244,8 @@ class BcMethod(Method):
             "final_train_mse": res.train_mse[-1],
             "final_val_mse": res.val_mse[-1] if res.val_mse else None,
         }
-        return Trained(policy=res.policy.as_policy(), extra=extra, checkpoint=work)
+        return Trained(policy=res.policy.as_policy(), extra=extra, checkpoint=work,
+                       dataset=ds.path)
 
 
 def save_policy(work_dir: Path, policy, method: BcMethod, ctx: RunContext, dataset_id: str,

@@ -330,7 +330,7 @@ class ResidualPpoMethod(Method):
         # 1. the prior and its data's σ(s)
         prior_out = BcMethod(c.prior).train(dataclasses.replace(ctx, work_dir=work / "prior"))
         prior = load_bc(work / "prior")
-        ds = load_dataset(prior_out.extra["dataset_path"])
+        ds = load_dataset(prior_out.dataset)
         held_out = set(prior_out.extra["val_episode_ids"] or [])
         fit_ids = [i for i in prior_out.extra["episode_ids"] if i not in held_out]
         sigma = DemoUncertainty.from_dataset(ds, fit_ids)

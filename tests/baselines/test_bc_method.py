@@ -31,6 +31,12 @@ CELL = Cell(task="toy-reach", method="bc", backend=BACKEND, seed=1,
             overrides={"method": {"demos": 60, "bc": BC}, "protocol": EVAL})
 
 
+def dataset_of(extra: dict) -> Path:
+    """The cached dataset a record names (``dataset_file``: relative to the cache root)."""
+    from resbench.datasets import teacher_cache_dir
+    return teacher_cache_dir().parent / extra["dataset_file"]
+
+
 @pytest.fixture(scope="module")
 def toy(tmp_path_factory):
     mp = pytest.MonkeyPatch()
@@ -65,18 +71,18 @@ def test_bc_reaches_the_goal_on_held_out_episodes(trained):
     assert x["n_transitions"] == 60 * 20
     # standardised targets (the offset from the held position): predicting the mean scores 1
     assert 0 < x["final_train_mse"] < 0.2 and 0 < x["final_val_mse"] < 0.2
-    ds = load_dataset(x["dataset_path"])
+    ds = load_dataset(dataset_of(x))
     assert ds.id == x["dataset_id"] and ds.env_info["backend"] == BACKEND
     # the demonstrations start from training seeds, never from the evaluation set
     assert [e["seed"] for e in ds.episodes] == Protocol.train_seeds(1, 60)
-    assert Path(x["dataset_path"]).parent.name == "teacher-datasets"
+    assert x["dataset_file"].startswith("teacher-datasets/")   # no machine path in the record
 
 
 def test_a_goal_blind_policy_fails_the_same_bar(trained, toy):
     """The mean demonstrated action, whatever the goal: what a BC that learned nothing of the
     goal would do."""
     rec, _ = trained
-    ds = load_dataset(rec["extra"]["dataset_path"])
+    ds = load_dataset(dataset_of(rec["extra"]))
     mean = ds.transitions(range(len(ds)))[1].mean(0)
     rc = resolve_cell(CELL)
     blind = score_policy(rc, lambda obs, step: mean, [], {}, make_env_factory(rc), 0.0)
@@ -116,13 +122,14 @@ def test_benchmark_eval_scores_the_checkpoint_like_the_run(trained, tmp_path, ca
 
 def test_a_given_dataset_file_is_used_instead_of_collecting(trained, tmp_path):
     rec, _ = trained
-    path = rec["extra"]["dataset_path"]
+    path = str(dataset_of(rec["extra"]))
     cell = Cell(task="toy-reach", method="bc", backend=BACKEND, seed=1, overrides={
         "method": {"dataset": path, "subset": "random", "subset_n": 20,
                    "bc": {**BC, "epochs": 5}}, "protocol": EVAL})
     other = run_cell(cell)
     x = other["extra"]
-    assert x["dataset_path"] == path and x["dataset_id"] == rec["extra"]["dataset_id"]
+    assert x["dataset_file"] == rec["extra"]["dataset_file"]
+    assert x["dataset_id"] == rec["extra"]["dataset_id"]
     assert len(x["episode_ids"]) == 20 and x["n_transitions"] == 400
     assert x["episode_ids"] == sorted(x["episode_ids"])
     assert x["episode_ids"] == run_cell(cell)["extra"]["episode_ids"]   # seeded by the cell
@@ -133,19 +140,19 @@ def test_dataset_seed_shares_one_collection_across_cells(trained):
     """Two cells of other root seeds with ``dataset_seed`` = 1 train on the collection of
     cell seed 1 (the same file), each drawing its own subset from it."""
     rec, _ = trained
-    path = rec["extra"]["dataset_path"]
+    path = rec["extra"]["dataset_file"]
     picks = []
     for seed in (2, 3):
         cell = Cell(task="toy-reach", method="bc", backend=BACKEND, seed=seed, overrides={
             "method": {"demos": 60, "dataset_seed": 1, "subset": "random", "subset_n": 20,
                        "bc": {**BC, "epochs": 2}}, "protocol": EVAL})
         x = run_cell(cell)["extra"]
-        assert x["dataset_path"] == path
+        assert x["dataset_file"] == path
         picks.append(x["episode_ids"])
     assert picks[0] != picks[1]
     own = run_cell(Cell(task="toy-reach", method="bc", backend=BACKEND, seed=2, overrides={
         "method": {"demos": 60, "bc": {**BC, "epochs": 2}}, "protocol": EVAL}))
-    assert own["extra"]["dataset_path"] != path             # without it: the cell's own seeds
+    assert own["extra"]["dataset_file"] != path             # without it: the cell's own seeds
 
 
 def test_bc_cells_have_no_training_budget(toy):
