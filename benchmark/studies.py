@@ -393,6 +393,22 @@ def _score(rec: dict, full: dict | None = None) -> float:
     return float(rec["success_rate"] if s is None else s)
 
 
+def _mean_train_curve(recs: list[dict]) -> list[dict] | None:
+    """The arm's training success per tenth of the run (``extra.train_curve`` of residual
+    PPO), the mean over the seeds whose records have it; None if none has."""
+    curves = [r.get("extra", {}).get("train_curve") for r in recs]
+    curves = [c for c in curves if c]
+    if not curves or len({len(c) for c in curves}) != 1:
+        return None
+    out = []
+    for points in zip(*curves):
+        rates = [p["success_rate"] for p in points if p["success_rate"] is not None]
+        out.append({"env_steps": int(np.mean([p["env_steps"] for p in points])),
+                    "success_rate": float(np.mean(rates)) if rates else None,
+                    "seeds": len(rates)})
+    return out
+
+
 def study_table(study: Study, backend: str, out: Path | str, rng_seed: int = 0,
                 reps: int = 2000, confidence: float = 0.95) -> tuple[list[dict], list[str]]:
     """One row per arm that has records on ``backend``: ``(rows, notes)``; notes name the
@@ -434,6 +450,7 @@ def study_table(study: Study, backend: str, out: Path | str, rng_seed: int = 0,
                      "wall_s_per_run": float(np.mean([w for w in walls if w is not None]))
                      if any(w is not None for w in walls) else None,
                      "score_on_full_set": on_full,
+                     "train_curve": _mean_train_curve(recs),
                      "published": arm.published, "poi": math.nan, "poi_ci_low": math.nan,
                      "poi_ci_high": math.nan})
     if study.baseline and study.baseline in scores:
@@ -471,11 +488,29 @@ def to_markdown(study: Study, rows: list[dict], notes: list[str]) -> str:
 
 def plot_study(study: Study, rows: list[dict], path: Path | str) -> Path:
     """Points with CI bars per arm (IQM of the study's score), the published value as a
-    cross where the study reports one."""
+    cross where the study reports one; beside it, where the records have one, each arm's
+    training success over the run (mean over seeds, one colour per arm)."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(max(4.0, 1.1 * len(rows) + 1.5), 3.8), layout="constrained")
-    ax = fig.subplots()
+    curves = [r for r in rows if r.get("train_curve")]
+    width = max(4.0, 1.1 * len(rows) + 1.5)
+    fig = Figure(figsize=(width + (4.5 if curves else 0), 3.8), layout="constrained")
+    if curves:
+        ax, axc = fig.subplots(1, 2, width_ratios=[width, 4.5])
+        for k, r in enumerate(rows):
+            if not r.get("train_curve"):
+                continue
+            pts = [(p["env_steps"], p["success_rate"]) for p in r["train_curve"]
+                   if p["success_rate"] is not None]
+            axc.plot(*zip(*pts), marker=".", color=f"C{k % 10}", label=r["arm"])
+        axc.set_xlabel("env steps")
+        axc.set_ylabel("training success (stochastic policy)")
+        axc.set_ylim(-0.02, 1.02)
+        axc.grid(alpha=0.3)
+        axc.legend(fontsize="x-small", loc="best")
+        axc.set_title("training episodes, tenths of the run", fontsize="medium")
+    else:
+        ax = fig.subplots()
     xs = np.arange(len(rows))
     for i, r in enumerate(rows):
         ax.errorbar(i, r["iqm"], yerr=[[r["iqm"] - r["ci_low"]], [r["ci_high"] - r["iqm"]]],
@@ -520,10 +555,11 @@ def write_outputs(study: Study, backend: str, out: Path | str) -> tuple[Path, st
                    "published_finding": study.published_finding}, f, indent=1)
     buf = io.StringIO()
     if rows:
-        w = csv.DictWriter(buf, fieldnames=[k for k in rows[0] if k not in ("per_seed", "seeds")])
+        lists = ("per_seed", "seeds", "train_curve")        # in the JSON only
+        w = csv.DictWriter(buf, fieldnames=[k for k in rows[0] if k not in lists])
         w.writeheader()
         for r in rows:
-            w.writerow({k: v for k, v in r.items() if k not in ("per_seed", "seeds")})
+            w.writerow({k: v for k, v in r.items() if k not in lists})
     with atomic_write(root / f"table-{backend}.csv", newline="") as f:
         f.write(buf.getvalue())
     if rows:

@@ -153,6 +153,11 @@ def scored_cell(rc: ResolvedCell, work_dir=None) -> dict:
     level = float(rc.method["config"].get("level", 0.5))
     rec["extra"]["score_last_checkpoints"] = min(1.0, level + 0.01 * rc.cell.seed)
     rec["extra"]["env_steps"] = 10 * rc.cell.train_episodes
+    steps = rec["extra"]["env_steps"]
+    rec["extra"]["train_curve"] = [         # training success per half run: level, then + seed/10
+        {"env_steps": steps // 2, "episodes": 2, "success_rate": level, "mean_return": 0.0},
+        {"env_steps": steps, "episodes": 2, "success_rate": level + 0.1 * rc.cell.seed,
+         "mean_return": 0.0}]
     return rec
 
 

@@ -43,6 +43,9 @@ def test_a_study_runs_its_arms_resumably_and_scores_them(tmp_path):
     assert a["ci_low"] <= a["iqm"] <= a["ci_high"]
     assert b["poi"] == 1.0 and b["poi_ci_low"] == 1.0             # every seed of b beats a's
     assert a["env_steps"] == 40 and b["published"] == 0.9
+    # the training success per part of the run, the mean over the 3 seeds
+    assert [(p["env_steps"], p["seeds"]) for p in a["train_curve"]] == [(20, 3), (40, 3)]
+    assert [p["success_rate"] for p in a["train_curve"]] == pytest.approx([0.2, 0.3])
     assert studies.study_table(STUDY, "sapien", tmp_path)[0] == []
 
     root, md = studies.write_outputs(STUDY, "pybullet", tmp_path)
