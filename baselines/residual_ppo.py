@@ -190,16 +190,22 @@ class ResidualPpoConfig:
     """Bootstrap at the episode's time limit (rsl_rl's ``time_outs``). Off: the suite's tasks
     observe their phase t / T, so the horizon is part of the state and its end a true terminal
     (as in residual SAC)."""
-    end_lost_episodes: bool = False
+    end_lost_episodes: bool = True
     """End a training episode at the step where the task reports that it can no longer
     succeed (``info["success_possible"]`` False: a per-step tracking bound of its success
     condition broke), as a true terminal (no bootstrap): the early termination of
     motion-tracking RL (DeepMimic, Peng et al. 2018; ManipTrans). The hand tasks' dense
-    rewards still pay most of their value past a broken bound, so without it PPO raises the
-    return and not the success (results/README.md). Evaluation always runs whole episodes."""
+    rewards keep paying past a broken bound, so without it PPO raised the return and not the
+    success (study 6's first runs: curve returns 80 → 91–96 and 51 → 65–74, success flat or
+    falling). Chosen on seeds 100–102 (not the study's), write-on-paper SAPIEN, 50k steps:
+    training success 31.6 → 40.7 % and 22.9 → 33.3 % where the prior succeeds at times,
+    5.1 → 4.5 % from seed 102's nearly useless prior (results/README.md). Tasks without
+    ``success_possible`` are unaffected; evaluation always runs whole episodes."""
     success_bonus: float = 0.0
     """Reward added at the step that ends a successful training episode (the task's
-    ``info["success"]``), in the task reward's units; 0: the task's reward alone."""
+    ``info["success"]``), in the task reward's units; 0: the task's reward alone. 50 (about
+    half an episode's return) on top of ``end_lost_episodes`` lowered the training success on
+    seeds 100 and 101 (40.7 → 30.4 %, 33.3 → 30.0 %), so it is off."""
     max_curve_points: int = 20
     """At most this many curve points below the budget (module docstring)."""
     score_checkpoints: int = 3
