@@ -105,12 +105,15 @@ register_method(MethodSpec(
 
 # Residual PPO over the BC prior (resbench.baselines.residual_ppo). Budget: env steps =
 # train_episodes × the task's max_episode_steps (trigger-lever, 60 steps: --train-episodes 3334
-# ≈ 200k steps). λ and α are untuned starting points (σ ~ cm, ‖a_res‖ ≤ ‖c‖ ≈ 0.64 on the hands);
-# the studies sweep them (method.uncertainty_loss_coef / method.uncertainty_reward_coef).
+# ≈ 200k steps). λ and α were chosen on write-on-paper SAPIEN seeds 100-101 (not a study's), 50k
+# env steps a run, with training episodes ending where they can no longer succeed
+# (results/README.md): λ = 10, the largest of 10 / 100 that kept the training success (38.5 /
+# 38.2 % against 40.7 / 33.3 % at λ = 0; λ = 100 collapsed seed 100 to 16.5 %, 0 % held out);
+# α = 10 makes the bonus ≈ 8 % of the task's reward per step (α was not swept).
 for _name, _config, _what in (
         ("residual-ppo", {}, "BC prior + PPO residual (rsl-rl-lib); budget = train_episodes × "
                              "episode length env steps"),
-        ("uncertainty-loss-ppo", {"uncertainty_loss_coef": 1.0},
+        ("uncertainty-loss-ppo", {"uncertainty_loss_coef": 10.0},
          "residual-ppo, loss − λ E[σ(s) ‖μ_res(s)‖] (σ: wrist distance to the prior's demos)"),
         ("uncertainty-reward-ppo", {"uncertainty_reward_coef": 10.0},
          "residual-ppo, reward + α σ(s) ‖a_res‖ (σ: wrist distance to the prior's demos)")):
