@@ -109,13 +109,14 @@ register_method(MethodSpec(
 # env steps a run, with training episodes ending where they can no longer succeed
 # (results/README.md): λ = 10, the largest of 10 / 100 that kept the training success (38.5 /
 # 38.2 % against 40.7 / 33.3 % at λ = 0; λ = 100 collapsed seed 100 to 16.5 %, 0 % held out);
-# α = 10 makes the bonus ≈ 8 % of the task's reward per step (α was not swept).
+# α = 1, the best of 1 / 3 / 10 on seed 100 (training success 46.3 / 35.8 / 20.6 %; α = 10
+# collapsed it: 5 % held out).
 for _name, _config, _what in (
         ("residual-ppo", {}, "BC prior + PPO residual (rsl-rl-lib); budget = train_episodes × "
                              "episode length env steps"),
         ("uncertainty-loss-ppo", {"uncertainty_loss_coef": 10.0},
          "residual-ppo, loss − λ E[σ(s) ‖μ_res(s)‖] (σ: wrist distance to the prior's demos)"),
-        ("uncertainty-reward-ppo", {"uncertainty_reward_coef": 10.0},
+        ("uncertainty-reward-ppo", {"uncertainty_reward_coef": 1.0},
          "residual-ppo, reward + α σ(s) ‖a_res‖ (σ: wrist distance to the prior's demos)")):
     register_method(MethodSpec(
         name=_name,
