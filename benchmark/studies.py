@@ -502,8 +502,9 @@ def plot_study(study: Study, rows: list[dict], path: Path | str) -> Path:
                 continue
             pts = [(p["env_steps"], p["success_rate"]) for p in r["train_curve"]
                    if p["success_rate"] is not None]
-            axc.plot(*zip(*pts), marker=".", color=f"C{k % 10}", label=r["arm"])
-        axc.set_xlabel("env steps")
+            axc.plot([x / 1000 for x, _ in pts], [y for _, y in pts], marker=".",
+                     color=f"C{k % 10}", label=r["arm"])
+        axc.set_xlabel("env steps (thousands)")
         axc.set_ylabel("training success (stochastic policy)")
         axc.set_ylim(-0.02, 1.02)
         axc.grid(alpha=0.3)
@@ -513,19 +514,20 @@ def plot_study(study: Study, rows: list[dict], path: Path | str) -> Path:
         ax = fig.subplots()
     xs = np.arange(len(rows))
     for i, r in enumerate(rows):
+        colour = f"C{i % 10}"                    # the arm's colour in both panels
         ax.errorbar(i, r["iqm"], yerr=[[r["iqm"] - r["ci_low"]], [r["ci_high"] - r["iqm"]]],
-                    fmt="o", color="C0", capsize=4, label="ResBench (IQM, 95 % CI)"
+                    fmt="o", color=colour, capsize=4, label="ResBench (IQM, 95 % CI)"
                     if i == 0 else None)
-        ax.scatter(np.full(len(r["per_seed"]), i + 0.12), r["per_seed"], s=10, color="C0",
+        ax.scatter(np.full(len(r["per_seed"]), i + 0.12), r["per_seed"], s=10, color=colour,
                    alpha=0.4, label="seeds" if i == 0 else None)
         p = r["published"]
         if p is not None:
             label = "published" if not any(q["published"] is not None for q in rows[:i]) \
                 else None
             if isinstance(p, (list, tuple)):
-                ax.plot([i - 0.15, i - 0.15], p, color="C3", lw=3, alpha=0.7, label=label)
+                ax.plot([i - 0.15, i - 0.15], p, color="black", lw=3, alpha=0.5, label=label)
             else:
-                ax.scatter(i - 0.15, p, marker="x", s=60, color="C3", label=label)
+                ax.scatter(i - 0.15, p, marker="x", s=60, color="black", label=label)
     ax.set_xticks(xs, [r["arm"] for r in rows], rotation=20, ha="right", fontsize="small")
     ax.set_ylim(-0.02, 1.02)
     ax.set_ylabel("success (study score)")
