@@ -218,8 +218,8 @@ class WorkerPool:
         try:
             for n in self.sizes:
                 parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker, args=(child, _payload(make_env, n, wrist_of, end_lost)),
-                                daemon=True)
+                payload = _payload(make_env, n, wrist_of, end_lost)
+                p = ctx.Process(target=_worker, args=(child, payload), daemon=True)
                 p.start()
                 child.close()
                 self.conns.append(parent)

@@ -226,8 +226,7 @@ class ResidualPpoConfig:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("init_mean_scale", "uncertainty_loss_coef", "uncertainty_reward_coef",
-                     "success_bonus",
-                     "entropy_coef", "value_loss_coef"):
+                     "success_bonus", "entropy_coef", "value_loss_coef"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         for name in ("envs_per_worker", "num_steps_per_env", "num_learning_epochs",
