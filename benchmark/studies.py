@@ -323,7 +323,8 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
     ``success_rate`` is taken, not recomputed. Resumable (one eval record per checkpoint under
     ``checkpoint_dir``); writes ``scores-BACKEND.json`` there, which ``study_table`` then
     uses. Records whose checkpoint files are gone (another machine) keep the curve-subset
-    score. Returns the timing."""
+    score. Each run's frozen prior alone (the BC policy saved in its ``prior/``) is scored on
+    the same set too (``prior_success``; the table's "prior alone"). Returns the timing."""
     from resbench.evaluate import locate_policy, resolve_eval_cell
     from resbench.results.records import load_record, record_path
 
@@ -362,8 +363,25 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
                     pass
                 jobs.append((ck["path"], rec["cell"]["task"], backend, rec["cell"]["seed"],
                              rc.cell.method, path))
-            if entry is not None:
-                scores[_record_key(rec)] = entry
+            if entry is None:
+                continue
+            # the run's frozen prior alone (its BC policy, saved beside the run) on the same set
+            prior = Path(rec["extra"].get("checkpoint") or "") / "prior"
+            entry["prior_eval_record"] = None
+            if rec["extra"].get("checkpoint") and (prior / "policy.json").is_file():
+                name = f"{rec['cell']['method']}@{backend}.{rec['cell']['key_hash']}.prior"
+                rc = resolve_eval_cell(rec["cell"]["task"], backend, rec["cell"]["seed"],
+                                       locate_policy(prior), name, {})
+                path = record_path(dest, rc.cell)
+                entry["prior_eval_record"] = str(path)
+                try:
+                    scored = load_record(path)["spec_hash"] == rc.spec_hash
+                except Exception:
+                    scored = False
+                if not scored:
+                    jobs.append((str(prior), rec["cell"]["task"], backend, rec["cell"]["seed"],
+                                 rc.cell.method, path))
+            scores[_record_key(rec)] = entry
     t0 = time.perf_counter()
     _run_evals(jobs, workers, progress, lambda i, job, rec: (
         f"checkpoints: {i}/{len(jobs)} scored (seed {job[3]}, "
@@ -372,6 +390,8 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
         entry["success"] = [s if s is not None else float(load_record(Path(p))["success_rate"])
                             for s, p in zip(entry["success"], entry["eval_records"])]
         entry["score"] = float(np.mean(entry["success"]))
+        p = entry["prior_eval_record"]
+        entry["prior_success"] = None if p is None else float(load_record(Path(p))["success_rate"])
     timing = {"evaluations": len(jobs), "wall_s": time.perf_counter() - t0,
               "records_without_checkpoint_files": missing}
     if not scores and not missing:
@@ -391,6 +411,14 @@ def _score(rec: dict, full: dict | None = None) -> float:
         return float(full[_record_key(rec)]["score"])
     s = rec.get("extra", {}).get("score_last_checkpoints")
     return float(rec["success_rate"] if s is None else s)
+
+
+def _mean_prior(recs: list[dict], full: dict) -> float | None:
+    """The mean success of the arm's frozen priors alone on the whole evaluation set (scored by
+    ``score_checkpoints``), over the seeds that have it; None if none has."""
+    v = [full[k].get("prior_success") for k in map(_record_key, recs) if k in full]
+    v = [x for x in v if x is not None]
+    return float(np.mean(v)) if v else None
 
 
 def _mean_train_curve(recs: list[dict]) -> list[dict] | None:
@@ -450,6 +478,7 @@ def study_table(study: Study, backend: str, out: Path | str, rng_seed: int = 0,
                      "wall_s_per_run": float(np.mean([w for w in walls if w is not None]))
                      if any(w is not None for w in walls) else None,
                      "score_on_full_set": on_full,
+                     "prior_mean": _mean_prior(recs, full),
                      "train_curve": _mean_train_curve(recs),
                      "published": arm.published, "poi": math.nan, "poi_ci_low": math.nan,
                      "poi_ci_high": math.nan})
@@ -470,8 +499,8 @@ def to_markdown(study: Study, rows: list[dict], notes: list[str]) -> str:
     base = f"P(> {study.baseline}) [95 % CI]" if study.baseline else "P(> baseline)"
     lines = [f"**{study.title}** — published: {study.published_finding}.", "",
              f"| arm | engine | seeds | env steps / run | score IQM [95 % CI] | mean ± std | "
-             f"{base} | final policy, 50 episodes (mean) | published |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+             f"{base} | final policy, 50 episodes (mean) | prior alone (mean) | published |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         poi = "—" if math.isnan(r["poi"]) else \
             f"{r['poi']:.2f} [{r['poi_ci_low']:.2f}, {r['poi_ci_high']:.2f}]"
@@ -481,7 +510,8 @@ def to_markdown(study: Study, rows: list[dict], notes: list[str]) -> str:
         lines.append(f"| {r['arm']} | {r['backend']} | {len(r['seeds'])} | "
                      f"{r['env_steps'] or '—'} | {_f(r['iqm'])} [{_f(r['ci_low'])}, "
                      f"{_f(r['ci_high'])}] | {_f(r['mean'])} ± {_f(r['std'])} | {poi} | "
-                     f"{_f(r['final_success_mean'])} | {pub} |")
+                     f"{_f(r['final_success_mean'])} | "
+                     f"{'—' if r.get('prior_mean') is None else _f(r['prior_mean'])} | {pub} |")
     lines += [""] + [f"- {n}" for n in notes]
     return "\n".join(lines).rstrip() + "\n"
 

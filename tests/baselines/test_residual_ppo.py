@@ -332,7 +332,7 @@ def test_a_study_scores_its_checkpoints_on_the_whole_evaluation_set(toy, tmp_pat
     rec = run_cell(cell, work_dir=tmp_path / "work")
     write_json_atomic(record_path(tmp_path / "toy-ppo", cell), rec)
     t = studies.score_checkpoints(study, "pybullet", tmp_path, workers=1)
-    assert t["evaluations"] == 2 and t["records_without_checkpoint_files"] == 0
+    assert t["evaluations"] == 3 and t["records_without_checkpoint_files"] == 0  # + the prior
     full = studies.load_checkpoint_scores(study, "pybullet", tmp_path)
     entry = full[f"seed2-{rec['cell']['key_hash']}-{rec['spec_hash'][:12]}"]
     cks = rec["extra"]["checkpoints"]
@@ -345,7 +345,12 @@ def test_a_study_scores_its_checkpoints_on_the_whole_evaluation_set(toy, tmp_pat
     assert len(rc.protocol_obj.eval_seeds(2)) == 50
     assert entry["success"][0] == run_eval(rc, ref)["success_rate"]
     assert entry["score"] == pytest.approx(np.mean(entry["success"]))
+    # the run's frozen prior alone, on the same 50 episodes
+    prior = locate_policy(str(tmp_path / "work" / "prior"))
+    assert entry["prior_success"] == run_eval(resolve_eval_cell(
+        "toy-reach", "pybullet", 2, prior, None, {}), prior)["success_rate"]
     rows, notes = studies.study_table(study, "pybullet", tmp_path)
+    assert rows[0]["prior_mean"] == entry["prior_success"]
     assert rows[0]["per_seed"] == pytest.approx([entry["score"]])
     assert rows[0]["score_on_full_set"] == 1 and notes == []
     assert studies.score_checkpoints(study, "pybullet", tmp_path, workers=1)["evaluations"] == 0
