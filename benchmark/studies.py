@@ -314,6 +314,29 @@ def _record_key(rec: dict) -> str:
     return f"seed{rec['cell']['seed']}-{rec['cell']['key_hash']}-{rec['spec_hash'][:12]}"
 
 
+def _eval_job(rec: dict, policy_dir: str, tag: str, backend: str, dest: Path,
+              jobs: list) -> Path:
+    """The eval record of ``policy_dir`` on ``rec``'s seed, under ``dest``; its job is added to
+    ``jobs`` unless it was scored before. One record per policy: a record's path is its cell
+    (not the policy), so the name carries the run (method, key) and ``tag`` (the checkpoint's
+    iteration, or "prior")."""
+    from resbench.evaluate import locate_policy, resolve_eval_cell
+    from resbench.results.records import load_record, record_path
+
+    name = f"{rec['cell']['method']}@{backend}.{rec['cell']['key_hash']}.{tag}"
+    rc = resolve_eval_cell(rec["cell"]["task"], backend, rec["cell"]["seed"],
+                           locate_policy(policy_dir), name, {})
+    path = record_path(dest, rc.cell)
+    try:
+        if load_record(path)["spec_hash"] == rc.spec_hash:
+            return path                                  # scored before
+    except Exception:
+        pass
+    jobs.append((policy_dir, rec["cell"]["task"], backend, rec["cell"]["seed"], rc.cell.method,
+                 path))
+    return path
+
+
 def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int = 1,
                       progress=None) -> dict:
     """Score every saved checkpoint of the study's records on ``backend`` on the protocol's
@@ -325,8 +348,7 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
     uses. Records whose checkpoint files are gone (another machine) keep the curve-subset
     score. Each run's frozen prior alone (the BC policy saved in its ``prior/``) is scored on
     the same set too (``prior_success``; the table's "prior alone"). Returns the timing."""
-    from resbench.evaluate import locate_policy, resolve_eval_cell
-    from resbench.results.records import load_record, record_path
+    from resbench.results.records import load_record
 
     records, _ = load_cells(Path(out) / study.name)
     dest = checkpoint_dir(study, out)
@@ -347,40 +369,16 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
                     entry = None
                     missing += 1
                     break
-                # One record per checkpoint: a record's path is its cell (not the policy), so
-                # the name carries the run (method, key) and the iteration.
-                name = f"{rec['cell']['method']}@{backend}.{rec['cell']['key_hash']}" \
-                       f".it{ck['iteration']}"
-                rc = resolve_eval_cell(rec["cell"]["task"], backend, rec["cell"]["seed"],
-                                       locate_policy(ck["path"]), name, {})
-                path = record_path(dest, rc.cell)
-                entry["eval_records"].append(str(path))
+                entry["eval_records"].append(
+                    str(_eval_job(rec, ck["path"], f"it{ck['iteration']}", backend, dest, jobs)))
                 entry["success"].append(None)
-                try:
-                    if load_record(path)["spec_hash"] == rc.spec_hash:
-                        continue                         # scored before
-                except Exception:
-                    pass
-                jobs.append((ck["path"], rec["cell"]["task"], backend, rec["cell"]["seed"],
-                             rc.cell.method, path))
             if entry is None:
                 continue
             # the run's frozen prior alone (its BC policy, saved beside the run) on the same set
             prior = Path(rec["extra"].get("checkpoint") or "") / "prior"
-            entry["prior_eval_record"] = None
-            if rec["extra"].get("checkpoint") and (prior / "policy.json").is_file():
-                name = f"{rec['cell']['method']}@{backend}.{rec['cell']['key_hash']}.prior"
-                rc = resolve_eval_cell(rec["cell"]["task"], backend, rec["cell"]["seed"],
-                                       locate_policy(prior), name, {})
-                path = record_path(dest, rc.cell)
-                entry["prior_eval_record"] = str(path)
-                try:
-                    scored = load_record(path)["spec_hash"] == rc.spec_hash
-                except Exception:
-                    scored = False
-                if not scored:
-                    jobs.append((str(prior), rec["cell"]["task"], backend, rec["cell"]["seed"],
-                                 rc.cell.method, path))
+            entry["prior_eval_record"] = str(_eval_job(rec, str(prior), "prior", backend, dest,
+                                                       jobs)) \
+                if rec["extra"].get("checkpoint") and (prior / "policy.json").is_file() else None
             scores[_record_key(rec)] = entry
     t0 = time.perf_counter()
     _run_evals(jobs, workers, progress, lambda i, job, rec: (
