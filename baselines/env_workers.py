@@ -70,6 +70,10 @@ class EnvBatch:
         self.obs_dim = int(np.prod(space.shape))
         self.act_dim = int(np.prod(self.envs[0].action_space.shape))
 
+    def _lost(self, info: dict) -> bool:
+        """With ``end_lost``: the step's episode can no longer succeed, so it ends here."""
+        return self.end_lost and not info.get("success_possible", True)
+
     def _wrist(self, env: gym.Env) -> np.ndarray:
         return np.zeros(3) if self.wrist_of is None else self.wrist_of(env)
 
@@ -92,8 +96,7 @@ class EnvBatch:
             np.zeros(n, bool)
         for j, env in enumerate(self.envs):
             o, r, te, tr, info = env.step(np.asarray(actions[j], dtype=np.float64))
-            if self.end_lost and not info.get("success_possible", True):
-                te = True
+            te = te or self._lost(info)
             rew[j], term[j], trunc[j] = r, te, tr
             succ[j] = bool(info.get("success", False))
             if te or tr:
@@ -114,7 +117,7 @@ class EnvBatch:
             for a in actions:
                 o, _, te, tr, info = env.step(np.asarray(np.asarray(a, np.float32),
                                                          np.float64))
-                if te or tr or (self.end_lost and not info.get("success_possible", True)):
+                if te or tr or self._lost(info):
                     raise ValueError(f"replaying the episode of seed {seed}: it ended after "
                                      f"{len(actions)} actions or fewer, so it was not in flight")
             obs.append(np.asarray(o, dtype=np.float32).ravel())

@@ -314,27 +314,35 @@ def _record_key(rec: dict) -> str:
     return f"seed{rec['cell']['seed']}-{rec['cell']['key_hash']}-{rec['spec_hash'][:12]}"
 
 
-def _eval_job(rec: dict, policy_dir: str, tag: str, backend: str, dest: Path,
-              jobs: list) -> Path:
-    """The eval record of ``policy_dir`` on ``rec``'s seed, under ``dest``; its job is added to
-    ``jobs`` unless it was scored before. One record per policy: a record's path is its cell
-    (not the policy), so the name carries the run (method, key) and ``tag`` (the checkpoint's
-    iteration, or "prior")."""
+def _queue_eval(policy_dir: str, task: str, backend: str, seed: int, name: str | None,
+                dest: Path, jobs: list) -> Path:
+    """The eval record path (under ``dest``) of the policy in ``policy_dir`` on ``seed``'s
+    evaluation set of ``task`` on ``backend``; its ``_run_evals`` job is added to ``jobs``
+    unless the record is there with the same spec (scored before, same policy and protocol).
+    ``name`` labels the eval cell (None: the policy's default name)."""
     from resbench.evaluate import locate_policy, resolve_eval_cell
     from resbench.results.records import load_record, record_path
 
-    name = f"{rec['cell']['method']}@{backend}.{rec['cell']['key_hash']}.{tag}"
-    rc = resolve_eval_cell(rec["cell"]["task"], backend, rec["cell"]["seed"],
-                           locate_policy(policy_dir), name, {})
+    rc = resolve_eval_cell(task, backend, seed, locate_policy(policy_dir), name, {})
     path = record_path(dest, rc.cell)
     try:
         if load_record(path)["spec_hash"] == rc.spec_hash:
             return path                                  # scored before
-    except Exception:
+    except Exception:                                    # missing or unreadable: score it
         pass
-    jobs.append((policy_dir, rec["cell"]["task"], backend, rec["cell"]["seed"], rc.cell.method,
-                 path))
+    jobs.append((policy_dir, task, backend, seed, name, path))
     return path
+
+
+def _eval_job(rec: dict, policy_dir: str, tag: str, backend: str, dest: Path,
+              jobs: list) -> Path:
+    """``_queue_eval`` of a policy saved by the study run ``rec`` (a checkpoint, or its prior),
+    on the run's seed. One record per policy: a record's path is its cell (not the policy), so
+    the name carries the run (method, key) and ``tag`` (the checkpoint's iteration, or
+    "prior")."""
+    name = f"{rec['cell']['method']}@{backend}.{rec['cell']['key_hash']}.{tag}"
+    return _queue_eval(policy_dir, rec["cell"]["task"], backend, rec["cell"]["seed"], name,
+                       dest, jobs)
 
 
 def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int = 1,
@@ -751,8 +759,6 @@ def run_transfer(out: Path | str, workers: int = 2, seeds: Sequence[int] | None 
     ``out/transfer/``. ``train_backends`` limits the training engines (one direction of the
     transfer); ``reuse_stale`` keeps trained records made by other code (the sweep's rule).
     Resumable on both steps; returns the timing."""
-    from resbench.evaluate import locate_policy, resolve_eval_cell
-    from resbench.results.records import load_record, record_path
     from resbench.sweeps.executors import LocalExecutor
 
     base = STUDIES["block-insertion"]
@@ -779,15 +785,8 @@ def run_transfer(out: Path | str, workers: int = 2, seeds: Sequence[int] | None 
                 if not ckpt:
                     raise ValueError(f"{rec['cell']['key_hash']}: the record names no saved "
                                      f"policy (extra.checkpoint); rerun it with checkpoints")
-                rc = resolve_eval_cell(rec["cell"]["task"], other, rec["cell"]["seed"],
-                                       locate_policy(ckpt), None, {})
-                path = record_path(dest, rc.cell)
-                try:
-                    if load_record(path)["spec_hash"] == rc.spec_hash:
-                        continue                  # scored before, same policy and protocol
-                except Exception:                 # missing or unreadable: score it
-                    pass
-                jobs.append((ckpt, rec["cell"]["task"], other, rec["cell"]["seed"], None, path))
+                _queue_eval(ckpt, rec["cell"]["task"], other, rec["cell"]["seed"], None, dest,
+                            jobs)
     t0 = time.perf_counter()
     _run_evals(jobs, workers, progress, lambda i, job, rec: (
         f"transfer: {i}/{len(jobs)} scored on {job[2]} (seed {job[3]}, "
