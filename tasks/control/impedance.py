@@ -29,8 +29,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import sqrtm
 
-from resbench.tasks.control.kernels import (impedance_friction_torque, impedance_torque,
-                                            set_point_size)
+from resbench.tasks.control.kernels import (arm_torque, impedance_friction_torque,
+                                            impedance_torque, pack_chain, set_point_size)
 from resbench.tasks.geometry import Pose, quat_to_matrix
 from resbench.tasks.robots.model import RobotModel
 
@@ -143,12 +143,32 @@ class CartesianImpedanceController:
     def torque_fn(self, friction: np.ndarray):
         """``f(q, qd)``: ``torque(q, qd)`` plus the plant friction packed in ``friction``
         (``kernels.impedance_friction_torque``; read at each call, so refreshing it in place
-        takes effect), with every lookup bound once: the arm's hot loop."""
+        takes effect), with every lookup bound once: the arm's hot loop.
+
+        Where the model is a serial chain of revolute joints about their z axes with the frame
+        on the last one (the Panda), the frame's pose, Jacobian and g(q) come from
+        ``kernels.chain_terms`` on the chain read once from the pinocchio model
+        (``ChainModel``), in the same compiled call as the law: one dispatch per step instead of
+        three. Otherwise they come from pinocchio's calls at every step. The chain form accepts
+        float32 ``q``, ``qd`` (widened exactly) and also writes its result as float32 into
+        ``f.float32_out`` (what a float32 engine is sent; ``Engine.torque_loop``)."""
         m = self.model
+        S, C, empty = self._S, self._C, np.empty
+        chain = ChainModel.from_pinocchio(m)
+        if chain is not None:
+            packed = chain.packed()
+            qf = np.empty(m.n, dtype=np.float32)
+            fused, n = arm_torque, m.n
+
+            def f(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+                tau = empty(n)
+                fused(q, qd, packed, S, C, friction, tau, qf)
+                return tau
+            f.float32_out = qf
+            return f
         model, data, fid, ref, n = m.model, m.data, m.frame_id, m._ref, m.n
         jac, grav = pin.computeFrameJacobian, pin.computeGeneralizedGravity
-        S, C, oMf, empty, kernel = self._S, self._C, self._oMf, np.empty, \
-            impedance_friction_torque
+        oMf, kernel = self._oMf, impedance_friction_torque
 
         def f(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
             J = jac(model, data, q, fid, ref)                 # also updates oMf
@@ -156,6 +176,41 @@ class CartesianImpedanceController:
             kernel(J, oMf.homogeneous, grav(model, data, q), q, qd, S, C, friction, tau)
             return tau
         return f
+
+
+@dataclass(frozen=True)
+class ChainModel:
+    """A pinocchio model's serial chain of revolute-z joints, as ``kernels.chain_terms`` reads
+    it: the joints' placements ``P`` (n, 4, 4), the controlled frame's placement ``F`` (4, 4) in
+    the last joint's frame, each joint body's ``mass`` (n,) and centre of mass ``lever`` (n, 3),
+    and ``gravity`` (3,). All read from pinocchio's model (``RobotModel.model``)."""
+
+    P: np.ndarray
+    F: np.ndarray
+    mass: np.ndarray
+    lever: np.ndarray
+    gravity: np.ndarray
+
+    @classmethod
+    def from_pinocchio(cls, robot: RobotModel) -> "ChainModel | None":
+        """The chain of ``robot``'s model, or None where it is not one (a joint that is not a
+        revolute joint about its z axis, a branch, or the frame not on the last joint)."""
+        model, n = robot.model, robot.n
+        if model.njoints != n + 1 or model.frames[robot.frame_id].parentJoint != n:
+            return None
+        for i in range(1, n + 1):
+            if model.parents[i] != i - 1 or model.joints[i].shortname() != "JointModelRZ":
+                return None
+        return cls(
+            P=np.ascontiguousarray([model.jointPlacements[i].homogeneous for i in range(1, n + 1)]),
+            F=np.ascontiguousarray(model.frames[robot.frame_id].placement.homogeneous),
+            mass=np.array([model.inertias[i].mass for i in range(1, n + 1)]),
+            lever=np.ascontiguousarray([model.inertias[i].lever for i in range(1, n + 1)]),
+            gravity=np.array(model.gravity.linear, dtype=float))
+
+    def packed(self) -> np.ndarray:
+        """The chain as ``kernels.arm_torque`` reads it (``kernels.pack_chain``)."""
+        return pack_chain(self.P, self.F, self.mass, self.lever, self.gravity)
 
 
 @dataclass(frozen=True)

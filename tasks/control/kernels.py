@@ -6,9 +6,12 @@ microsecond of Python dispatch, and the law plus the friction took ~20 of them (
 exactly those of :mod:`resbench.tasks.control.impedance` and :mod:`resbench.tasks.control.arm`
 (their docstrings), written as loops and compiled once per machine (``cache=True``: the
 compiled code is cached beside this file). The model's terms (the frame's pose and Jacobian,
-g(q)) still come from pinocchio at every step; only the arithmetic that combines them is here.
-``tests/tasks/test_kernels.py`` checks both kernels against the numpy form of their formulas
-and ``log3`` against pinocchio's.
+g(q)) are pinocchio's: either from pinocchio's calls at every step, or — for a serial chain of
+revolute joints such as the Panda — from ``chain_terms``, pinocchio's forward kinematics,
+Jacobian and gravity formulas evaluated on the chain read once from pinocchio's model
+(``impedance.ChainModel``), so that the whole torque is one compiled call (``arm_torque``).
+``tests/tasks/test_kernels.py`` checks the kernels against the numpy form of their formulas,
+``chain_terms`` against pinocchio's calls, and ``log3`` against pinocchio's.
 
 Packed set-point ``S`` (refreshed at the policy rate by the controller), n = number of joints::
 
@@ -155,3 +158,135 @@ def warm_up(n: int = 7) -> None:
     impedance_friction_torque(z((6, n)), np.eye(4), z(n), z(n), z(n), z(set_point_size(n)),
                               np.ones(6 + n), fr, z(n))
     log3(np.eye(3), z(3))
+    chain = np.zeros(chain_size(n))
+    for dtype in (np.float64, np.float32):        # PyBullet's state, SAPIEN's
+        arm_torque(z(n, dtype=dtype), z(n, dtype=dtype), chain, z(set_point_size(n)),
+                   np.ones(6 + n), fr, z(n), z(n, dtype=np.float32))
+
+
+# ------------------------------------------------------------------------- the arm's chain terms
+@numba.njit(cache=True)
+def chain_terms(q, P, F, mass, lever, gvec, J, H, g):
+    """The frame's world pose ``H`` (4, 4), its world-aligned Jacobian ``J`` (6, n) and the
+    gravity torques ``g`` (n,) of a serial chain of n revolute joints about their local z axis,
+    each written into its array.
+
+    The chain is pinocchio's model, read once (``ChainModel.from_pinocchio``): ``P`` (n, 4, 4)
+    each joint's placement in its parent joint's frame (pinocchio's ``jointPlacements``), ``F``
+    (4, 4) the frame's placement in the last joint's frame, ``mass`` (n,) and ``lever`` (n, 3)
+    each joint's body inertia (mass and centre of mass in the joint's frame: pinocchio's
+    ``inertias``, fixed links merged), ``gvec`` (3,) gravity. The formulas are pinocchio's:
+    ⁰Mᵢ = ⁰Mᵢ₋₁ Pᵢ Rz(qᵢ); column j of J is [zⱼ × (p_f − pⱼ); zⱼ]; g = −Σᵢ mᵢ J_cᵢᵀ g⃗, i.e.
+    gⱼ = −Σ_{i ≥ j} mᵢ (zⱼ × (cᵢ − pⱼ)) · g⃗ with cᵢ the world centre of mass of body i.
+    ``tests/tasks/test_kernels.py`` compares all three with pinocchio's on random ``q``."""
+    n = q.shape[0]
+    R = np.eye(3)                     # ⁰R of the current joint
+    p = np.zeros(3)
+    z = np.empty((n, 3))
+    o = np.empty((n, 3))
+    c = np.empty((n, 3))
+    T = np.empty((3, 3))
+    for i in range(n):
+        # ⁰Mᵢ = ⁰Mᵢ₋₁ Pᵢ, then the joint's rotation about its z axis
+        for r in range(3):
+            pr = p[r]
+            for k in range(3):
+                pr += R[r, k] * P[i, k, 3]
+            for col in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += R[r, k] * P[i, k, col]
+                T[r, col] = acc
+            o[i, r] = pr
+        p[0], p[1], p[2] = o[i, 0], o[i, 1], o[i, 2]
+        cq, sq = math.cos(q[i]), math.sin(q[i])
+        for r in range(3):
+            a, b = T[r, 0], T[r, 1]
+            R[r, 0] = cq * a + sq * b
+            R[r, 1] = -sq * a + cq * b
+            R[r, 2] = T[r, 2]
+            z[i, r] = T[r, 2]
+        for r in range(3):
+            c[i, r] = p[r] + R[r, 0] * lever[i, 0] + R[r, 1] * lever[i, 1] + R[r, 2] * lever[i, 2]
+    for r in range(3):
+        pr = p[r]
+        for k in range(3):
+            pr += R[r, k] * F[k, 3]
+        H[r, 3] = pr
+        for col in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += R[r, k] * F[k, col]
+            H[r, col] = acc
+    H[3, 0] = 0.0
+    H[3, 1] = 0.0
+    H[3, 2] = 0.0
+    H[3, 3] = 1.0
+    for j in range(n):
+        dx = H[0, 3] - o[j, 0]
+        dy = H[1, 3] - o[j, 1]
+        dz = H[2, 3] - o[j, 2]
+        zx, zy, zz = z[j, 0], z[j, 1], z[j, 2]
+        J[0, j] = zy * dz - zz * dy
+        J[1, j] = zz * dx - zx * dz
+        J[2, j] = zx * dy - zy * dx
+        J[3, j] = zx
+        J[4, j] = zy
+        J[5, j] = zz
+    # Gravity: the moment about joint j's axis of the weight of every body at or after j.
+    mx = 0.0
+    my = 0.0
+    mz = 0.0                          # Σ_{i ≥ j} mᵢ cᵢ, accumulated from the tip
+    m_tot = 0.0
+    for j in range(n - 1, -1, -1):
+        mx += mass[j] * c[j, 0]
+        my += mass[j] * c[j, 1]
+        mz += mass[j] * c[j, 2]
+        m_tot += mass[j]
+        # Σ mᵢ (cᵢ − pⱼ) = (Σ mᵢ cᵢ) − m_tot pⱼ
+        dx = mx - m_tot * o[j, 0]
+        dy = my - m_tot * o[j, 1]
+        dz = mz - m_tot * o[j, 2]
+        zx, zy, zz = z[j, 0], z[j, 1], z[j, 2]
+        g[j] = -((zy * dz - zz * dy) * gvec[0] + (zz * dx - zx * dz) * gvec[1]
+                 + (zx * dy - zy * dx) * gvec[2])
+
+
+def chain_size(n: int) -> int:
+    """Length of the packed chain (``arm_torque``) for ``n`` joints: P (16 n), F (16), mass (n),
+    lever (3 n), gravity (3)."""
+    return 20 * n + 19
+
+
+def pack_chain(P, F, mass, lever, gvec) -> np.ndarray:
+    """The chain's arrays (``chain_terms``) packed into one float64 array for ``arm_torque``."""
+    return np.concatenate([np.ravel(P), np.ravel(F), np.ravel(mass), np.ravel(lever),
+                           np.ravel(gvec)]).astype(np.float64)
+
+
+@numba.njit(cache=True)
+def arm_torque(q_in, qd_in, chain, S, C, Fr, tau, qf):
+    """The arm's whole 1 kHz torque in one dispatch: ``chain_terms`` at ``q`` on the packed
+    ``chain`` (``pack_chain``) and then ``impedance_friction_torque``, into ``tau`` (float64, n)
+    and its float32 copy ``qf`` (what a float32 engine is sent). ``q_in``, ``qd_in`` may be
+    float32 (SAPIEN's joint state): they are widened to float64 first, exactly as ``astype``
+    does."""
+    n = q_in.shape[0]
+    q = np.empty(n)
+    qd = np.empty(n)
+    for i in range(n):
+        q[i] = q_in[i]
+        qd[i] = qd_in[i]
+    o = 16 * n
+    P = chain[0:o].reshape((n, 4, 4))
+    F = chain[o:o + 16].reshape((4, 4))
+    mass = chain[o + 16:o + 16 + n]
+    lever = chain[o + 16 + n:o + 16 + 4 * n].reshape((n, 3))
+    gvec = chain[o + 16 + 4 * n:o + 19 + 4 * n]
+    J = np.empty((6, n))
+    H = np.empty((4, 4))
+    g = np.empty(n)
+    chain_terms(q, P, F, mass, lever, gvec, J, H, g)
+    impedance_friction_torque(J, H, g, q, qd, S, C, Fr, tau)
+    for i in range(n):
+        qf[i] = tau[i]

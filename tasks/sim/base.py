@@ -415,7 +415,10 @@ class Engine(ABC):
         for later steps). ``torque`` must return a new float64 array of shape (n,) and must not
         use the engine. Engines override it with the loop inlined (every lookup bound once)
         where the articulation is the only one actuated; this default composes the public
-        methods."""
+        methods. A ``torque`` may also carry ``float32_out``, a float32 (n,) array that each
+        call fills with its result as float32 and that accepts float32 ``q``, ``qd`` (widened
+        exactly): an engine whose state and torques are float32 (SAPIEN) then skips its three
+        conversions a step."""
         for _ in range(n):
             q, qd = self.get_joint_state(name)
             self.set_joint_torques(name, torque(q, qd))

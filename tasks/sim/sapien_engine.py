@@ -478,7 +478,10 @@ class SapienEngine(EngineCommon, Engine):
         """``Engine.torque_loop`` with the loop inlined while ``name`` is the only actuated
         articulation, has no PD targets and its joints are in PhysX's order: ``get_qpos`` /
         ``get_qvel`` (as float64), ``set_qf`` and the PhysX step directly (what ``step(1)``
-        does for it); the last torque is held as ``set_joint_torques`` holds it. Otherwise
+        does for it); the last torque is held as ``set_joint_torques`` holds it. A ``torque``
+        with a ``float32_out`` array (n,) (``CartesianImpedanceController.torque_fn``) takes
+        SAPIEN's float32 state as it is and fills that array with its result as float32, so
+        the loop sends it without converting. Otherwise
         (and for a first step that registers the torques) it takes the base loop."""
         art = self._arts.get(name) or self._art(name)
         done = 0
@@ -491,6 +494,16 @@ class SapienEngine(EngineCommon, Engine):
         shape, f32, f64 = (art.act.n,), np.float32, np.float64
         h, step = art.handle, self._system.step
         get_q, get_qd, set_qf = h.get_qpos, h.get_qvel, h.set_qf
+        out = getattr(torque, "float32_out", None)
+        if out is not None and out.shape == shape and out.dtype == f32:
+            # The torque widens SAPIEN's float32 state itself and writes its float32 copy into
+            # ``out``: the same bits as the general loop below without three conversions a step.
+            for _ in range(n - done):
+                tau = torque(get_q(), get_qd())
+                set_qf(out)
+                step()
+            art.act.tau_ff, art.qf = tau, out.copy()
+            return
         for _ in range(n - done):
             tau = torque(get_q().astype(f64), get_qd().astype(f64))
             if tau.shape != shape:

@@ -37,10 +37,13 @@ def test_log3_matches_pinocchio(angle):
             assert np.allclose(out, ref, atol=1e-10), (out, ref)
 
 
+def _panda_urdf():
+    return build_panda_urdf(HeldBlock((0.015, 0.015, 0.04), 0.0, 0.015))
+
+
 @pytest.fixture(scope="module")
 def model():
-    urdf = build_panda_urdf(HeldBlock((0.015, 0.015, 0.04), 0.0, 0.015))
-    return RobotModel(urdf, "held_block", list(PANDA_ARM_JOINTS))
+    return RobotModel(_panda_urdf(), "held_block", list(PANDA_ARM_JOINTS))
 
 
 def _reference_torque(c: CartesianImpedanceController, q, qd):
@@ -123,6 +126,81 @@ def test_warm_up_compiles_the_signatures_the_controller_uses():
     after = {k: list(f.signatures) for k, f in
              (("law", kernels.impedance_torque), ("friction", kernels.add_friction))}
     assert after == before and all(before.values()), (before, after)
+
+
+@pytest.mark.parametrize("backend", ["pybullet", "sapien"])
+def test_warm_up_compiles_the_fused_arm_torque_for_each_engine(backend):
+    from resbench.tasks.control import kernels
+    from resbench.tasks.env import TaskEnv
+
+    kernels.warm_up()
+    before = list(kernels.arm_torque.signatures)
+    env = TaskEnv("block-insertion", backend)
+    try:
+        obs, _ = env.reset(seed=0)
+        env.step(np.asarray(obs[:7], dtype=np.float64))
+    finally:
+        env.close()
+    assert list(kernels.arm_torque.signatures) == before and len(before) == 2, before
+
+
+def test_chain_terms_equal_pinocchio(model):
+    """The frame's pose, world-aligned Jacobian and g(q) of ``chain_terms`` on the chain read
+    from the pinocchio model equal pinocchio's own calls, on random configurations."""
+    from resbench.tasks.control.impedance import ChainModel
+    from resbench.tasks.control.kernels import chain_terms
+
+    chain = ChainModel.from_pinocchio(model)
+    assert chain is not None and chain.P.shape == (7, 4, 4)
+    rng = np.random.default_rng(7)
+    J, H, g = np.empty((6, 7)), np.empty((4, 4)), np.empty(7)
+    for _ in range(200):
+        q = rng.uniform(-2.9, 2.9, 7)
+        J_ref = pin.computeFrameJacobian(model.model, model.data, q, model.frame_id,
+                                         pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).copy()
+        H_ref = model.data.oMf[model.frame_id].homogeneous.copy()
+        g_ref = pin.computeGeneralizedGravity(model.model, model.data, q).copy()
+        chain_terms(q, chain.P, chain.F, chain.mass, chain.lever, chain.gravity, J, H, g)
+        assert np.allclose(J, J_ref, rtol=0, atol=1e-12), (J, J_ref)
+        assert np.allclose(H, H_ref, rtol=0, atol=1e-12), (H, H_ref)
+        assert np.allclose(g, g_ref, rtol=1e-12, atol=1e-11), (g, g_ref)
+        assert np.abs(g_ref).max() > 1.0          # gravity is exercised, not only zero
+
+
+def test_fused_torque_equals_the_pinocchio_calls_and_takes_float32(model):
+    """The controller's hot-loop torque on the chain (one compiled call) equals the form with
+    pinocchio's calls at every step; its float32 input gives the same bits as that input
+    widened, and ``float32_out`` is its result as float32. A frame off the last joint is not a
+    chain: the pinocchio form is used."""
+    from resbench.tasks.control import impedance
+    from resbench.tasks.control.arm import PlantJointFriction
+
+    c = CartesianImpedanceController(model)
+    c.posture = PANDA_READY.copy()
+    c.set_target(Pose(model.frame_pose(PANDA_READY).p + 0.02, np.array([0.0, 1.0, 0.0, 0.0])),
+                 PANDA_READY)
+    friction = PlantJointFriction(JointFriction(), 1e-3)
+    friction.refresh(np.full(7, 3.0))
+    fused = c.torque_fn(friction.packed)
+    assert fused.float32_out.dtype == np.float32
+    original = impedance.ChainModel.from_pinocchio
+    try:
+        impedance.ChainModel.from_pinocchio = classmethod(lambda cls, robot: None)
+        calls = c.torque_fn(friction.packed)
+    finally:
+        impedance.ChainModel.from_pinocchio = original
+    assert not hasattr(calls, "float32_out")
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        q = (PANDA_READY + rng.uniform(-0.5, 0.5, 7)).astype(np.float32)
+        qd = rng.normal(0, 0.5, 7).astype(np.float32)
+        ref = calls(q.astype(np.float64), qd.astype(np.float64))
+        tau = fused(q, qd)
+        assert np.allclose(tau, ref, rtol=1e-10, atol=1e-9), (tau, ref)
+        assert np.array_equal(fused.float32_out, tau.astype(np.float32))
+        assert np.array_equal(fused(q.astype(np.float64), qd.astype(np.float64)), tau)
+    off_chain = RobotModel(_panda_urdf(), "panda_link5", list(PANDA_ARM_JOINTS))
+    assert impedance.ChainModel.from_pinocchio(off_chain) is None
 
 
 def test_fused_kernel_is_impedance_then_friction_bit_for_bit():
