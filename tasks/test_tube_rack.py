@@ -426,7 +426,7 @@ class TestTubeRackTask(HandTask):
             self._ok = (self._ok and err <= c.track_pos_tol
                         and ang <= math.radians(c.track_tilt_deg))
         placed = finite and self.in_hole(tube)
-        contact = bool(engine.contacts(self.robot.name, TUBE)) if finite else False
+        contact = engine.in_contact(self.robot.name, TUBE) if finite else False
         last = step >= self._n_steps
         success = last and self._ok and placed
         return {"success": bool(success and finite), "fail": not finite,

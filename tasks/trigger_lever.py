@@ -262,7 +262,7 @@ class TriggerLeverTask(HandTask):
         self._max_err = max(self._max_err, err)
         self._max_angle = max(self._max_angle, theta)
         self._ok = self._ok and err <= c.track_tol
-        contact = bool(engine.contacts(self.robot.name, f"{LEVER}/{BAR}"))
+        contact = engine.in_contact(self.robot.name, f"{LEVER}/{BAR}")
         last = step >= self._n_steps
         success = (last and self._ok and self._max_angle >= c.target_angle - c.reach_tol
                    and abs(theta) <= c.release_tol and not contact)

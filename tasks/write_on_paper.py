@@ -336,14 +336,14 @@ class WriteOnPaperTask(HandTask):
                       and np.linalg.norm(pen.p) < 5.0)
         t0, t1 = c.stroke_times
         stroke = t0 - 1e-9 <= t <= t1 + 1e-9
-        on_paper = bool(engine.contacts(PEN, PAPER))
+        on_paper = engine.in_contact(PEN, PAPER)
         if stroke:
             self._max_err = max(self._max_err, err)
             self._ok = self._ok and err <= c.track_tol
             if on_paper:
                 self._covered += ell - self._ell_prev
         self._ell_prev = ell
-        grasp = bool(engine.contacts(self.robot.name, PEN))
+        grasp = engine.in_contact(self.robot.name, PEN)
         coverage = self._covered / c.stroke_length
         last = step >= self._n_steps
         success = last and self._ok and coverage >= c.coverage

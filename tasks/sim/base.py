@@ -424,6 +424,11 @@ class Engine(ABC):
             self.set_joint_torques(name, torque(q, qd))
             self.step(1)
 
+    def in_contact(self, a: str, b: str) -> bool:
+        """Whether ``contacts(a, b)`` is non-empty (the tasks' touch tests), without building
+        the contact points where an engine can tell sooner."""
+        return bool(self.contacts(a, b))
+
     @abstractmethod
     def contacts(self, a: str, b: str) -> list[Contact]:
         """Contact points of the last step between ``a`` and ``b``.

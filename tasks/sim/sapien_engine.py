@@ -531,6 +531,17 @@ class SapienEngine(EngineCommon, Engine):
             return {self._link(art_name, link)}
         raise unknown_name("body or articulation", address, [*self._bodies, *self._arts])
 
+    def in_contact(self, a: str, b: str) -> bool:
+        """``bool(contacts(a, b))``: the first contact pair between the two with a point ends
+        the search, and no point is converted (the hand tasks ask at every policy step)."""
+        comps_a, comps_b = self._components(a), self._components(b)
+        for c in self._system.get_contacts():
+            b0, b1 = c.bodies
+            if ((b0 in comps_a and b1 in comps_b) or (b1 in comps_a and b0 in comps_b)) \
+                    and len(c.points) > 0:
+                return True
+        return False
+
     def contacts(self, a: str, b: str) -> list[Contact]:
         comps_a, comps_b = self._components(a), self._components(b)
         out: list[Contact] = []

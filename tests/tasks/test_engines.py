@@ -111,6 +111,8 @@ def test_contact_normal_force_equals_weight(engine):
     flipped = engine.contacts("table", "cube")
     np.testing.assert_allclose(flipped[0].normal, [0, 0, -1], atol=1e-3)
     assert engine.contacts("cube", "far") == []
+    assert engine.in_contact("cube", "table") and engine.in_contact("table", "cube")
+    assert not engine.in_contact("cube", "far")
 
 
 def test_compound_body_rests_on_ground_and_round_trips_its_pose(engine):

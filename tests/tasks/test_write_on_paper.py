@@ -9,7 +9,8 @@ import pytest
 from resbench.tasks.demos.write_on_paper import _OPEN, WriteOnPaperTeacher, make_teacher
 from resbench.tasks.env import TaskEnv
 from resbench.tasks.sim import ENGINES
-from resbench.tasks.write_on_paper import WriteOnPaperConfig, WriteOnPaperTask, reference_tip
+from resbench.tasks.write_on_paper import (PAPER, PEN, WriteOnPaperConfig, WriteOnPaperTask,
+                                          reference_tip)
 
 
 
@@ -49,12 +50,21 @@ def test_config_rejects_values_out_of_range(bad, match):
         WriteOnPaperConfig(**bad)
 
 
-def _episode(env, teacher, seed, strategy):
+def _episode(env, teacher, seed, strategy, touches=None):
+    """One teacher episode; with a set ``touches``, also checks at every step that the engine's
+    ``in_contact`` answers as ``bool(contacts)`` for the task's two touch tests, and collects
+    the (pair, answer) seen."""
     env.reset(seed=seed)
     teacher.reset(env, strategy, np.random.default_rng(seed))
+    pairs = ((PEN, PAPER), (env.task.robot.name, PEN))
     for step in range(env.task.max_episode_steps):
         _, _, term, trunc, info = env.step(teacher.act(env, step))
         assert info["success_possible"], (step, info)   # never "lost" in a successful episode
+        if touches is not None:
+            for a, b in pairs:
+                touch = env.engine.in_contact(a, b)
+                assert touch == bool(env.engine.contacts(a, b)), (step, a, b)
+                touches.add((a, b, touch))
     assert trunc and not term
     return info
 
@@ -65,10 +75,12 @@ def test_teacher_draws_with_both_strategies_holding_still_fails_and_the_pen_is_f
     try:
         teacher = make_teacher(env.task)
         assert isinstance(teacher, WriteOnPaperTeacher)
+        touches: set = set()
         for seed, strategy in ((1, "front"), (2, "side")):
-            info = _episode(env, teacher, seed, strategy)
+            info = _episode(env, teacher, seed, strategy, touches)
             assert info["success"], (strategy, info)
             assert info["max_tip_error"] <= 0.02 and info["coverage"] >= 0.9
+        assert len(touches) == 4, touches     # each pair seen both touching and apart
         # do nothing: hold the start configuration; the marker stays in its holder
         obs, _ = env.reset(seed=3)
         hold = env.task.robot.rest_action(obs[:6])
