@@ -524,7 +524,8 @@ def to_markdown(study: Study, rows: list[dict], notes: list[str]) -> str:
 
 def plot_study(study: Study, rows: list[dict], path: Path | str) -> Path:
     """Points with CI bars per arm (IQM of the study's score), the published value as a
-    cross where the study reports one; beside it, where the records have one, each arm's
+    cross where the study reports one, the prior alone (mean over seeds) as a grey dashed
+    line where it was scored; beside it, where the records have one, each arm's
     training success over the run (mean over seeds, one colour per arm)."""
     from matplotlib.figure import Figure
 
@@ -556,6 +557,10 @@ def plot_study(study: Study, rows: list[dict], path: Path | str) -> Path:
                     if i == 0 else None)
         ax.scatter(np.full(len(r["per_seed"]), i + 0.12), r["per_seed"], s=10, color=colour,
                    alpha=0.4, label="seeds" if i == 0 else None)
+        if r.get("prior_mean") is not None:      # the frozen prior alone, as scored beside it
+            ax.hlines(r["prior_mean"], i - 0.3, i + 0.3, colors="grey", linestyles="--",
+                      label="prior alone (mean)" if not any(
+                          q.get("prior_mean") is not None for q in rows[:i]) else None)
         p = r["published"]
         if p is not None:
             label = "published" if not any(q["published"] is not None for q in rows[:i]) \

@@ -53,6 +53,8 @@ def test_a_study_runs_its_arms_resumably_and_scores_them(tmp_path):
     for name in ("table-pybullet.md", "table-pybullet.json", "table-pybullet.csv",
                  "toy-pybullet.png"):
         assert (root / name).stat().st_size > 0
+    with_prior = [dict(r, prior_mean=0.1 + 0.1 * k) for k, r in enumerate(rows)]
+    assert studies.plot_study(STUDY, with_prior, tmp_path / "p.png").stat().st_size > 0
     studies.run_study(STUDY, "sapien", tmp_path, LocalExecutor(2),       # a partial run (the
                       cell_fn="fake_cells:scored_cell", resolver=fake_resolver,  # transfer's)
                       resolve_task=lambda t: t, episode_steps=lambda t: 10, write_timing=False)
