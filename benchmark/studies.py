@@ -383,10 +383,11 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
             if entry is None:
                 continue
             # the run's frozen prior alone (its BC policy, saved beside the run) on the same set
-            prior = Path(rec["extra"].get("checkpoint") or "") / "prior"
-            entry["prior_eval_record"] = str(_eval_job(rec, str(prior), "prior", backend, dest,
-                                                       jobs)) \
-                if rec["extra"].get("checkpoint") and (prior / "policy.json").is_file() else None
+            ckpt = rec["extra"].get("checkpoint")
+            prior = Path(ckpt) / "prior" if ckpt else None
+            entry["prior_eval_record"] = None if prior is None or \
+                not (prior / "policy.json").is_file() else \
+                str(_eval_job(rec, str(prior), "prior", backend, dest, jobs))
             scores[_record_key(rec)] = entry
     t0 = time.perf_counter()
     _run_evals(jobs, workers, progress, lambda i, job, rec: (

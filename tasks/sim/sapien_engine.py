@@ -531,29 +531,26 @@ class SapienEngine(EngineCommon, Engine):
             return {self._link(art_name, link)}
         raise unknown_name("body or articulation", address, [*self._bodies, *self._arts])
 
-    def in_contact(self, a: str, b: str) -> bool:
-        """``bool(contacts(a, b))``: the first contact pair between the two with a point ends
-        the search, and no point is converted (the hand tasks ask at every policy step)."""
+    def _pairs(self, a: str, b: str):
+        """PhysX's contact pairs of the last step between ``a`` and ``b``, each with the sign
+        that turns its normals into b → a (PhysX's point from the second body to the first)."""
         comps_a, comps_b = self._components(a), self._components(b)
-        for c in self._system.get_contacts():
-            b0, b1 = c.bodies
-            if ((b0 in comps_a and b1 in comps_b) or (b1 in comps_a and b0 in comps_b)) \
-                    and len(c.points) > 0:
-                return True
-        return False
-
-    def contacts(self, a: str, b: str) -> list[Contact]:
-        comps_a, comps_b = self._components(a), self._components(b)
-        out: list[Contact] = []
-        inv_dt = 1.0 / self.dt
         for c in self._system.get_contacts():
             b0, b1 = c.bodies
             if b0 in comps_a and b1 in comps_b:
-                sign = 1.0  # PhysX normals point from the second body to the first: b -> a
+                yield c, 1.0
             elif b1 in comps_a and b0 in comps_b:
-                sign = -1.0
-            else:
-                continue
+                yield c, -1.0
+
+    def in_contact(self, a: str, b: str) -> bool:
+        """``bool(contacts(a, b))``: the first contact pair between the two with a point ends
+        the search, and no point is converted (the hand tasks ask at every policy step)."""
+        return any(len(c.points) > 0 for c, _ in self._pairs(a, b))
+
+    def contacts(self, a: str, b: str) -> list[Contact]:
+        out: list[Contact] = []
+        inv_dt = 1.0 / self.dt
+        for c, sign in self._pairs(a, b):
             for pt in c.points:
                 normal = sign * np.asarray(pt.normal, dtype=float)
                 force = abs(float(np.dot(pt.impulse, pt.normal))) * inv_dt

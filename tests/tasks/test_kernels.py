@@ -110,38 +110,29 @@ def test_implicit_friction_never_reverses_a_joint_within_a_step():
         qd = nxt
 
 
-def test_warm_up_compiles_the_signatures_the_controller_uses():
-    from resbench.tasks.control import kernels
-    from resbench.tasks.env import TaskEnv
-
-    kernels.warm_up()
-    before = {k: list(f.signatures) for k, f in
-              (("law", kernels.impedance_torque), ("friction", kernels.add_friction))}
-    env = TaskEnv("block-insertion", "pybullet")
-    try:
-        obs, _ = env.reset(seed=0)
-        env.step(np.asarray(obs[:7], dtype=np.float64))
-    finally:
-        env.close()
-    after = {k: list(f.signatures) for k, f in
-             (("law", kernels.impedance_torque), ("friction", kernels.add_friction))}
-    assert after == before and all(before.values()), (before, after)
-
-
 @pytest.mark.parametrize("backend", ["pybullet", "sapien"])
-def test_warm_up_compiles_the_fused_arm_torque_for_each_engine(backend):
+def test_warm_up_compiles_the_signatures_the_controller_uses(backend):
+    """After ``warm_up``, a block-insertion step on either engine compiles nothing new: the
+    law, the friction and the fused arm torque (with each engine's joint-state dtype)."""
     from resbench.tasks.control import kernels
     from resbench.tasks.env import TaskEnv
 
+    def signatures():
+        return {k: list(f.signatures) for k, f in
+                (("law", kernels.impedance_torque), ("friction", kernels.add_friction),
+                 ("arm", kernels.arm_torque))}
+
     kernels.warm_up()
-    before = list(kernels.arm_torque.signatures)
+    before = signatures()
     env = TaskEnv("block-insertion", backend)
     try:
         obs, _ = env.reset(seed=0)
         env.step(np.asarray(obs[:7], dtype=np.float64))
     finally:
         env.close()
-    assert list(kernels.arm_torque.signatures) == before and len(before) == 2, before
+    after = signatures()
+    assert after == before and all(before.values()), (before, after)
+    assert len(before["arm"]) == 2, before          # float64 (PyBullet) and float32 (SAPIEN)
 
 
 def test_chain_terms_equal_pinocchio(model):
@@ -167,7 +158,7 @@ def test_chain_terms_equal_pinocchio(model):
         assert np.abs(g_ref).max() > 1.0          # gravity is exercised, not only zero
 
 
-def test_fused_torque_equals_the_pinocchio_calls_and_takes_float32(model):
+def test_fused_torque_equals_the_pinocchio_calls_and_takes_float32(model, monkeypatch):
     """The controller's hot-loop torque on the chain (one compiled call) equals the form with
     pinocchio's calls at every step; its float32 input gives the same bits as that input
     widened, and ``float32_out`` is its result as float32. A frame off the last joint is not a
@@ -183,12 +174,9 @@ def test_fused_torque_equals_the_pinocchio_calls_and_takes_float32(model):
     friction.refresh(np.full(7, 3.0))
     fused = c.torque_fn(friction.packed)
     assert fused.float32_out.dtype == np.float32
-    original = impedance.ChainModel.from_pinocchio
-    try:
-        impedance.ChainModel.from_pinocchio = classmethod(lambda cls, robot: None)
+    with monkeypatch.context() as m:
+        m.setattr(impedance.ChainModel, "from_pinocchio", classmethod(lambda cls, robot: None))
         calls = c.torque_fn(friction.packed)
-    finally:
-        impedance.ChainModel.from_pinocchio = original
     assert not hasattr(calls, "float32_out")
     rng = np.random.default_rng(11)
     for _ in range(200):
