@@ -167,3 +167,64 @@ def test_analysis_only_is_refused_for_a_study_without_one(capsys, tmp_path):
     assert main(["study", "noise", "--backend", "pybullet", "--analysis-only",
                  "--out", str(tmp_path)]) == 2
     assert "--analysis-only is for the consistency study" in capsys.readouterr().err
+
+
+def test_transfer_scores_each_trained_policy_on_the_other_engine(tmp_path, monkeypatch):
+    """``run_transfer``'s orchestration, with training and scoring faked: every trained gate
+    policy of the asked seeds is queued once, on the engine it was not trained on; one direction
+    trains on its engine only and keeps its own timing file; a record without a saved policy is
+    a clear error."""
+    from fake_cells import make_record
+    from resbench.results.records import record_path, write_json_atomic
+
+    trained, queued = [], []
+
+    def fake_study(study, backend, out, executor, *, seeds, write_timing, **kw):
+        assert [a.method for a in study.arms] == list(studies.TRANSFER_METHODS)
+        assert not write_timing                       # the block-insertion study's timing stays
+        trained.append(backend)
+        for arm in study.arms:
+            for seed in (0, 1, 2):                    # the study has more seeds than asked for
+                rc = fake_resolver(Cell(task="block-insertion-v1", method=arm.method,
+                                        backend=backend, seed=seed, train_episodes=50))
+                rec = make_record(rc)
+                rec["extra"]["checkpoint"] = f"policies/{arm.method}/{backend}/{seed}"
+                write_json_atomic(record_path(tmp_path / study.name, rc.cell), rec)
+        return {"wall_s": 1.0}
+
+    def fake_queue(policy_dir, task, backend, seed, name, dest, jobs):
+        queued.append((policy_dir, backend, seed))
+        jobs.append((policy_dir, task, backend, seed, name, dest / f"{len(queued)}.json"))
+
+    def fake_eval(policy_dir, task, backend, seed, name=None):
+        return {"policy": policy_dir, "backend": backend, "seed": seed}
+
+    monkeypatch.setattr(studies, "run_study", fake_study)
+    monkeypatch.setattr(studies, "_queue_eval", fake_queue)
+    monkeypatch.setattr(studies, "_eval_one", fake_eval)
+
+    timing = studies.run_transfer(tmp_path, workers=1, seeds=(0, 2),
+                                  train_backends=("pybullet",))
+    assert trained == ["pybullet"] and timing["evaluations"] == 4
+    assert sorted(queued) == sorted((f"policies/{m}/pybullet/{s}", "sapien", s)
+                                    for m in studies.TRANSFER_METHODS for s in (0, 2))
+    assert json.loads((tmp_path / "transfer" / "1.json").read_text())["backend"] == "sapien"
+    assert (tmp_path / "transfer" / "timing-pybullet.json").exists()
+
+    trained.clear()
+    queued.clear()
+    studies.run_transfer(tmp_path, workers=1, seeds=(1,))
+    assert trained == ["pybullet", "sapien"]
+    assert sorted(queued) == sorted((f"policies/{m}/{b}/1", o, 1)
+                                    for m in studies.TRANSFER_METHODS
+                                    for b, o in (("pybullet", "sapien"), ("sapien", "pybullet")))
+    assert (tmp_path / "transfer" / "timing-pybullet-sapien.json").exists()
+
+    # a trained record that names no saved policy
+    path = next((tmp_path / "block-insertion").rglob("*.json"))
+    rec = json.loads(path.read_text())
+    del rec["extra"]["checkpoint"]
+    monkeypatch.setattr(studies, "run_study", lambda *a, **k: {"wall_s": 0.0})
+    path.write_text(json.dumps(rec))
+    with pytest.raises(ValueError, match="names no saved policy"):
+        studies.run_transfer(tmp_path, workers=1, seeds=(0, 1, 2))
