@@ -86,7 +86,8 @@ from resbench.baselines.nominal import DemoConfig, fit_promp
 from resbench.baselines.promp import ProMPConfig
 from resbench.baselines.residual import (
     FEATURE_DIM, ResidualComposer, ResidualEnv, ResidualScale, make_gate, residual_policy)
-from resbench.baselines.torch_state import optimizer_from, optimizer_to, read_state, write_state
+from resbench.baselines.torch_state import (
+    optimizer_from, optimizer_to, read_state, tensors_path, write_state)
 from resbench.tasks.config import to_dict
 from resbench.tasks.atomic import atomic_write
 
@@ -557,8 +558,8 @@ def save_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
 def checkpoint_tensors(work_dir: Path) -> Path:
     """The tensor file that ``work_dir``'s checkpoint JSON commits (older checkpoints, without
     ``tensors_file``, used the fixed name ``CHECKPOINT_TENSORS``)."""
-    meta = json.loads((Path(work_dir) / CHECKPOINT_JSON).read_text())
-    return Path(work_dir) / meta.get("tensors_file", CHECKPOINT_TENSORS)
+    return tensors_path(work_dir, json.loads((Path(work_dir) / CHECKPOINT_JSON).read_text()),
+                        CHECKPOINT_TENSORS)
 
 
 def load_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, model: SAC,

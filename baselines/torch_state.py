@@ -57,12 +57,18 @@ def write_state(directory: Path, stem: str, tensors: dict, meta: dict, json_name
     return name
 
 
+def tensors_path(directory: Path, meta: dict, default_file: str | None = None) -> Path:
+    """The tensor file that the checkpoint JSON ``meta`` commits (``default_file``: the fixed
+    name used before checkpoints named their tensor file)."""
+    return Path(directory) / meta.get("tensors_file", default_file)
+
+
 def read_state(directory: Path, meta: dict, json_name: str, restart: str,
                default_file: str | None = None) -> dict:
     """The tensors that ``meta`` (read from ``json_name``) commits, checked against its SHA-256;
     ``ValueError`` ending with ``restart`` (what to delete) if the file is unreadable or
     damaged. ``default_file``: the name before checkpoints named their tensor file."""
-    tpath = directory / meta.get("tensors_file", default_file)
+    tpath = tensors_path(directory, meta, default_file)
     try:
         blob = tpath.read_bytes()
     except OSError as e:
