@@ -171,7 +171,12 @@ class SacConfig:
     ent_coef: float = 0.1
     """Entropy coefficient α (its initial value when ``learn_ent_coef``)."""
     learn_ent_coef: bool = True
-    """Tune α towards the target entropy −dim(action) (SB3's ``"auto_<ent_coef>"``)."""
+    """Tune α towards ``target_entropy`` (SB3's ``"auto_<ent_coef>"``)."""
+    target_entropy_per_dim: float = -1.0
+    """The entropy α is tuned towards, per action dimension (nats; SB3's ``target_entropy`` is
+    6 × this). −1 is SB3's default −dim(action): a near-zero tanh-Gaussian residual then settles
+    at σ ≈ exp(−1 − ½ ln 2πe) ≈ 0.09 per component, ≈ 2.2 mm of noise at the 2.5 cm scale, twice
+    the block's 1 mm clearance. Each nat lower divides that σ by e (−2: ≈ 0.8 mm)."""
     demos: DemoConfig = field(default_factory=DemoConfig)
     """Demonstrations the ProMP is fitted to (the same as the ``promp`` method's)."""
     promp: ProMPConfig = field(default_factory=ProMPConfig)
@@ -191,6 +196,9 @@ class SacConfig:
         if not self.net_arch or any(n < 1 for n in self.net_arch):
             raise ValueError(f"SacConfig.net_arch must list positive layer sizes, got "
                              f"{self.net_arch!r}")
+        if not np.isfinite(self.target_entropy_per_dim):
+            raise ValueError(f"SacConfig.target_entropy_per_dim must be a finite number, got "
+                             f"{self.target_entropy_per_dim!r}")
         if not self.ent_coef > 0:
             raise ValueError(f"SacConfig.ent_coef must be > 0, got {self.ent_coef}")
         if self.n_critics < 1 or not 0 <= self.critic_dropout < 1:
@@ -378,6 +386,7 @@ class ResidualSacMethod(Method):
                     _SpacesOnly(obs_space, act_space),
                     learning_rate=c.learning_rate, buffer_size=c.buffer_size,
                     batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, ent_coef=c.sb3_ent_coef,
+                    target_entropy=float(c.target_entropy_per_dim * act_space.shape[0]),
                     replay_buffer_class=SmdpReplayBuffer,
                     replay_buffer_kwargs={"handle_timeout_termination": False},
                     policy_kwargs=policy_kwargs, seed=seed, device="cpu",

@@ -169,6 +169,14 @@ def test_config_rejects_nonsense():
         SacConfig(batch_size=0)
     assert SacConfig(ent_coef=0.2).sb3_ent_coef == "auto_0.2"
     assert SacConfig(ent_coef=0.2, learn_ent_coef=False).sb3_ent_coef == 0.2
+    with pytest.raises(ValueError, match="target_entropy_per_dim"):
+        SacConfig(target_entropy_per_dim=float("nan"))
+
+
+@pytest.mark.parametrize("per_dim", [-1.0, -2.5])
+def test_the_entropy_target_reaches_sb3_per_action_dimension(per_dim):
+    model = ResidualSacMethod(SacConfig(target_entropy_per_dim=per_dim))._build_model(0)
+    assert model.target_entropy == 6 * per_dim
 
 
 def test_learning_raises_the_return_on_the_fake_plant():
