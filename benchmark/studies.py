@@ -2,8 +2,8 @@
 published numbers beside ours.
 
 ``benchmark study NAME --backend B`` runs every arm of study ``NAME`` on engine ``B`` (each arm
-a resumable sweep: one (task, method, method overrides) × the study's seeds, on the local pool
-or Ray), then writes ``OUT/NAME/table-B.{md,json,csv}`` and ``OUT/NAME/NAME-B.png``. Every study
+a sweep: one (task, method, method overrides) × the study's seeds; all arms' cells run
+resumably in one pool, on the local pool or Ray, seed by seed), then writes ``OUT/NAME/table-B.{md,json,csv}`` and ``OUT/NAME/NAME-B.png``. Every study
 states its budget (env steps per run, seeds) and the run records its wall time
 (``OUT/NAME/timing-B.json``). ``--budget-steps`` / ``--seeds`` run a smaller version (the table
 says which budget its records had).
@@ -246,32 +246,33 @@ def run_study(study: Study, backend: str, out: Path | str, executor, *,
               resolver=None, resolve_task: Callable[[str], str] | None = None,
               episode_steps: Callable[[str], int] = _episode_steps,
               write_timing: bool = True) -> dict:
-    """Run every arm's sweep (resumable) into ``out/NAME/<arm>/``; returns the timing, also
-    written to ``out/NAME/timing-BACKEND.json``. Cells that fail get failed records (the sweep's
-    rule); the table leaves them out and says so."""
-    from resbench.sweeps.run import run_sweep
+    """Run every arm's cells (resumable) into ``out/NAME/``, all arms in one pool, seed by seed;
+    returns the timing, also written to ``out/NAME/timing-BACKEND.json``. Cells that fail get
+    failed records (the sweep's rule); the table leaves them out and says so."""
+    from resbench.sweeps.plan import resolve_all, sweep_resolver
+    from resbench.sweeps.run import run_cells
 
     seeds = tuple(study.seeds if seeds is None else seeds)
     root = Path(out) / study.name
-    kw = {}
-    if cell_fn is not None:
-        kw["cell_fn"] = cell_fn
-    if resolver is not None:
-        kw["resolver"] = resolver
+    kw = {} if cell_fn is None else {"cell_fn": cell_fn}
     if resolve_task is None:
         from resbench.tasks.registry import resolve
         resolve_task = lambda t: resolve(t).id  # noqa: E731
     timing = {"study": study.name, "backend": backend, "seeds": list(seeds),
-              "budget_steps": _budget_steps(study, budget_steps),
-              "sweeps": []}
+              "budget_steps": _budget_steps(study, budget_steps), "sweeps": []}
     t_all = time.perf_counter()
+    cells = []
     for labels, spec in study_sweeps(study, backend, seeds, budget_steps, episode_steps):
-        t0 = time.perf_counter()
-        res = run_sweep(spec, root, executor, resolve_task=resolve_task, progress=progress,
-                        reuse_stale=reuse_stale, checkpoints=True, **kw)
-        timing["sweeps"].append({"arms": labels, "wall_s": time.perf_counter() - t0,
-                                 "ran": res.ran, "skipped": res.skipped,
-                                 "failed": res.n_failed, "train_episodes": spec.train_episodes})
+        resolved = resolve_all(spec, resolver or sweep_resolver, resolve_task)
+        cells += resolved
+        timing["sweeps"].append({"arms": labels, "cells": len(resolved),
+                                 "train_episodes": spec.train_episodes})
+    # One pool for every arm, seed by seed (arms in the study's order within a seed): the
+    # workers stay busy across arms, and an interrupted study has whole seeds first.
+    cells.sort(key=lambda rc: rc.cell.seed)
+    res = run_cells(cells, root, executor, progress=progress, reuse_stale=reuse_stale,
+                    checkpoints=True, **kw)
+    timing.update(cells=res.cells, ran=res.ran, skipped=res.skipped, failed=res.n_failed)
     timing["wall_s"] = time.perf_counter() - t_all
     timing["workers"] = getattr(executor, "workers", None)
     if write_timing:      # the whole study's timing; a partial run (transfer) keeps its own

@@ -159,6 +159,15 @@ class SweepResult:
         return len(self.failed)
 
 
+def _check_run(cell_fn: str, timeout_s: float | None) -> None:
+    if timeout_s is not None and not timeout_s > 0:
+        raise SweepError(f"--timeout must be a positive number of seconds, got {timeout_s!r}")
+    try:
+        check_cell_fn(cell_fn)
+    except ExecutorError as e:
+        raise SweepError(str(e)) from None
+
+
 def run_sweep(spec: SweepSpec, out_dir: Path | str, executor: Executor,
               cell_fn: str = DEFAULT_CELL_FN, timeout_s: float | None = None,
               resolver: Resolver = sweep_resolver,
@@ -184,15 +193,28 @@ def run_sweep(spec: SweepSpec, out_dir: Path | str, executor: Executor,
             (the cell function is then called ``cell_fn(cell, work_dir=DIR)``): learners save
             their policy there (for ``benchmark eval``/``submit``) and resume a killed cell.
     """
-    if timeout_s is not None and not timeout_s > 0:
-        raise SweepError(f"--timeout must be a positive number of seconds, got {timeout_s!r}")
-    try:
-        check_cell_fn(cell_fn)
-    except ExecutorError as e:
-        raise SweepError(str(e)) from None
+    _check_run(cell_fn, timeout_s)
+    cells = resolve_all(spec, resolver, resolve_task)       # bad input fails before the lock
+    return run_cells(cells, out_dir, executor, cell_fn=cell_fn, timeout_s=timeout_s,
+                     progress=progress, reuse_stale=reuse_stale, checkpoints=checkpoints)
+
+
+def run_cells(cells: Sequence[ResolvedCell], out_dir: Path | str, executor: Executor,
+              cell_fn: str = DEFAULT_CELL_FN, timeout_s: float | None = None,
+              progress: Progress | None = None, reuse_stale: bool = False,
+              checkpoints: bool = False) -> SweepResult:
+    """``run_sweep`` on cells already resolved, run in the order given: the cells of several
+    sweeps (a study's arms, each with its own overrides) share one pool this way. Two cells with
+    the same key are a ``SweepError`` (they would write one record); the other arguments are
+    ``run_sweep``'s."""
+    _check_run(cell_fn, timeout_s)
+    seen: set[str] = set()
+    for rc in cells:
+        if rc.cell.key in seen:
+            raise SweepError(f"cell {rc.cell.key} is asked for twice; each cell runs once")
+        seen.add(rc.cell.key)
     progress = progress if progress is not None else _Silent()
     out = Path(out_dir)
-    cells = resolve_all(spec, resolver, resolve_task)       # bad input fails before the lock
     with sweep_lock(out):
         code = code_identity()                              # statuses are read under the lock
         planned = [Planned(rc, *record_status(out, rc, code)) for rc in cells]

@@ -30,11 +30,12 @@ def run(tmp_path):
 
 def test_a_study_runs_its_arms_resumably_and_scores_them(tmp_path):
     timing = run(tmp_path)
-    assert [(t["arms"], t["ran"], t["train_episodes"]) for t in timing["sweeps"]] == [
+    assert [(t["arms"], t["cells"], t["train_episodes"]) for t in timing["sweeps"]] == [
         (["a"], 3, 4), (["b 2"], 3, 4)]                               # 40 steps / 10 per episode
+    assert (timing["cells"], timing["ran"], timing["skipped"]) == (6, 6, 0)
     assert json.loads((tmp_path / "toy" / "timing-pybullet.json").read_text())["budget_steps"] == 40
     again = run(tmp_path)
-    assert [t["ran"] for t in again["sweeps"]] == [0, 0]
+    assert (again["ran"], again["skipped"]) == (0, 6)
 
     rows, notes = studies.study_table(STUDY, "pybullet", tmp_path)
     assert [r["arm"] for r in rows] == ["a", "b 2"] and notes == []
@@ -59,6 +60,20 @@ def test_a_study_runs_its_arms_resumably_and_scores_them(tmp_path):
                       cell_fn="fake_cells:scored_cell", resolver=fake_resolver,  # transfer's)
                       resolve_task=lambda t: t, episode_steps=lambda t: 10, write_timing=False)
     assert not (tmp_path / "toy" / "timing-sapien.json").exists()
+
+
+def test_all_arms_share_one_pool_seed_by_seed(tmp_path, monkeypatch):
+    import resbench.sweeps.run as sweep_run
+    asked = []
+    real = sweep_run.run_cells
+
+    def spy(cells, *a, **kw):
+        asked.append([(rc.cell.seed, rc.cell.overrides["method"]["level"]) for rc in cells])
+        return real(cells, *a, **kw)
+
+    monkeypatch.setattr(sweep_run, "run_cells", spy)
+    run(tmp_path)
+    assert asked == [[(0, 0.2), (0, 0.8), (1, 0.2), (1, 0.8), (2, 0.2), (2, 0.8)]]
 
 
 def test_failed_cells_are_left_out_and_said(tmp_path):

@@ -30,7 +30,7 @@ from resbench.sweeps.cli import spec_from_args
 from resbench.sweeps.executors import ExecutorError, LocalExecutor, RayExecutor, check_cell_fn
 from resbench.sweeps.plan import plan, resolve_all, sweep_resolver
 from resbench.sweeps.progress import Progress
-from resbench.sweeps.run import find_non_finite, run_sweep, sweep_lock
+from resbench.sweeps.run import find_non_finite, run_cells, run_sweep, sweep_lock
 from resbench.sweeps.spec import SweepError, SweepSpec, expand
 
 HERE = Path(__file__).resolve().parent
@@ -229,6 +229,18 @@ def test_cell_fn_and_timeout_are_checked(tmp_path):
     with pytest.raises(SweepError, match="--timeout must be a positive number"):
         run_fake(small_spec(), tmp_path, timeout_s=0)
     assert not list(tmp_path.iterdir())  # refused before anything was written
+
+
+def test_run_cells_runs_several_sweeps_cells_in_one_pool_and_refuses_a_cell_twice(tmp_path):
+    a = resolve_all(small_spec(methods=("ok",)), fake_resolver)
+    b = resolve_all(small_spec(methods=("ok2",)), fake_resolver)
+    res = run_cells(a + b, tmp_path, LocalExecutor(2), cell_fn="fake_cells:ok_cell")
+    assert (res.cells, res.ran, res.ok) == (4, 4, 4)
+    assert all(load_record(record_path(tmp_path, rc.cell))["status"] == "ok" for rc in a + b)
+    assert run_cells(b + a, tmp_path, LocalExecutor(2), cell_fn="fake_cells:ok_cell").skipped == 4
+    with pytest.raises(SweepError, match=r"asked for twice"):
+        run_cells(a + a[:1], tmp_path / "dup", LocalExecutor(1), cell_fn="fake_cells:ok_cell")
+    assert not (tmp_path / "dup").exists()
 
 
 def test_fake_records_are_valid_and_deterministic():
