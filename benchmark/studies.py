@@ -45,7 +45,7 @@ on the other with ``benchmark eval``'s machinery, a 2×2 table (train engine × 
 method.
 
 Records of a study live under ``OUT/NAME/`` (one sweep per group of arms that share a task and
-overrides; arms are told apart by method and overrides), so a study resumes where it stopped and
+overrides, all run in one pool; arms are told apart by method and overrides), so a study resumes where it stopped and
 two studies never mix their records.
 """
 
