@@ -2,11 +2,11 @@
 published numbers beside ours.
 
 ``benchmark study NAME --backend B`` runs every arm of study ``NAME`` on engine ``B`` (each arm
-a sweep: one (task, method, method overrides) × the study's seeds; all arms' cells run
-resumably in one pool, on the local pool or Ray, seed by seed), then writes ``OUT/NAME/table-B.{md,json,csv}`` and ``OUT/NAME/NAME-B.png``. Every study
-states its budget (env steps per run, seeds) and the run records its wall time
-(``OUT/NAME/timing-B.json``). ``--budget-steps`` / ``--seeds`` run a smaller version (the table
-says which budget its records had).
+a sweep: one (task, method, method overrides) × the study's seeds; all arms' cells share one
+resumable pool, local or Ray, seed by seed), then writes ``OUT/NAME/table-B.{md,json,csv}`` and
+``OUT/NAME/NAME-B.png``. Every study states its budget (env steps per run, seeds) and the run
+records its wall time (``OUT/NAME/timing-B.json``). ``--budget-steps`` / ``--seeds`` run a
+smaller version (the table says which budget its records had).
 
 **Score.** A residual-PPO run's score is the study's: the success rate averaged over the **last
 three checkpoints**, each on the protocol's whole 50-episode evaluation set of its seed
@@ -45,8 +45,8 @@ on the other with ``benchmark eval``'s machinery, a 2×2 table (train engine × 
 method.
 
 Records of a study live under ``OUT/NAME/`` (one sweep per group of arms that share a task and
-overrides, all run in one pool; arms are told apart by method and overrides), so a study resumes where it stopped and
-two studies never mix their records.
+overrides, all run in one pool; arms are told apart by method and overrides), so a study
+resumes where it stopped and two studies never mix their records.
 """
 
 from __future__ import annotations
