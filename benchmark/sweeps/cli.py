@@ -2,12 +2,16 @@
 
 ::
 
-    benchmark sweep plan FILE [--out DIR] [flags replacing the file's keys]
-    benchmark sweep run  FILE [--out DIR] [--executor local|ray] [--address ADDR]
-                              [--workers N] [--timeout S] [--cell-fn MODULE:ATTR] [--reuse-stale]
+    benchmark sweep plan FILE... [--out DIR] [flags replacing the files' keys]
+    benchmark sweep run  FILE... [--out DIR] [--executor local|ray] [--address ADDR]
+                                 [--workers N] [--timeout S] [--cell-fn MODULE:ATTR] [--reuse-stale]
 
 Flags that replace a file's keys: ``--tasks``, ``--methods``, ``--backends`` (comma-separated),
 ``--seeds`` (``0 1 2`` or ``0-4``), ``--train-episodes N``, ``--set SECTION.FIELD=VALUE``.
+Several files are several sweeps (e.g. one learner setting each) run in **one pool** into one
+``--out``, seed by seed (within a seed, in the files' order), so no worker waits for a sweep's
+last cell while another sweep has cells left; the flags replace the keys of every file. A cell
+that several files name runs once (it is one record).
 ``run`` exits 0 when every cell has an ok record, 1 when some cells failed (their records say
 why), 2 on bad input (a bad spec, an unknown name, a locked output directory, missing Ray) and
 130 when interrupted.
@@ -25,9 +29,9 @@ from resbench.args import (DEFAULT_OUT, UsageError, parse_seeds, parse_set, posi
                            positive_int, say)
 from resbench.results.records import STATUSES, record_path
 from resbench.sweeps.executors import DEFAULT_CELL_FN, Executor, ExecutorError, LocalExecutor
-from resbench.sweeps.plan import plan
+from resbench.sweeps.plan import plan, plan_cells, resolve_sweeps
 from resbench.sweeps.progress import Progress
-from resbench.sweeps.run import run_sweep
+from resbench.sweeps.run import run_cells, run_sweep
 from resbench.sweeps.spec import SweepError, SweepSpec
 
 EXIT_FAILED_CELLS = 1
@@ -55,11 +59,24 @@ def _merge(base: dict, extra: dict) -> dict:
     return out
 
 
+def specs_from_args(args: argparse.Namespace) -> list[SweepSpec]:
+    """The sweeps of ``args``: each FILE's spec with any flag replacing its key (one spec from
+    the flags alone when no FILE is given)."""
+    return [_spec(args, file) for file in (args.file or [None])]
+
+
 def spec_from_args(args: argparse.Namespace) -> SweepSpec:
-    """The sweep of ``args``: the FILE's spec with any flag replacing its key."""
+    """The one sweep of ``args`` (``specs_from_args`` with at most one FILE)."""
+    specs = specs_from_args(args)
+    if len(specs) != 1:
+        raise SweepError(f"expected one sweep FILE, got {len(specs)}")
+    return specs[0]
+
+
+def _spec(args: argparse.Namespace, file: Path | None) -> SweepSpec:
     d: dict = {}
-    if args.file is not None:
-        spec = SweepSpec.from_toml(args.file)
+    if file is not None:
+        spec = SweepSpec.from_toml(file)
         d = {f.name: getattr(spec, f.name) for f in fields(SweepSpec)}
     for name in ("tasks", "methods", "backends", "train_episodes"):
         value = getattr(args, name)
@@ -69,7 +86,7 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
         d["seeds"] = parse_seeds(args.seeds)
     if args.set:
         d["overrides"] = _merge(d.get("overrides", {}), parse_set(args.set))
-    if args.file is None:
+    if file is None:
         missing = [f"--{n.replace('_', '-')}" for n in
                    ("tasks", "methods", "backends", "seeds", "train_episodes") if n not in d]
         if missing:
@@ -78,9 +95,10 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
 
 
 def _add_spec_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("file", nargs="?", type=Path, default=None,
-                   help="sweep TOML file (keys: tasks, methods, backends, seeds, train_episodes, "
-                        "[overrides.task|method|protocol]); flags below replace its keys")
+    p.add_argument("file", nargs="*", type=Path, default=[],
+                   help="sweep TOML file(s) (keys: tasks, methods, backends, seeds, "
+                        "train_episodes, [overrides.task|method|protocol]); flags below replace "
+                        "their keys; several files run in one pool, seed by seed")
     p.add_argument("--out", type=Path, default=Path(DEFAULT_OUT),
                    help=f"directory of result records (default: {DEFAULT_OUT})")
     p.add_argument("--tasks", type=_list_arg, help="comma-separated task ids or aliases")
@@ -132,7 +150,9 @@ def add_sweep_parser(subparsers, resolve_task: Callable[[str], str]) -> argparse
 
 def cmd_sweep_plan(args: argparse.Namespace, resolve_task: Callable[[str], str]) -> int:
     """Print every cell with its status and a summary."""
-    rows = plan(spec_from_args(args), args.out, resolve_task=resolve_task)
+    specs = specs_from_args(args)
+    rows = (plan(specs[0], args.out, resolve_task=resolve_task) if len(specs) == 1 else
+            plan_cells(resolve_sweeps(specs, resolve_task=resolve_task), args.out))
     for rc, status, detail in rows:
         print(f"{status:8} {rc.cell.key}  {detail}")
     counts = {s: sum(r.status == s for r in rows) for s in STATUSES}
@@ -144,8 +164,10 @@ def cmd_sweep_plan(args: argparse.Namespace, resolve_task: Callable[[str], str])
 
 
 def cmd_sweep_run(args: argparse.Namespace, resolve_task: Callable[[str], str]) -> int:
-    """Run the sweep: 0 if all cells are ok, 1 if some failed."""
-    spec = spec_from_args(args)
+    """Run the sweep(s): 0 if all cells are ok, 1 if some failed."""
+    specs = specs_from_args(args)
+    cells = (resolve_sweeps(specs, resolve_task=resolve_task) if len(specs) > 1
+             else None)                                 # bad input fails before the pool
     try:
         if args.executor == "ray":
             from resbench.sweeps.executors import RayExecutor
@@ -156,10 +178,12 @@ def cmd_sweep_run(args: argparse.Namespace, resolve_task: Callable[[str], str]) 
             executor = LocalExecutor(args.workers)
     except ExecutorError as e:
         raise UsageError(str(e)) from None
-    result = run_sweep(spec, args.out, executor, cell_fn=args.cell_fn, timeout_s=args.timeout,
-                       resolve_task=resolve_task, progress=Progress(),
-                       reuse_stale=args.reuse_stale,
-                       checkpoints=not args.no_checkpoints)
+    kw = {"cell_fn": args.cell_fn, "timeout_s": args.timeout, "progress": Progress(),
+          "reuse_stale": args.reuse_stale, "checkpoints": not args.no_checkpoints}
+    if cells is None:
+        result = run_sweep(specs[0], args.out, executor, resolve_task=resolve_task, **kw)
+    else:
+        result = run_cells(cells, args.out, executor, **kw)
     say(f"sweep done: {result.cells} cells, {result.skipped} already done, {result.ran} run "
         f"({result.rerun_stale} stale), {result.ok} ok, {result.n_failed} failed; records in "
         f"{args.out}")

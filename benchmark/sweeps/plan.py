@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable, NamedTuple
+from typing import Callable, NamedTuple, Sequence
 
 from resbench.cell import Cell, ResolvedCell, resolve_cell
 from resbench.provenance import code_identity
@@ -46,9 +46,27 @@ def resolve_all(spec: SweepSpec, resolver: Resolver = sweep_resolver,
     return out
 
 
+def resolve_sweeps(specs: Sequence[SweepSpec], resolver: Resolver = sweep_resolver,
+                   resolve_task: Callable[[str], str] = lambda t: t) -> list[ResolvedCell]:
+    """The cells of several sweeps (``resolve_all`` of each), seed by seed and, within a seed,
+    in the sweeps' order; a cell that several sweeps name is kept once (it is one record)."""
+    cells: list[ResolvedCell] = []
+    seen: set[str] = set()
+    for spec in specs:
+        for rc in resolve_all(spec, resolver, resolve_task):
+            if rc.cell.key not in seen:
+                seen.add(rc.cell.key)
+                cells.append(rc)
+    return sorted(cells, key=lambda rc: rc.cell.seed)     # stable: the sweeps' order in a seed
+
+
+def plan_cells(cells: Sequence[ResolvedCell], out_dir: Path | str) -> list[Planned]:
+    """``Planned(cell, status, detail)`` for each of ``cells``, in their order."""
+    code = code_identity()
+    return [Planned(rc, *record_status(out_dir, rc, code)) for rc in cells]
+
+
 def plan(spec: SweepSpec, out_dir: Path | str, resolver: Resolver = sweep_resolver,
          resolve_task: Callable[[str], str] = lambda t: t) -> list[Planned]:
     """``Planned(cell, status, detail)`` for every cell of ``spec``."""
-    code = code_identity()
-    return [Planned(rc, *record_status(out_dir, rc, code))
-            for rc in resolve_all(spec, resolver, resolve_task)]
+    return plan_cells(resolve_all(spec, resolver, resolve_task), out_dir)

@@ -26,9 +26,9 @@ from resbench.cli import build_parser, main
 from resbench.provenance import code_identity
 from resbench.results.records import (failed_record, iter_records, load_record, record_path,
                                       validate_record, write_json_atomic)
-from resbench.sweeps.cli import spec_from_args
+from resbench.sweeps.cli import spec_from_args, specs_from_args
 from resbench.sweeps.executors import ExecutorError, LocalExecutor, RayExecutor, check_cell_fn
-from resbench.sweeps.plan import plan, resolve_all, sweep_resolver
+from resbench.sweeps.plan import plan, resolve_all, resolve_sweeps, sweep_resolver
 from resbench.sweeps.progress import Progress
 from resbench.sweeps.run import find_non_finite, run_cells, run_sweep, sweep_lock
 from resbench.sweeps.spec import SweepError, SweepSpec, expand
@@ -476,6 +476,42 @@ def test_cli_run_exit_codes_0_and_1(tmp_path, capsys):
     assert "3 cells, 2 already done, 1 run (0 stale), 1 ok, 0 failed" in capsys.readouterr().err
     assert all(load_record(record_path(out, rc.cell))["status"] == "ok"
                for rc in resolve_all(SweepSpec.from_toml(f), sweep_resolver))
+
+
+def test_resolve_sweeps_goes_seed_by_seed_and_keeps_a_shared_cell_once():
+    a = small_spec(methods=("ok",), seeds=(0, 1))
+    b = small_spec(methods=("ok2", "ok"), seeds=(0, 1, 2))    # shares a's two cells
+    cells = resolve_sweeps([a, b], fake_resolver)
+    assert [(rc.cell.seed, rc.cell.method) for rc in cells] == [
+        (0, "ok"), (0, "ok2"), (1, "ok"), (1, "ok2"), (2, "ok2"), (2, "ok")]
+    assert len({rc.cell.key for rc in cells}) == len(cells)
+
+
+def test_cli_several_sweep_files_run_in_one_pool_into_one_out(tmp_path, capsys):
+    f1 = write_toml(tmp_path, REAL_TOML, "a.toml")
+    f2 = write_toml(tmp_path, REAL_TOML + "\n[overrides.task]\nclearance = 0.002\n",
+                    "b.toml")
+    out = tmp_path / "out"
+    specs = specs_from_args(parse(["sweep", "run", str(f1), str(f2), "--seeds", "0-1"]))
+    assert [s.seeds for s in specs] == [(0, 1), (0, 1)]          # the flag replaces both files'
+    assert specs[1].overrides["task"] == {"clearance": 0.002}
+    with pytest.raises(SweepError, match="expected one sweep FILE, got 2"):
+        spec_from_args(parse(["sweep", "run", str(f1), str(f2)]))
+
+    run = ["sweep", "run", str(f1), str(f2), str(f1), "--out", str(out), "--workers", "2",
+           "--cell-fn", "fake_cells:ok_cell"]
+    assert main(run) == 0           # f1 twice: its cells are the same records, run once
+    assert "sweep done: 6 cells, 0 already done, 6 run (0 stale), 6 ok, 0 failed" in \
+        capsys.readouterr().err
+    cells = resolve_sweeps([SweepSpec.from_toml(f1), SweepSpec.from_toml(f2)], sweep_resolver)
+    assert len(cells) == 6 and all(
+        load_record(record_path(out, rc.cell))["status"] == "ok" for rc in cells)
+    assert main(["sweep", "plan", str(f1), str(f2), "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[-1].startswith("6 of 6 cells have current records; 0 to run")
+    assert [ln.split()[1] for ln in lines[:-1]] == [rc.cell.key for rc in cells]
+    assert main(run) == 0
+    assert "6 cells, 6 already done, 0 run" in capsys.readouterr().err
 
 
 def test_cli_run_bad_input_exits_2_with_one_line(tmp_path, capsys, monkeypatch):
