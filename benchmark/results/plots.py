@@ -130,8 +130,13 @@ def plot_curves(records: Iterable[dict], path: Path | str, rng_seed: int = 0, re
     for ax in axes:
         for h, lab in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(lab, h)
+    # As many columns as the labels fit across the figure (≈ 0.07 in a character at "small",
+    # 0.6 in for the marker and the gap): long labels (a method with overrides) get one column.
+    width = fig.get_size_inches()[0]
+    fit = int(width // (0.6 + 0.07 * max(map(len, handles), default=1)))
     fig.legend(list(handles.values()), list(handles.keys()), loc="outside lower center",
-               ncol=min(len(handles), 2 * len(panels)), fontsize="small", frameon=False)
+               ncol=max(1, min(len(handles), 2 * len(panels), fit)), fontsize="small",
+               frameon=False)
     path = Path(path)
     with atomic_write(path, "wb") as f:  # readers see the old plot or the new one, never half
         fig.savefig(f, format="png", dpi=120)

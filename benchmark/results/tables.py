@@ -12,6 +12,11 @@ One row is one configuration: every record in it must have the same resolved spe
 (``spec_hash``: task spec and config, method config, protocol, engine, budget — defaults
 included). Records that differ there are refused with a ``TableError`` naming the difference,
 never pooled; so are two records of one seed. A row lists the commit(s) its records come from.
+Cells that ask for different overrides (e.g. the sweeps of several files, one learner setting
+each, run into one directory) are different configurations by request: each gets its own row,
+its method shown with the overrides, ``residual-variance-gate [method.gradient_steps=4]``
+(``method_label``); a row without overrides keeps the bare method name, which is what
+``baseline`` names.
 
 Across seeds: IQM with a stratified-bootstrap 95 % CI (strata = tasks; a row holds one task, so
 this is the ordinary bootstrap over seeds), mean ± sample standard deviation (ddof = 1), and the
@@ -23,6 +28,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 from collections import defaultdict
 from dataclasses import asdict, dataclass, fields
@@ -90,7 +96,8 @@ class Row:
     task: str
     """Task id, e.g. ``block-insertion-v1``."""
     method: str
-    """Method name."""
+    """Method name, with the cells' overrides in brackets where they have any
+    (``method_label``)."""
     backend: str
     """Physics engine."""
     budget: int
@@ -144,16 +151,36 @@ def _commit(rec: dict) -> str:
     return c + ("+dirty" if code.get("git_dirty") else "")
 
 
+def _flat_overrides(d: dict, prefix: str = "") -> list[str]:
+    out = []
+    for k in sorted(d):
+        v = d[k]
+        if isinstance(v, dict) and v:
+            out += _flat_overrides(v, f"{prefix}{k}.")
+        else:
+            out.append(f"{prefix}{k}={json.dumps(v, separators=(',', ':'), sort_keys=True)}")
+    return out
+
+
+def method_label(cell: dict) -> str:
+    """The method of a record's ``cell`` as a table shows it: its name, followed by the cell's
+    overrides in brackets when it has any (``residual-variance-gate [method.gradient_steps=4,
+    task.clearance=0.002]``)."""
+    flat = _flat_overrides(cell.get("overrides") or {})
+    return cell["method"] + (f" [{', '.join(flat)}]" if flat else "")
+
+
 def group_records(records: Iterable[dict]) -> dict[tuple[str, str, str, int], list[dict]]:
-    """Group ok records by (task, method, backend, budget); each group must be one resolved
-    spec with each seed once (``TableError`` otherwise)."""
+    """Group ok records by (task, method label, backend, budget) (``method_label``: cells with
+    other overrides are other configurations); each group must be one resolved spec with each
+    seed once (``TableError`` otherwise)."""
     groups: dict[tuple[str, str, str, int], list[dict]] = defaultdict(list)
     for rec in records:
         if rec.get("status") != "ok":
             raise TableError(f"{rec['cell']['key_hash']}: status {rec.get('status')!r}; tables "
                              f"take ok records (see load_cells)")
         c = rec["cell"]
-        groups[(c["task"], c["method"], c["backend"], c["train_episodes"])].append(rec)
+        groups[(c["task"], method_label(c), c["backend"], c["train_episodes"])].append(rec)
     for key, recs in groups.items():
         by_hash: dict[str, dict] = {}
         for r in recs:

@@ -114,6 +114,31 @@ def test_records_of_two_resolved_specs_are_not_pooled():
         tables.score_table(recs, reps=10)
 
 
+def test_cells_with_other_overrides_are_rows_of_their_own_beside_the_baseline():
+    # The sweeps of two files in one directory: the same method with and without an override.
+    # Each is a row; the bare method name is the baseline; a stale mix within one of them is
+    # still refused.
+    ovr = {"method": {"gradient_steps": 4, "net": [64, 64]}}
+    recs = _records() + [
+        synthetic_record(method="promp", seed=s, successes=_outcomes(k), overrides=ovr,
+                         method_config={"gradient_steps": 4, "net": [64, 64]})
+        for s, k in ((0, 20), (1, 20), (2, 18))]
+    rows = tables.score_table(recs, reps=100, baseline="promp")
+    label = "promp [method.gradient_steps=4, method.net=[64,64]]"
+    assert [r.method for r in rows] == ["promp", label, RES]
+    plain, other = _row(rows, "promp"), _row(rows, label)
+    assert (plain.mean, other.mean) == pytest.approx((0.5, (1 + 1 + 0.9) / 3))
+    assert math.isnan(plain.poi) and other.poi == pytest.approx(1.0)   # every seed beats 0.75
+    assert plain == _row(tables.score_table(_records(), reps=100), "promp")   # CI unchanged
+    assert tables.method_label(recs[-1]["cell"]) == label
+    stale = synthetic_record(method="promp", seed=3, successes=_outcomes(1), overrides=ovr,
+                             method_config={"gradient_steps": 2, "net": [64, 64]})
+    with pytest.raises(tables.TableError, match=r"2 resolved specs .*gradient_steps: 4 -> 2|"
+                                                r"2 resolved specs .*gradient_steps: 2 -> 4"):
+        tables.score_table(recs + [stale], reps=10)
+    assert {c.method for c in curve_summary(recs, reps=20)} == {"promp", label, RES}
+
+
 def test_baseline_scored_on_other_episodes_is_refused():
     # A baseline on another task config (or another evaluation-set size) was scored on other
     # episodes: no probability of improvement between them.
