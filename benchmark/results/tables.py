@@ -12,11 +12,12 @@ One row is one configuration: every record in it must have the same resolved spe
 (``spec_hash``: task spec and config, method config, protocol, engine, budget — defaults
 included). Records that differ there are refused with a ``TableError`` naming the difference,
 never pooled; so are two records of one seed. A row lists the commit(s) its records come from.
-Cells that ask for different overrides (e.g. the sweeps of several files, one learner setting
-each, run into one directory) are different configurations by request: each gets its own row,
-its method shown with the overrides, ``residual-variance-gate [method.gradient_steps=4]``
-(``method_label``); a row without overrides keeps the bare method name, which is what
-``baseline`` names.
+Cells of one method that ask for different overrides (e.g. the sweeps of several files, one
+learner setting each, run into one directory) are different configurations by request: each
+gets its own row, its method labelled with the overrides that set it apart,
+``residual-variance-gate [method.gradient_steps=4]``; overrides they all share are left out, so
+a run made entirely under ``--set task.clearance=0.003`` keeps bare names, and a row with no
+overrides of its own keeps the bare name, which is what ``baseline`` names.
 
 Across seeds: IQM with a stratified-bootstrap 95 % CI (strata = tasks; a row holds one task, so
 this is the ordinary bootstrap over seeds), mean ± sample standard deviation (ddof = 1), and the
@@ -96,8 +97,8 @@ class Row:
     task: str
     """Task id, e.g. ``block-insertion-v1``."""
     method: str
-    """Method name, with the cells' overrides in brackets where they have any
-    (``method_label``)."""
+    """Method name; where the method's cells in the table ask for different overrides, followed
+    by the overrides that set this row apart (``group_records``)."""
     backend: str
     """Physics engine."""
     budget: int
@@ -162,25 +163,29 @@ def _flat_overrides(d: dict, prefix: str = "") -> list[str]:
     return out
 
 
-def method_label(cell: dict) -> str:
-    """The method of a record's ``cell`` as a table shows it: its name, followed by the cell's
-    overrides in brackets when it has any (``residual-variance-gate [method.gradient_steps=4,
-    task.clearance=0.002]``)."""
-    flat = _flat_overrides(cell.get("overrides") or {})
-    return cell["method"] + (f" [{', '.join(flat)}]" if flat else "")
-
-
 def group_records(records: Iterable[dict]) -> dict[tuple[str, str, str, int], list[dict]]:
-    """Group ok records by (task, method label, backend, budget) (``method_label``: cells with
-    other overrides are other configurations); each group must be one resolved spec with each
-    seed once (``TableError`` otherwise)."""
-    groups: dict[tuple[str, str, str, int], list[dict]] = defaultdict(list)
+    """Group ok records by (task, method, backend, budget) and, where the cells of one such
+    (task, method, backend, budget) ask for different overrides, by their overrides too: those
+    groups' method is labelled with the overrides that set them apart (``method [key=value,
+    ...]``; overrides that all of them share are left out, and one with none of its own keeps
+    the bare name). Each group must be one resolved spec with each seed once (``TableError``
+    otherwise)."""
+    by_request: dict[tuple, dict[tuple[str, ...], list[dict]]] = defaultdict(
+        lambda: defaultdict(list))
     for rec in records:
         if rec.get("status") != "ok":
             raise TableError(f"{rec['cell']['key_hash']}: status {rec.get('status')!r}; tables "
                              f"take ok records (see load_cells)")
         c = rec["cell"]
-        groups[(c["task"], method_label(c), c["backend"], c["train_episodes"])].append(rec)
+        flat = tuple(_flat_overrides(c.get("overrides") or {}))
+        by_request[(c["task"], c["method"], c["backend"], c["train_episodes"])][flat].append(rec)
+    groups: dict[tuple[str, str, str, int], list[dict]] = {}
+    for (task, method, backend, budget), sets in by_request.items():
+        common = set.intersection(*(set(f) for f in sets))
+        for flat, recs in sets.items():
+            own = [item for item in flat if item not in common]
+            groups[(task, method + (f" [{', '.join(own)}]" if own else ""), backend,
+                    budget)] = recs
     for key, recs in groups.items():
         by_hash: dict[str, dict] = {}
         for r in recs:

@@ -130,7 +130,19 @@ def test_cells_with_other_overrides_are_rows_of_their_own_beside_the_baseline():
     assert (plain.mean, other.mean) == pytest.approx((0.5, (1 + 1 + 0.9) / 3))
     assert math.isnan(plain.poi) and other.poi == pytest.approx(1.0)   # every seed beats 0.75
     assert plain == _row(tables.score_table(_records(), reps=100), "promp")   # CI unchanged
-    assert tables.method_label(recs[-1]["cell"]) == label
+    # overrides that every cell of a method shares are no part of its label
+    shared = {"task": {"episode_seconds": 1.0}}
+    same = [synthetic_record(method=m, seed=s, successes=_outcomes(k), overrides=shared,
+                             train_episodes=b)
+            for m, b, ks in (("promp", 0, (10, 5, 15)), (RES, 20, (12, 10, 14)))
+            for s, k in enumerate(ks)]
+    same += [synthetic_record(method=RES, seed=s, successes=_outcomes(20), train_episodes=20,
+                              overrides={**shared, "method": {"lr": 0.1}},
+                              method_config={"lr": 0.1}) for s in range(3)]
+    rows = tables.score_table(same, reps=50)
+    assert [r.method for r in rows] == ["promp", RES, f"{RES} [method.lr=0.1]"]
+    assert _row(rows, RES).poi == pytest.approx(_row(tables.score_table(_records(), reps=50),
+                                                      RES).poi)
     stale = synthetic_record(method="promp", seed=3, successes=_outcomes(1), overrides=ovr,
                              method_config={"gradient_steps": 2, "net": [64, 64]})
     with pytest.raises(tables.TableError, match=r"2 resolved specs .*gradient_steps: 4 -> 2|"
