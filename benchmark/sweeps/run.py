@@ -30,10 +30,8 @@ from resbench.results.records import (RecordError, failed_record, keep_stale, re
                                       validate_record, write_json_atomic)
 from resbench.sweeps.executors import (DEFAULT_CELL_FN, CellOutcome, Executor, ExecutorError,
                                        check_cell_fn)
-from resbench.provenance import code_identity
-from resbench.results.records import record_status
 from resbench.runner import work_dir_for
-from resbench.sweeps.plan import Planned, Resolver, resolve_all, sweep_resolver
+from resbench.sweeps.plan import Resolver, plan_cells, resolve_all, sweep_resolver
 from resbench.sweeps.progress import Progress
 from resbench.sweeps.spec import SweepError, SweepSpec
 from resbench.tasks.atomic import TEMP_PREFIX, TEMP_SUFFIX
@@ -216,8 +214,7 @@ def run_cells(cells: Sequence[ResolvedCell], out_dir: Path | str, executor: Exec
     progress = progress if progress is not None else _Silent()
     out = Path(out_dir)
     with sweep_lock(out):
-        code = code_identity()                              # statuses are read under the lock
-        planned = [Planned(rc, *record_status(out, rc, code)) for rc in cells]
+        planned = plan_cells(cells, out)                    # statuses are read under the lock
         for tmp in remove_stale_temp_files(out, [p.cell for p in planned]):
             progress.note(f"removed a partial write left by an interrupted sweep: {tmp}")
         todo: list[ResolvedCell] = []
