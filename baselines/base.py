@@ -71,6 +71,10 @@ class Trained:
     dataset: Path | None = None
     """The demonstration file the method trained on, if any: for a method that builds on
     this one (residual PPO reads its prior's data); not recorded (a path on this machine)."""
+    eval_workers: int = 0
+    """Worker processes the runner scores ``policy`` with (``evaluate_batched``, a stateless
+    policy only; 0: in the runner's process with ``evaluate``). The outcomes are the same
+    either way; a method that trained on that many worker processes sets it."""
 
 
 @dataclass
@@ -162,6 +166,63 @@ def evaluate(env: gym.Env, policy: Policy, seeds: list[int],
         if progress is not None:
             progress(i + 1, len(seeds), f"eval success {sum(o.success for o in outs)}/{i + 1}")
     return outs
+
+
+def evaluate_batched(envs, policy: Policy, seeds: list[int],
+                     progress: Callable[[int, int, str], None] | None = None
+                     ) -> list[EpisodeOutcome]:
+    """What ``evaluate`` gives — one episode of ``policy`` per reset seed, the outcomes in the
+    seeds' order — with the episodes spread over the envs of ``envs`` (an
+    ``resbench.baselines.env_workers.EnvBatch``, or a ``WorkerPool`` whose worker processes
+    step their envs in parallel): each env takes the next seed as its episode ends, and every
+    step sends each running env's action at once. ``policy`` is called once per env and step
+    with that env's observation and step index, exactly as ``rollout`` calls it, so it must be
+    stateless (``policy.stateless``: its action depends on ``(obs, step)`` alone): episodes of
+    different seeds interleave. The suite's episodes depend on their seed and actions only,
+    not on the episodes an env ran before, so the outcomes are ``evaluate``'s (tested)."""
+    if not getattr(policy, "stateless", False):
+        raise ValueError(f"{type(policy).__name__} is not marked stateless (policy.stateless = "
+                         f"True), so its episodes cannot interleave; use evaluate")
+    n = len(envs.envs) if hasattr(envs, "envs") else sum(envs.sizes)
+    queue = list(enumerate(seeds))[::-1]
+    running: list[list | None] = [None] * n     # per env: [index, seed, steps, return]
+    outs: dict[int, EpisodeOutcome] = {}
+    obs: list = [None] * n
+
+    def start(free: list[int]) -> None:
+        seeds_now: list[int | None] = [None] * n
+        for j in free:
+            if queue:
+                index, seed = queue.pop()
+                running[j], seeds_now[j] = [index, seed, 0, 0.0], seed
+        if any(s is not None for s in seeds_now):
+            for j, o in enumerate(envs.episode_reset(seeds_now)):
+                if o is not None:
+                    obs[j] = o
+
+    start(list(range(n)))
+    while any(r is not None for r in running):
+        actions = [None if r is None else policy(obs[j], r[2]) for j, r in enumerate(running)]
+        ended = []
+        for j, res in enumerate(envs.episode_step(actions)):
+            if res is None:
+                continue
+            o, r, done, success, metrics = res
+            ep = running[j]
+            ep[2] += 1
+            ep[3] += r
+            obs[j] = o
+            if done:
+                outs[ep[0]] = EpisodeOutcome(index=ep[0], seed=ep[1], success=success,
+                                             ret=float(ep[3]), length=ep[2], metrics=metrics)
+                running[j] = None
+                ended.append(j)
+                if progress is not None:
+                    progress(len(outs), len(seeds), f"eval success "
+                             f"{sum(x.success for x in outs.values())}/{len(outs)}")
+        if ended:
+            start(ended)
+    return [outs[i] for i in range(len(seeds))]
 
 
 def curve_point(train_episodes: int, successes: list[bool], **extra: float) -> dict:

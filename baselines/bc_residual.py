@@ -109,6 +109,10 @@ def action_bounds(space) -> tuple[np.ndarray | None, np.ndarray | None]:
 class ResidualPolicy:
     """The deterministic composed policy a = clip(π_IL(o) + c ⊙ tanh(μ_θ(o))) for one env."""
 
+    stateless = True
+    """Its action depends on the observation alone (``resbench.baselines.base.evaluate_batched``
+    may interleave its episodes)."""
+
     def __init__(self, prior: BcPolicy, actor: MLPModel, scale: np.ndarray,
                  low: np.ndarray | None, high: np.ndarray | None):
         self.prior, self.actor, self.scale, self.low, self.high = prior, actor, scale, low, high

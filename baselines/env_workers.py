@@ -124,6 +124,31 @@ class EnvBatch:
             wrist.append(self._wrist(env))
         return np.stack(obs), np.asarray(wrist, dtype=np.float32)
 
+    def episode_reset(self, seeds: Sequence[int | None]) -> list[np.ndarray | None]:
+        """Evaluation: reset env j with ``seeds[j]`` (None: leave env j alone); env j's first
+        observation as the env returns it (no cast), None where it was left alone."""
+        return [None if s is None else env.reset(seed=int(s))[0]
+                for env, s in zip(self.envs, seeds, strict=True)]
+
+    def episode_step(self, actions: Sequence[np.ndarray | None]) -> list[tuple | None]:
+        """Evaluation: step env j with ``actions[j]`` (None: leave env j alone), with no
+        auto-reset and no early end (``end_lost`` is for training; an evaluation episode runs
+        until the env ends it). Per env ``(obs, reward, done, success, metrics)``, the
+        observation as the env returns it, ``success`` and ``metrics``
+        (``resbench.baselines.base.final_metrics``) from the step's info; None where the env
+        was left alone."""
+        from resbench.baselines.base import final_metrics
+        out: list[tuple | None] = []
+        for env, a in zip(self.envs, actions, strict=True):
+            if a is None:
+                out.append(None)
+                continue
+            o, r, te, tr, info = env.step(a)
+            done = bool(te or tr)
+            out.append((o, float(r), done, bool(info["success"]) if done else False,
+                        final_metrics(info) if done else {}))
+        return out
+
     def close(self) -> None:
         for env in self.envs:
             env.close()
@@ -193,6 +218,10 @@ def _worker(conn, payload: str) -> None:
                 conn.send(("ok", batch.step(*data)))
             elif cmd == "replay":
                 conn.send(("ok", batch.replay(data)))
+            elif cmd == "episode_reset":
+                conn.send(("ok", batch.episode_reset(data)))
+            elif cmd == "episode_step":
+                conn.send(("ok", batch.episode_step(data)))
             elif cmd == "close":
                 break
             else:
@@ -268,6 +297,21 @@ class WorkerPool:
         parts = [self._recv(w) for w in range(len(self.conns))]
         return StepResult(*(np.concatenate([getattr(p, f) for p in parts]) for f in
                             ("obs", "wrist", "rewards", "terminated", "truncated", "success")))
+
+    def _each(self, cmd: str, items: Sequence) -> list:
+        """Send worker w its part of ``items`` with ``cmd``; the parts' answers, concatenated."""
+        parts = self._split(list(items))
+        for conn, part in zip(self.conns, parts):
+            conn.send((cmd, part))
+        return [x for w in range(len(self.conns)) for x in self._recv(w)]
+
+    def episode_reset(self, seeds: Sequence[int | None]) -> list[np.ndarray | None]:
+        """``EnvBatch.episode_reset`` over the workers' envs."""
+        return self._each("episode_reset", seeds)
+
+    def episode_step(self, actions: Sequence[np.ndarray | None]) -> list[tuple | None]:
+        """``EnvBatch.episode_step`` over the workers' envs (all of them step in parallel)."""
+        return self._each("episode_step", actions)
 
     def close(self) -> None:
         for conn in self.conns:

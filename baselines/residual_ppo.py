@@ -54,6 +54,11 @@ inference during the rollout, prior and σ(s), PPO's update), ``eval_time_s`` (c
 checkpoint evaluations), ``env_steps_per_s`` (env steps / (sim + learn)), and the run's
 ``env_steps``, ``iterations``, ``train_success_rate`` and the prior's ``bc`` extra (``prior``).
 
+Evaluation runs on both cores: the curve and checkpoint evaluations over ``workers`` env
+processes of their own, one env each (``resbench.baselines.base.evaluate_batched``; they wait
+while training steps), and the runner's final score likewise (``Trained.eval_workers``). The
+policy is stateless, so the outcomes are those of one env evaluating the seeds in turn.
+
 Randomness: the prior as the ``bc`` method (``SeedSequence([seed, 3])``); rsl_rl draws its
 initial weights, action noise and minibatch permutations from torch's global generator (no
 argument for it), seeded with ``SeedSequence([seed, 4])``. One torch thread.
@@ -95,14 +100,14 @@ from safetensors.torch import load as load_tensors
 from safetensors.torch import save as save_tensors
 from tensordict import TensorDict
 
-from resbench.baselines.base import Method, RunContext, Trained, curve_point, evaluate
+from resbench.baselines.base import Method, RunContext, Trained, curve_point, evaluate_batched
 from resbench.baselines.bc import BcPolicy, load_bc, save_bc
 from resbench.baselines.bc_method import DART_PRIOR, BcMethod, BcMethodConfig
 from resbench.baselines.bc_residual import ResidualPolicy, ResidualVecEnv, action_bounds
 from resbench.baselines.uncertainty import DemoUncertainty
 from resbench.baselines.torch_state import optimizer_from, optimizer_to, read_state, write_state
 from resbench.baselines.uncertainty_ppo import UncertaintyLossPPO
-from resbench.baselines.vec_env import TaskVecEnv
+from resbench.baselines.vec_env import EnvBatch, TaskVecEnv, WorkerPool
 from resbench.tasks.atomic import atomic_write
 from resbench.tasks.config import apply_overrides, to_dict
 from resbench.tasks.demos.dataset import load_dataset
@@ -369,7 +374,10 @@ class ResidualPpoMethod(Method):
                     "curve_budgets": list(ctx.curve_budgets)}
         resume_dir = Path(ctx.work_dir) / RESUME_DIR if ctx.work_dir is not None else None
         resumed_from = None
-        eval_env = ctx.make_env()
+        # curve and checkpoint evaluations: one env per training worker, in processes of their
+        # own (idle while training steps), so both cores evaluate too
+        eval_envs = WorkerPool(ctx.make_env, [1] * c.workers, wrist_of=None) if c.workers \
+            else EnvBatch(ctx.make_env, 1, wrist_of=None)
         inner = None
         try:
             inner = TaskVecEnv(ctx.make_env, n_env,
@@ -387,7 +395,7 @@ class ResidualPpoMethod(Method):
                 nonlocal t_eval
                 if it not in evals:
                     t0 = time.perf_counter()
-                    outs = evaluate(eval_env, policy, ctx.curve_seeds)
+                    outs = evaluate_batched(eval_envs, policy, ctx.curve_seeds)
                     t_eval += time.perf_counter() - t0
                     evals[it] = {"successes": [o.success for o in outs],
                                  "mean_return": float(np.mean([o.ret for o in outs]))}
@@ -433,7 +441,7 @@ class ResidualPpoMethod(Method):
                              f"{np.mean([e['success'] for e in train_eps[-64:]] or [0]):.0%}")
             save_policy(work, self, ctx, prior, runner, scale)
         finally:
-            eval_env.close()
+            eval_envs.close()
             if inner is not None:
                 inner.close()
         wall = time.perf_counter() - t_start
@@ -456,7 +464,8 @@ class ResidualPpoMethod(Method):
             "sigma_points": sigma.n_points, "prior": prior_out.extra,
             "resumed_from_iteration": resumed_from,
         }
-        return Trained(policy=policy, curve=curve, extra=extra, checkpoint=work)
+        return Trained(policy=policy, curve=curve, extra=extra, checkpoint=work,
+                       eval_workers=c.workers)
 
 
 # ----------------------------------------------------------------------------- resume

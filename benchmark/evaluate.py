@@ -179,10 +179,13 @@ def load(ref: PolicyRef, rc: ResolvedCell, make_env: Callable) -> Callable:
     return policy
 
 
-def run_eval(rc: ResolvedCell, ref: PolicyRef, progress=None) -> dict:
-    """Load the policy and score it under the protocol: the record of ``rc``."""
+def run_eval(rc: ResolvedCell, ref: PolicyRef, progress=None, workers: int = 0) -> dict:
+    """Load the policy and score it under the protocol: the record of ``rc``. ``workers >= 1``
+    runs the episodes of a stateless policy over that many worker processes
+    (``resbench.runner.score_policy``; the same outcomes)."""
     from resbench.runner import make_env_factory, score_policy
     t0 = time.perf_counter()
     make_env = make_env_factory(rc)
     policy = load(ref, rc, make_env)
-    return score_policy(rc, policy, [], {"policy": ref.ref}, make_env, t0, progress)
+    return score_policy(rc, policy, [], {"policy": ref.ref}, make_env, t0, progress,
+                        workers=workers)

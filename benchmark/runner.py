@@ -18,7 +18,8 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from resbench.baselines.base import Policy, RunContext, Trained, curve_point, evaluate
+from resbench.baselines.base import (Policy, RunContext, Trained, curve_point, evaluate,
+                                     evaluate_batched)
 from resbench.cell import Cell, ResolvedCell, resolve_cell
 from resbench.datasets import demos_for, teacher_dataset_for
 from resbench.provenance import code_identity
@@ -88,14 +89,26 @@ def make_teacher_dataset(rc: ResolvedCell, spec: TaskSpec, task_cfg,
 
 def score_policy(rc: ResolvedCell, policy: Policy, curve: list[dict], extra: dict,
                  make_env: Callable[[], TaskEnv], wall_start: float,
-                 progress: Progress | None = None) -> dict:
-    """Run ``policy`` on the protocol's evaluation set of ``rc`` and return the ok record."""
+                 progress: Progress | None = None, workers: int = 0) -> dict:
+    """Run ``policy`` on the protocol's evaluation set of ``rc`` and return the ok record.
+
+    With ``workers >= 1`` and a stateless policy (``policy.stateless``) the episodes run over
+    that many worker processes, one env each (``evaluate_batched``; the same outcomes),
+    otherwise one after another in this process."""
     seeds = rc.protocol_obj.eval_seeds(rc.cell.seed)
-    env = make_env()
-    try:
-        outs = evaluate(env, policy, seeds, progress)
-    finally:
-        env.close()
+    if workers >= 1 and getattr(policy, "stateless", False):
+        from resbench.baselines.env_workers import WorkerPool
+        pool = WorkerPool(make_env, [1] * workers, wrist_of=None)
+        try:
+            outs = evaluate_batched(pool, policy, seeds, progress)
+        finally:
+            pool.close()
+    else:
+        env = make_env()
+        try:
+            outs = evaluate(env, policy, seeds, progress)
+        finally:
+            env.close()
     episodes = [o.to_record() for o in outs]
     success = [o.success for o in outs]
     final = curve_point(rc.cell.train_episodes, success,
@@ -148,7 +161,8 @@ def run_cell(cell: ResolvedCell | Cell, work_dir: Path | None = None,
                      "trained_on": rc.cell.backend, "train_episodes": rc.cell.train_episodes,
                      "spec_hash": rc.spec_hash, "task_config": rc.task["config"]})
         write_json_atomic(side, meta)
-    record = score_policy(rc, trained.policy, trained.curve, extra, make_env, t0, progress)
+    record = score_policy(rc, trained.policy, trained.curve, extra, make_env, t0, progress,
+                          workers=trained.eval_workers)
     if keep_policy:
         record["_policy"] = trained.policy
     return record

@@ -720,21 +720,29 @@ TRANSFER_METHODS = ("residual-variance-gate", "residual-distance-gate")
 """The gates whose policies are moved across engines (``benchmark study transfer``)."""
 
 
+#: Env worker processes of one checkpoint's scoring when the checkpoints are scored one at a
+#: time (``_run_evals`` with ``workers <= 1``): a residual-PPO cell's two, one per core.
+EVAL_ENV_WORKERS = 2
+
+
 def _eval_one(checkpoint: str, task: str, backend: str, seed: int,
-              name: str | None = None) -> dict:
+              name: str | None = None, env_workers: int = 0) -> dict:
     """Worker: the record of the saved policy ``checkpoint`` scored on ``backend`` (records
-    named ``name``, default the policy's own ``<method>@<engine>``)."""
+    named ``name``, default the policy's own ``<method>@<engine>``), its episodes over
+    ``env_workers`` processes where the policy is stateless (``run_eval``)."""
     import torch
 
     from resbench.evaluate import locate_policy, resolve_eval_cell, run_eval
     torch.set_num_threads(1)
     ref = locate_policy(checkpoint)
-    return run_eval(resolve_eval_cell(task, backend, seed, ref, name, {}), ref)
+    return run_eval(resolve_eval_cell(task, backend, seed, ref, name, {}), ref,
+                    workers=env_workers)
 
 
 def _run_evals(jobs: list[tuple], workers: int, progress, describe) -> None:
     """Score each job ``(checkpoint, task, backend, seed, name, path)`` with ``_eval_one`` — in
-    this process with ``workers <= 1``, else in a pool of ``workers`` spawned processes —
+    this process with ``workers <= 1`` (each job's episodes over ``EVAL_ENV_WORKERS`` env
+    processes, so both cores work), else in a pool of ``workers`` spawned processes —
     writing each record atomically to ``path`` as it finishes, and telling ``progress`` (a
     ``sweeps.progress.Progress``, or None) ``describe(i, job, record)``."""
     import concurrent.futures as cf
@@ -748,7 +756,7 @@ def _run_evals(jobs: list[tuple], workers: int, progress, describe) -> None:
             progress.note(describe(i, job, rec))
     if jobs and workers <= 1:
         for i, job in enumerate(jobs, 1):
-            done(i, job, _eval_one(*job[:5]))
+            done(i, job, _eval_one(*job[:5], env_workers=EVAL_ENV_WORKERS))
     elif jobs:
         with cf.ProcessPoolExecutor(max_workers=workers,
                                     mp_context=mp.get_context("spawn")) as pool:

@@ -197,3 +197,55 @@ def test_end_lost_ends_an_episode_where_it_can_no_longer_succeed():
     dones, time_outs, completed = run(False)
     assert dones.index(1) == 9 and time_outs[9] == 1 and completed[0]["length"] == 10
     assert not completed[0]["terminated"]
+
+
+class _ObsPolicy:
+    """A stateless policy whose action depends on the whole observation (so an episode that
+    ran differently would act differently): the hold action plus a small wobble."""
+
+    stateless = True
+
+    def __init__(self, hold_idx, act_dim: int):
+        self.hold_idx, self.act_dim = list(hold_idx), act_dim
+
+    def __call__(self, obs: np.ndarray, step: int) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float64)
+        return obs[self.hold_idx] + 0.01 * np.sin(np.arange(self.act_dim) + 10 * obs.sum())
+
+
+@pytest.mark.parametrize("backend", ["pybullet", "sapien"])
+def test_batched_evaluation_gives_the_outcomes_of_one_env_evaluating_the_seeds_in_turn(backend):
+    """``evaluate_batched`` over worker processes (one env each) and over an in-process batch
+    returns, for every seed and in the seeds' order, the success, return, length and metrics
+    that ``evaluate`` gets from one env running the seeds one after another — on a real hand
+    task, where each env of the batch runs a different subset of the seeds than the serial env
+    (so an episode must not depend on the episodes its env ran before)."""
+    from resbench.baselines.base import evaluate, evaluate_batched
+    from resbench.baselines.env_workers import EnvBatch, WorkerPool
+    from resbench.tasks.config import to_dict
+    from resbench.tasks.env import EnvSpec, make_task
+
+    spec_, task = make_task("test-tube-rack-v1")     # its return differs from seed to seed
+    spec = EnvSpec(spec_.entry_point, to_dict(task.config), backend)
+    seeds = [11, 3, 40]
+    env = spec()
+    try:
+        policy = _ObsPolicy(env.unwrapped.hold_obs_indices, env.action_space.shape[0])
+        serial = evaluate(env, policy, seeds)
+    finally:
+        env.close()
+    assert len({o.ret for o in serial}) == len(seeds)      # the episodes differ
+    pool = WorkerPool(spec, [1, 1], wrist_of=None)
+    try:
+        over_workers = evaluate_batched(pool, policy, seeds)
+    finally:
+        pool.close()
+    batch = EnvBatch(spec, 2, wrist_of=None)
+    try:
+        in_process = evaluate_batched(batch, policy, seeds)
+        with pytest.raises(ValueError, match="not marked stateless"):
+            evaluate_batched(batch, lambda obs, step: policy(obs, step), seeds)
+    finally:
+        batch.close()
+    for outs in (over_workers, in_process):
+        assert [o.to_record() for o in outs] == [o.to_record() for o in serial]

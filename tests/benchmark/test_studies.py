@@ -211,7 +211,7 @@ def test_transfer_scores_each_trained_policy_on_the_other_engine(tmp_path, monke
         queued.append((policy_dir, backend, seed))
         jobs.append((policy_dir, task, backend, seed, name, dest / f"{len(queued)}.json"))
 
-    def fake_eval(policy_dir, task, backend, seed, name=None):
+    def fake_eval(policy_dir, task, backend, seed, name=None, env_workers=0):
         return {"policy": policy_dir, "backend": backend, "seed": seed}
 
     monkeypatch.setattr(studies, "run_study", fake_study)
