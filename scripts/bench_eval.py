@@ -1,0 +1,113 @@
+"""Evaluation episodes per second: one env running the seeds in turn vs the batched evaluation.
+
+For each (task, engine), in one run and alternating (best of ``--repeats``):
+- ``serial``: ``resbench.baselines.base.evaluate``, one env in this process running the
+  seeds one after another (how every evaluation ran before);
+- ``batched``: ``evaluate_batched`` over ``--workers`` worker processes with one env each (how
+  residual PPO's curve and checkpoint evaluations, its final score and the studies'
+  checkpoint scoring run now), the workers' start-up counted once per evaluation as in a run
+  (``--count-startup``) or not;
+- ``speedup`` = serial time / batched time, and whether the outcomes (success, return,
+  length, metrics of every seed) are identical.
+
+The policy is stateless and reads the whole observation (the hold action plus a small
+observation-dependent wobble), so its episodes differ from seed to seed; it does not solve the
+task, so its episodes run to the time limit, as a trained policy's do on these tasks.
+
+    python scripts/bench_eval.py [--tasks write-on-paper-v1 ...] [--engines sapien pybullet]
+        [--episodes 20] [--workers 2] [--repeats 2] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+
+class WobblePolicy:
+    """The hold action plus 0.01 · sin(j + 10 Σ obs) per action dimension j (stateless)."""
+
+    stateless = True
+
+    def __init__(self, env):
+        self.idx = list(env.unwrapped.hold_obs_indices)
+        self.act_dim = int(env.action_space.shape[0])
+
+    def __call__(self, obs: np.ndarray, step: int) -> np.ndarray:
+        o = np.asarray(obs, dtype=np.float64)
+        return o[self.idx] + 0.01 * np.sin(np.arange(self.act_dim) + 10 * o.sum())
+
+
+def bench(task: str, backend: str, episodes: int, workers: int, repeats: int,
+          count_startup: bool) -> dict:
+    from resbench.baselines.base import evaluate, evaluate_batched
+    from resbench.baselines.env_workers import WorkerPool
+    from resbench.protocol import Protocol
+    from resbench.tasks.config import to_dict
+    from resbench.tasks.env import EnvSpec, make_task
+
+    spec_, t = make_task(task)
+    spec = EnvSpec(spec_.entry_point, to_dict(t.config), backend)
+    seeds = Protocol().eval_seeds(100)[:episodes]
+    env = spec()
+    policy = WobblePolicy(env)
+    best_serial = best_batched = float("inf")
+    same = True
+    try:
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            serial = evaluate(env, policy, seeds)
+            best_serial = min(best_serial, time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            pool = WorkerPool(spec, [1] * workers, wrist_of=None)
+            t1 = time.perf_counter()
+            try:
+                batched = evaluate_batched(pool, policy, seeds)
+            finally:
+                pool.close()
+            best_batched = min(best_batched, time.perf_counter() - (t0 if count_startup else t1))
+            same &= [o.to_record() for o in batched] == [o.to_record() for o in serial]
+    finally:
+        env.close()
+    steps = sum(o.length for o in serial)
+    return {"task": task, "backend": backend, "episodes": episodes, "env_steps": steps,
+            "workers": workers, "serial_s": best_serial, "batched_s": best_batched,
+            "serial_episodes_per_s": episodes / best_serial,
+            "batched_episodes_per_s": episodes / best_batched,
+            "speedup": best_serial / best_batched, "identical_outcomes": bool(same),
+            "worker_startup_counted": count_startup,
+            "load_average_1min": os.getloadavg()[0]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--tasks", nargs="+", default=["write-on-paper-v1"])
+    ap.add_argument("--engines", nargs="+", default=["sapien", "pybullet"])
+    ap.add_argument("--episodes", type=int, default=20)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--no-startup", action="store_true",
+                    help="time the batched evaluation without its workers' start-up")
+    ap.add_argument("--json", help="also write the rows here (atomically)")
+    args = ap.parse_args()
+    rows = []
+    for task in args.tasks:
+        for backend in args.engines:
+            row = bench(task, backend, args.episodes, args.workers, args.repeats,
+                        not args.no_startup)
+            rows.append(row)
+            print(f"{task} {backend}: {args.episodes} episodes serial {row['serial_s']:.1f} s, "
+                  f"batched over {args.workers} workers {row['batched_s']:.1f} s "
+                  f"({row['speedup']:.2f}x), identical outcomes: {row['identical_outcomes']} "
+                  f"(load {row['load_average_1min']:.2f})", flush=True)
+    if args.json:
+        from resbench.results.records import write_json_atomic
+        write_json_atomic(args.json, rows)
+
+
+if __name__ == "__main__":
+    main()
