@@ -144,9 +144,11 @@ class SacConfig:
     """Factor applied to the initial weights and bias of the mean layer, so the initial residual
     is ≈ 0 and the method starts as the ProMP (Silver et al., "Residual Policy Learning", 2018,
     initialise the residual to zero)."""
-    gradient_steps: int = 2
-    """Gradient steps per update (update-to-data ratio = gradient_steps / train_freq); 2 because
-    the benchmark gives only ~3000 decisions (50 episodes)."""
+    gradient_steps: int = 1
+    """Gradient steps per update (update-to-data ratio = gradient_steps / train_freq). 1: on
+    seeds 100–102 (not the study's; variance gate, PyBullet, 50 episodes) ratios 1 / 2 / 4 gave
+    0.22 / 0.24 / 0.09 IQM success, so 1 matches 2 at half the gradient steps (``results/
+    README.md``, "Residual SAC learner settings"); it was 2 before."""
     train_freq: int = 1
     """Decisions between two updates."""
     tau: float = 0.005
