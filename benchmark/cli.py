@@ -212,10 +212,14 @@ def cmd_eval(args) -> int:
             continue
         progress = _Progress(f"eval {rc.cell.method} {rc.cell.backend} seed {rc.cell.seed}")
         try:
-            rec = run_eval(rc, ref, progress)
+            rec = run_eval(rc, ref, progress, workers=args.workers)
         finally:
             progress.close()
         path = write_json_atomic(record_path(out, rc.cell), rec)
+        if args.workers and not rec["extra"].get("eval_workers"):
+            say(f"--workers {args.workers}: the policy is not stateless (its action may depend "
+                f"on the episode so far), so its episodes ran one after another in this "
+                f"process")
         say(f"seed {rc.cell.seed}: success {100 * rec['success_rate']:.0f}% -> {path}")
         records.append(rec)
     _print_summary(records)
@@ -489,6 +493,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "module:factory with factory(env) -> policy(obs, step)")
     s.add_argument("--name", help="method name of the records (default: <method>@<engine "
                                   "trained on>, or policy-<module>.<factory>)")
+    s.add_argument("--workers", type=non_negative_int, default=0, metavar="N",
+                   help="run the episodes over N worker processes, one env each, where the "
+                        "policy is stateless (a residual-PPO checkpoint; the same outcomes); "
+                        "default 0: one env in this process")
     _add_cell_args(s)
     s.set_defaults(func=cmd_eval)
 

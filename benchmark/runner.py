@@ -94,9 +94,12 @@ def score_policy(rc: ResolvedCell, policy: Policy, curve: list[dict], extra: dic
 
     With ``workers >= 1`` and a stateless policy (``policy.stateless``) the episodes run over
     that many worker processes, one env each (``evaluate_batched``; the same outcomes),
-    otherwise one after another in this process."""
+    otherwise one after another in this process; the record's ``extra["eval_workers"]`` says
+    which (0: this process)."""
     seeds = rc.protocol_obj.eval_seeds(rc.cell.seed)
-    if workers >= 1 and getattr(policy, "stateless", False):
+    batched = workers >= 1 and getattr(policy, "stateless", False)
+    extra = {**extra, "eval_workers": workers if batched else 0}
+    if batched:
         from resbench.baselines.env_workers import WorkerPool
         pool = WorkerPool(make_env, [1] * workers, wrist_of=None)
         try:

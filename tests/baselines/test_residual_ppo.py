@@ -22,8 +22,8 @@ from resbench.baselines.residual_ppo import (ResidualPolicy, ResidualPpoConfig, 
                                              train_cfg)
 from resbench.baselines.uncertainty import DemoUncertainty  # noqa: E402
 from resbench.baselines.vec_env import TaskVecEnv  # noqa: E402
-from resbench.cell import Cell  # noqa: E402
-from resbench.runner import run_cell  # noqa: E402
+from resbench.cell import Cell, resolve_cell  # noqa: E402
+from resbench.runner import make_env_factory, run_cell  # noqa: E402
 from resbench.tasks.registry import load_entry_point  # noqa: E402
 
 torch.set_num_threads(1)
@@ -229,6 +229,15 @@ def test_the_methods_run_end_to_end(toy, tmp_path, method):
         np.mean([k["success_rate"] for k in x["checkpoints"]]))
     assert x["sim_time_s"] > 0 and x["learn_time_s"] > 0 and x["train_episodes_completed"] > 0
     assert (x["uncertainty_bonus_sum"] > 0) == (method == "uncertainty-reward-ppo")
+    # the final score ran over the run's worker process; one env in turn gives the same episodes
+    assert x["eval_workers"] == 1
+    rc = resolve_cell(cell)
+    env = make_env_factory(rc)()
+    try:
+        again = evaluate(env, rec["_policy"], rc.protocol_obj.eval_seeds(cell.seed))
+    finally:
+        env.close()
+    assert [o.to_record() for o in again] == rec["episodes"]
     assert json.loads((tmp_path / "policy.json").read_text())["method"] == method
     # the saved final policy is the trained one
     load = load_entry_point(POLICY_LOADERS["residual-ppo"])

@@ -219,8 +219,12 @@ def test_learner_run_then_eval_of_its_checkpoint_on_the_other_engine(tmp_path, c
     assert [(e["seed"], e["success"], e["return"]) for e in same["episodes"]] == \
         [(e["seed"], e["success"], e["return"]) for e in rec["episodes"]]
     assert main(["eval", "block-insertion", "--policy", str(ckpt), "--backend", "sapien",
-                 "--out", str(out)] + sets) == 0
+                 "--out", str(out), "--workers", "2"] + sets) == 0
+    # a residual-SAC policy keeps state (its gate and previous action): --workers falls back
+    said = capsys.readouterr()
+    assert "not stateless" in said.out + said.err
     cross = [r for _, r in iter_records(out) if r["cell"]["backend"] == "sapien"]
+    assert cross[0]["extra"]["eval_workers"] == 0
     assert len(cross) == 1 and cross[0]["spec"]["method"]["config"]["policy"]["trained"][
         "trained_on"] == "pybullet"
     assert [e["seed"] for e in cross[0]["episodes"]] == [e["seed"] for e in rec["episodes"]]
