@@ -202,8 +202,21 @@ class BcPolicy(torch.nn.Module):
         return a[0] if o.ndim == 1 else a
 
     def as_policy(self) -> Policy:
-        """The ``resbench.baselines.base.Policy`` ``(obs, step) -> action`` (stateless)."""
-        return lambda obs, step: self.act(obs)
+        """The ``resbench.baselines.base.Policy`` ``(obs, step) -> action`` (stateless, marked
+        so: ``evaluate_batched`` may interleave its episodes)."""
+        return _StatelessPolicy(self)
+
+
+class _StatelessPolicy:
+    """``policy(obs, step) = bc.act(obs)``."""
+
+    stateless = True
+
+    def __init__(self, bc: BcPolicy):
+        self.bc = bc
+
+    def __call__(self, obs: np.ndarray, step: int) -> np.ndarray:
+        return self.bc.act(obs)
 
 
 @dataclass
