@@ -43,7 +43,7 @@ class WobblePolicy:
 
 
 def bench(task: str, backend: str, episodes: int, workers: int, repeats: int,
-          count_startup: bool) -> dict:
+          count_startup: bool, envs_per_worker: int = 1) -> dict:
     from resbench.baselines.base import evaluate, evaluate_batched
     from resbench.baselines.env_workers import WorkerPool
     from resbench.protocol import Protocol
@@ -63,7 +63,7 @@ def bench(task: str, backend: str, episodes: int, workers: int, repeats: int,
             serial = evaluate(env, policy, seeds)
             best_serial = min(best_serial, time.perf_counter() - t0)
             t0 = time.perf_counter()
-            pool = WorkerPool(spec, [1] * workers, wrist_of=None)
+            pool = WorkerPool(spec, [envs_per_worker] * workers, wrist_of=None)
             t1 = time.perf_counter()
             try:
                 batched = evaluate_batched(pool, policy, seeds)
@@ -75,7 +75,7 @@ def bench(task: str, backend: str, episodes: int, workers: int, repeats: int,
         env.close()
     steps = sum(o.length for o in serial)
     return {"task": task, "backend": backend, "episodes": episodes, "env_steps": steps,
-            "workers": workers, "serial_s": best_serial, "batched_s": best_batched,
+            "workers": workers, "envs_per_worker": envs_per_worker, "serial_s": best_serial, "batched_s": best_batched,
             "serial_episodes_per_s": episodes / best_serial,
             "batched_episodes_per_s": episodes / best_batched,
             "speedup": best_serial / best_batched, "identical_outcomes": bool(same),
@@ -90,6 +90,8 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--envs-per-worker", type=int, nargs="+", default=[1],
+                    help="envs each worker steps per message (one row per value)")
     ap.add_argument("--no-startup", action="store_true",
                     help="time the batched evaluation without its workers' start-up")
     ap.add_argument("--json", help="also write the rows here (atomically)")
@@ -97,13 +99,15 @@ def main() -> None:
     rows = []
     for task in args.tasks:
         for backend in args.engines:
-            row = bench(task, backend, args.episodes, args.workers, args.repeats,
-                        not args.no_startup)
-            rows.append(row)
-            print(f"{task} {backend}: {args.episodes} episodes serial {row['serial_s']:.1f} s, "
-                  f"batched over {args.workers} workers {row['batched_s']:.1f} s "
-                  f"({row['speedup']:.2f}x), identical outcomes: {row['identical_outcomes']} "
-                  f"(load {row['load_average_1min']:.2f})", flush=True)
+            for epw in args.envs_per_worker:
+                row = bench(task, backend, args.episodes, args.workers, args.repeats,
+                            not args.no_startup, epw)
+                rows.append(row)
+                print(f"{task} {backend}: {args.episodes} episodes serial "
+                      f"{row['serial_s']:.1f} s, batched over {args.workers} workers x {epw} "
+                      f"envs {row['batched_s']:.1f} s ({row['speedup']:.2f}x), identical "
+                      f"outcomes: {row['identical_outcomes']} (load "
+                      f"{row['load_average_1min']:.2f})", flush=True)
     if args.json:
         from resbench.results.records import write_json_atomic
         write_json_atomic(args.json, rows)
