@@ -183,7 +183,7 @@ def evaluate_batched(envs, policy: Policy, seeds: list[int],
     if not getattr(policy, "stateless", False):
         raise ValueError(f"{type(policy).__name__} is not marked stateless (policy.stateless = "
                          f"True), so its episodes cannot interleave; use evaluate")
-    n = len(envs.envs) if hasattr(envs, "envs") else sum(envs.sizes)
+    n = envs.num_envs
     queue = list(enumerate(seeds))[::-1]
     running: list[list | None] = [None] * n     # per env: [index, seed, steps, return]
     outs: dict[int, EpisodeOutcome] = {}

@@ -70,6 +70,11 @@ class EnvBatch:
         self.obs_dim = int(np.prod(space.shape))
         self.act_dim = int(np.prod(self.envs[0].action_space.shape))
 
+    @property
+    def num_envs(self) -> int:
+        """Envs in the batch."""
+        return len(self.envs)
+
     def _lost(self, info: dict) -> bool:
         """With ``end_lost``: the step's episode can no longer succeed, so it ends here."""
         return self.end_lost and not info.get("success_possible", True)
@@ -261,6 +266,11 @@ class WorkerPool:
             self.close()
             raise
         self.obs_dim, self.act_dim = dims[0]
+
+    @property
+    def num_envs(self) -> int:
+        """Envs over all workers."""
+        return sum(self.sizes)
 
     def _recv(self, w: int):
         try:
