@@ -434,7 +434,10 @@ def cmd_study(args) -> int:
             timing = studies.run_study(study, args.backend, args.out, executor, seeds=seeds,
                                        budget_steps=args.budget_steps,
                                        reuse_stale=args.reuse_stale, progress=Progress())
-            say(f"study {study.name} on {args.backend}: {timing['wall_s'] / 60:.1f} min")
+            shared = f", {len(timing['shared'])} runs shared with other studies" \
+                if timing.get("shared") else ""
+            say(f"study {study.name} on {args.backend}: {timing['wall_s'] / 60:.1f} min"
+                f"{shared}")
         t = studies.score_checkpoints(study, args.backend, args.out,
                                       workers=max(2, args.workers), progress=Progress())
         say(f"checkpoints: {t['evaluations']} scored on the whole evaluation set in "

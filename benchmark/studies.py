@@ -47,6 +47,16 @@ method.
 Records of a study live under ``OUT/NAME/`` (one sweep per group of arms that share a task and
 overrides, all run in one pool; arms are told apart by method and overrides), so a study
 resumes where it stopped and two studies never mix their records.
+
+**Cells shared between studies.** Some arms of different studies are the same run: quality's
+"random 50" is size's, and fit's "150 epochs" (BC's default) is quality's "highest 50" — other
+requests, one resolved spec. A cell that has no record in its study yet, and whose resolved spec
+(``spec_hash``) and seed match a current ok record of another study under the same ``OUT``, is
+not trained again: that record is copied into the study with this study's request as its
+``cell`` and ``extra.shared_from`` naming the source (``share_identical_cells``), and
+``score_checkpoints`` takes its checkpoint scores from the source study's scores where they are
+there (so the checkpoints need not be on this machine any more). Records of other code are
+shared only with ``--reuse-stale``, the sweep's rule.
 """
 
 from __future__ import annotations
@@ -270,9 +280,12 @@ def run_study(study: Study, backend: str, out: Path | str, executor, *,
     # One pool for every arm, seed by seed (arms in the study's order within a seed): the
     # workers stay busy across arms, and an interrupted study has whole seeds first.
     cells.sort(key=lambda rc: rc.cell.seed)
+    shared = share_identical_cells(cells, root, Path(out), reuse_stale=reuse_stale,
+                                   progress=progress)
     res = run_cells(cells, root, executor, progress=progress, reuse_stale=reuse_stale,
                     checkpoints=True, **kw)
-    timing.update(cells=res.cells, ran=res.ran, skipped=res.skipped, failed=res.n_failed)
+    timing.update(cells=res.cells, ran=res.ran, skipped=res.skipped, failed=res.n_failed,
+                  shared=shared)
     timing["wall_s"] = time.perf_counter() - t_all
     timing["workers"] = getattr(executor, "workers", None)
     if write_timing:      # the whole study's timing; a partial run (transfer) keeps its own
@@ -280,6 +293,59 @@ def run_study(study: Study, backend: str, out: Path | str, executor, *,
         with atomic_write(root / f"timing-{backend}.json") as f:
             json.dump(timing, f, indent=1)
     return timing
+
+
+def share_identical_cells(cells: Sequence, root: Path, out: Path, *, reuse_stale: bool = False,
+                          progress=None) -> list[dict]:
+    """Copy into the study's records (``root``) the record of every cell of ``cells`` that has
+    none there yet but is already a current ok record of another study under ``out``: same
+    resolved spec (``spec_hash``: task, method and its whole config, protocol, engine, budget)
+    and seed, and the same code (any code with ``reuse_stale``). The copy carries this study's
+    request as its ``cell`` and ``extra.shared_from`` = ``{"study", "record", "cell"}`` (the
+    source's directory, path and request); it is written atomically under the sweep's lock.
+    Returns one ``{"cell", "from"}`` per shared record."""
+    from resbench.provenance import code_identity, same_code
+    from resbench.results.records import (iter_records, record_path, record_status,
+                                          write_json_atomic)
+    from resbench.sweeps.run import sweep_lock
+
+    want = {}
+    code = code_identity()
+    for rc in cells:
+        if record_status(root, rc, code)[0] == "missing":
+            want.setdefault((rc.spec_hash, rc.cell.seed), rc)
+    if not want or not out.is_dir():
+        return []
+    found: dict[tuple, tuple[Path, dict]] = {}
+    for other in sorted(out.iterdir()):
+        if other == root or not other.is_dir() or other.name.startswith(".") \
+                or other.name.endswith("-checkpoint-evals"):
+            continue
+        for path, rec in iter_records(other):
+            key = (rec["spec_hash"], rec["cell"]["seed"])
+            if key in want and key not in found and \
+                    (reuse_stale or same_code(rec["code"], code)):
+                found[key] = (path, rec)
+    shared = []
+    if not found:
+        return shared
+    with sweep_lock(root):
+        for key, (path, rec) in found.items():
+            rc = want[key]
+            dest = record_path(root, rc.cell)
+            if dest.exists():                        # written since by another sweep
+                continue
+            copy = {**rec, "cell": rc.cell.to_dict(),
+                    "extra": {**rec.get("extra", {}), "shared_from": {
+                        "study": path.relative_to(out).parts[0],
+                        "record": path.relative_to(out).as_posix(), "cell": rec["cell"]}}}
+            write_json_atomic(dest, copy)
+            shared.append({"cell": rc.cell.key, "from": path.relative_to(out).as_posix()})
+            if progress is not None:
+                progress.note(f"shared: {rc.cell.key} is the same run as "
+                              f"{path.relative_to(out).as_posix()} (same resolved spec and "
+                              f"seed); its record is copied, not trained again")
+    return shared
 
 
 def arm_records(arm: Arm, backend: str, records: list[dict]) -> list[dict]:
@@ -300,6 +366,22 @@ def checkpoint_dir(study: Study, out: Path | str) -> Path:
 
 def _scores_path(study: Study, backend: str, out: Path | str) -> Path:
     return checkpoint_dir(study, out) / f"scores-{backend}.json"
+
+
+def _shared_scores(rec: dict, backend: str, out: Path | str) -> dict | None:
+    """The source study's checkpoint scores of a record copied by ``share_identical_cells``
+    (None if it is not shared, or its source has not scored it)."""
+    src = rec.get("extra", {}).get("shared_from")
+    if not src:
+        return None
+    path = Path(out) / f"{src['study']}-checkpoint-evals" / f"scores-{backend}.json"
+    try:
+        scores = json.loads(path.read_text())["records"]
+    except (FileNotFoundError, json.JSONDecodeError, KeyError):
+        return None
+    key = f"seed{src['cell']['seed']}-{src['cell']['key_hash']}-{rec['spec_hash'][:12]}"
+    entry = scores.get(key)
+    return None if entry is None else {**entry, "shared_from": src["record"]}
 
 
 def load_checkpoint_scores(study: Study, backend: str, out: Path | str) -> dict:
@@ -355,8 +437,10 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
     ``success_rate`` is taken, not recomputed. Resumable (one eval record per checkpoint under
     ``checkpoint_dir``); writes ``scores-BACKEND.json`` there, which ``study_table`` then
     uses. Records whose checkpoint files are gone (another machine) keep the curve-subset
-    score. Each run's frozen prior alone (the BC policy saved in its ``prior/``) is scored on
-    the same set too (``prior_success``; the table's "prior alone"). Returns the timing."""
+    score; records shared from another study (``share_identical_cells``) take that study's
+    scores of them where it has them (``shared_from`` in the entry). Each run's frozen prior
+    alone (the BC policy saved in its ``prior/``) is scored on the same set too
+    (``prior_success``; the table's "prior alone"). Returns the timing."""
     from resbench.results.records import load_record
 
     records, _ = load_cells(Path(out) / study.name)
@@ -364,6 +448,10 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
     scores, jobs, missing = {}, [], 0
     for arm in study.arms:
         for rec in arm_records(arm, backend, records):
+            entry = _shared_scores(rec, backend, out)
+            if entry is not None:            # the same run, scored by the study it came from
+                scores[_record_key(rec)] = entry
+                continue
             cks = rec.get("extra", {}).get("checkpoints") or []
             if not cks:
                 continue
@@ -395,6 +483,8 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
         f"checkpoints: {i}/{len(jobs)} scored (seed {job[3]}, "
         f"success {rec['success_rate']:.2f})"))
     for entry in scores.values():
+        if "shared_from" in entry:               # scored by its source study (as it was there)
+            continue
         entry["success"] = [s if s is not None else float(load_record(Path(p))["success_rate"])
                             for s, p in zip(entry["success"], entry["eval_records"])]
         entry["score"] = float(np.mean(entry["success"]))
@@ -468,6 +558,12 @@ def study_table(study: Study, backend: str, out: Path | str, rng_seed: int = 0,
                          f"the 10-episode curve subset (their checkpoints not yet on the whole "
                          f"evaluation set: `benchmark study {study.name} --backend {backend} "
                          f"--score-checkpoints`)")
+        src = sorted({r["extra"]["shared_from"]["study"] for r in recs
+                      if r.get("extra", {}).get("shared_from")})
+        if src:
+            n = sum(bool(r.get("extra", {}).get("shared_from")) for r in recs)
+            notes.append(f"{arm.label}: {n} of {len(recs)} runs shared with study "
+                         f"{' / '.join(src)} (the same resolved cell and seed, trained once)")
         scores[arm.label] = (arm.task, x)
         ss_iqm, _ = stats.derive_seed(rng_seed, study.name, arm.label, backend).spawn(2)
         lo, hi = stats.stratified_bootstrap_ci(x, stats.iqm, np.random.default_rng(ss_iqm),

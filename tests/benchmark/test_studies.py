@@ -243,3 +243,84 @@ def test_transfer_scores_each_trained_policy_on_the_other_engine(tmp_path, monke
     path.write_text(json.dumps(rec))
     with pytest.raises(ValueError, match="names no saved policy"):
         studies.run_transfer(tmp_path, workers=1, seeds=(0, 1, 2))
+
+
+def _defaulting_resolver(cell, task_config=None):
+    """``fake_resolver``, but the method override ``epochs = 150`` is the default: dropped from
+    the resolved config, as the real resolver's defaults make two requests one spec."""
+    import dataclasses
+    rc = fake_resolver(cell, task_config)
+    cfg = {k: v for k, v in rc.method["config"].items() if not (k == "epochs" and v == 150)}
+    return dataclasses.replace(rc, method={**rc.method, "config": cfg})
+
+
+SOURCE = studies.Study("src", "Source", published_finding="-", seeds=(0, 1, 2), budget_steps=40,
+                       arms=(studies.Arm("x", "t", "m", {"level": 0.2}),))
+SHARER = studies.Study("dst", "Sharer", published_finding="-", seeds=(0, 1, 2), budget_steps=40,
+                       arms=(studies.Arm("same", "t", "m", {"level": 0.2, "epochs": 150}),
+                             studies.Arm("other", "t", "m", {"level": 0.5})), baseline="same")
+
+
+def _run(study, tmp_path, **kw):
+    return studies.run_study(study, "pybullet", tmp_path, LocalExecutor(1),
+                             cell_fn="fake_cells:scored_cell", resolver=_defaulting_resolver,
+                             resolve_task=lambda t: t, episode_steps=lambda t: 10, **kw)
+
+
+def test_a_cell_already_run_by_another_study_is_shared_not_trained_again(tmp_path):
+    from resbench.results.tables import load_cells
+    _run(SOURCE, tmp_path)
+    src_recs = {r["cell"]["seed"]: r for r in load_cells(tmp_path / "src")[0]}
+    # the source study scored its checkpoints: the sharer takes those scores
+    ck = tmp_path / "src-checkpoint-evals"
+    ck.mkdir()
+    (ck / "scores-pybullet.json").write_text(json.dumps({"records": {
+        studies._record_key(r): {"iterations": [1, 2], "success": [0.5, 0.7], "score": 0.6,
+                                 "eval_records": [None, None], "prior_eval_record": None,
+                                 "prior_success": 0.1 * s}
+        for s, r in src_recs.items()}}))
+    timing = _run(SHARER, tmp_path)
+    assert (timing["cells"], timing["ran"], len(timing["shared"])) == (6, 3, 3)
+    assert all(s["from"].startswith("src/") for s in timing["shared"])
+    recs, _ = load_cells(tmp_path / "dst")
+    same = studies.arm_records(SHARER.arm("same"), "pybullet", recs)
+    assert [r["cell"]["seed"] for r in same] == [0, 1, 2]
+    for r in same:                          # the source's outcomes, under this study's request
+        src = src_recs[r["cell"]["seed"]]
+        assert r["episodes"] == src["episodes"] and r["spec_hash"] == src["spec_hash"]
+        assert r["cell"]["overrides"] == {"method": {"level": 0.2, "epochs": 150}}
+        assert r["extra"]["shared_from"]["cell"] == src["cell"]
+    assert all("shared_from" not in r["extra"]
+               for r in studies.arm_records(SHARER.arm("other"), "pybullet", recs))
+    assert _run(SHARER, tmp_path)["shared"] == []              # resumes: nothing left to share
+    studies.score_checkpoints(SHARER, "pybullet", tmp_path)
+    rows, notes = studies.study_table(SHARER, "pybullet", tmp_path)
+    assert rows[0]["per_seed"] == [0.6, 0.6, 0.6]               # the source's checkpoint scores
+    assert rows[0]["prior_mean"] == pytest.approx(0.1)
+    assert rows[1]["per_seed"] == pytest.approx([0.5, 0.51, 0.52])   # its own runs' scores
+    assert any(n.startswith("same: 3 of 3 runs shared with study src") for n in notes)
+
+
+def test_records_of_other_code_are_shared_only_with_reuse_stale(tmp_path):
+    from resbench.results.records import iter_records, write_json_atomic
+    _run(SOURCE, tmp_path)
+    for path, rec in iter_records(tmp_path / "src"):
+        rec["code"] = {**rec["code"], "source_hash": "0" * 12}
+        write_json_atomic(path, rec)
+    import shutil
+    shutil.copytree(tmp_path / "src", tmp_path / "b" / "src")
+    assert _run(SHARER, tmp_path, reuse_stale=False)["ran"] == 6
+    assert len(_run(SHARER, tmp_path / "b", reuse_stale=True)["shared"]) == 3
+
+
+def test_the_studies_own_shared_arms_resolve_to_one_spec():
+    """quality's "random 50" is size's, fit's "150 epochs" quality's "highest 50": the claim of
+    the module's docstring, with the real registries."""
+    def spec(study, label):
+        arm = studies.STUDIES[study].arm(label)
+        return resolve_cell(Cell(task=arm.task, method=arm.method, backend="sapien", seed=0,
+                                 train_episodes=2223,
+                                 overrides={"method": arm.method_overrides})).spec_hash
+    assert spec("quality", "random 50") == spec("size", "random 50")
+    assert spec("fit", "150 epochs") == spec("quality", "highest 50")
+    assert spec("fit", "100 epochs") != spec("quality", "highest 50")
