@@ -368,6 +368,18 @@ def _scores_path(study: Study, backend: str, out: Path | str) -> Path:
     return checkpoint_dir(study, out) / f"scores-{backend}.json"
 
 
+def _scored_this_record(entry: dict, rec: dict) -> bool:
+    """Whether a scores entry was made from this very record (not an earlier run of the same
+    cell): its ``record_created`` matches; an entry of older code, without it, where its
+    checkpoint iterations are the record's and its final-policy success is the record's."""
+    if "record_created" in entry:
+        return entry["record_created"] == rec["created"]
+    its = [ck["iteration"] for ck in rec.get("extra", {}).get("checkpoints") or []]
+    final = rec.get("extra", {}).get("iterations")
+    return entry.get("iterations") == its and final in its and \
+        entry["success"][its.index(final)] == float(rec["success_rate"])
+
+
 def _shared_scores(rec: dict, backend: str, out: Path | str) -> dict | None:
     """The source study's checkpoint scores of a record copied by ``share_identical_cells``
     (None if it is not shared, or its source has not scored it)."""
@@ -381,7 +393,9 @@ def _shared_scores(rec: dict, backend: str, out: Path | str) -> dict | None:
         return None
     key = f"seed{src['cell']['seed']}-{src['cell']['key_hash']}-{rec['spec_hash'][:12]}"
     entry = scores.get(key)
-    return None if entry is None else {**entry, "shared_from": src["record"]}
+    if entry is None or not _scored_this_record(entry, rec):
+        return None
+    return {**entry, "shared_from": src["record"]}
 
 
 def load_checkpoint_scores(study: Study, backend: str, out: Path | str) -> dict:
@@ -436,8 +450,9 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
     final policy, which the runner already scored on the whole set: its record's
     ``success_rate`` is taken, not recomputed. Resumable (one eval record per checkpoint under
     ``checkpoint_dir``); writes ``scores-BACKEND.json`` there, which ``study_table`` then
-    uses. Records whose checkpoint files are gone (another machine) keep the curve-subset
-    score; records shared from another study (``share_identical_cells``) take that study's
+    uses. Records whose checkpoint files are gone (another machine, a new checkout) keep the
+    scores this function gave them before, where ``scores-BACKEND.json`` has them for that
+    very record (``_scored_this_record``), else the curve-subset score; records shared from another study (``share_identical_cells``) take that study's
     scores of them where it has them (``shared_from`` in the entry). Each run's frozen prior
     alone (the BC policy saved in its ``prior/``) is scored on the same set too
     (``prior_success``; the table's "prior alone"). Returns the timing."""
@@ -445,7 +460,8 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
 
     records, _ = load_cells(Path(out) / study.name)
     dest = checkpoint_dir(study, out)
-    scores, jobs, missing = {}, [], 0
+    before = load_checkpoint_scores(study, backend, out)
+    scores, jobs, missing, kept = {}, [], 0, 0
     for arm in study.arms:
         for rec in arm_records(arm, backend, records):
             entry = _shared_scores(rec, backend, out)
@@ -455,7 +471,8 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
             cks = rec.get("extra", {}).get("checkpoints") or []
             if not cks:
                 continue
-            entry = {"iterations": [], "success": [], "eval_records": []}
+            entry = {"iterations": [], "success": [], "eval_records": [],
+                     "record_created": rec["created"]}
             for ck in cks:
                 entry["iterations"].append(ck["iteration"])
                 if ck["iteration"] == rec["extra"].get("iterations"):
@@ -464,7 +481,12 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
                     continue
                 if not (Path(ck["path"]) / "policy.json").is_file():
                     entry = None
-                    missing += 1
+                    old = before.get(_record_key(rec))
+                    if old is not None and _scored_this_record(old, rec):
+                        scores[_record_key(rec)] = old   # scored before (files gone since)
+                        kept += 1
+                    else:
+                        missing += 1
                     break
                 entry["eval_records"].append(
                     str(_eval_job(rec, ck["path"], f"it{ck['iteration']}", backend, dest, jobs)))
@@ -491,7 +513,8 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
         p = entry["prior_eval_record"]
         entry["prior_success"] = None if p is None else float(load_record(Path(p))["success_rate"])
     timing = {"evaluations": len(jobs), "wall_s": time.perf_counter() - t0,
-              "records_without_checkpoint_files": missing}
+              "records_without_checkpoint_files": missing,
+              "kept_scores_without_checkpoint_files": kept}
     if not scores and not missing:
         return timing                     # no run of this study saves checkpoints (e.g. SAC)
     dest.mkdir(parents=True, exist_ok=True)

@@ -326,8 +326,8 @@ def test_vector_env_state_restores_in_flight_episodes_through_workers():
 def test_a_study_scores_its_checkpoints_on_the_whole_evaluation_set(toy, tmp_path):
     """``studies.score_checkpoints``: each saved checkpoint but the final one is scored on the
     seed's whole evaluation set (the final one is the record's own score), the study's table
-    then averages those, resumably; a record whose checkpoint files are gone keeps the
-    curve-subset score and the table says so."""
+    then averages those, resumably; a record whose checkpoint files are gone keeps the scores
+    it was given, and one never scored the curve-subset score, which the table says."""
     import shutil
 
     from resbench import studies
@@ -363,9 +363,18 @@ def test_a_study_scores_its_checkpoints_on_the_whole_evaluation_set(toy, tmp_pat
     assert rows[0]["per_seed"] == pytest.approx([entry["score"]])
     assert rows[0]["score_on_full_set"] == 1 and notes == []
     assert studies.score_checkpoints(study, "pybullet", tmp_path, workers=1)["evaluations"] == 0
-    shutil.rmtree(Path(cks[0]["path"]))
+    shutil.rmtree(Path(cks[0]["path"]))          # a new checkout: the scores stay
     t = studies.score_checkpoints(study, "pybullet", tmp_path, workers=1)
-    assert t["records_without_checkpoint_files"] == 1
+    assert (t["records_without_checkpoint_files"], t["kept_scores_without_checkpoint_files"],
+            t["evaluations"]) == (0, 1, 0)
+    assert studies.load_checkpoint_scores(study, "pybullet", tmp_path) == full
+    rows, notes = studies.study_table(study, "pybullet", tmp_path)
+    assert rows[0]["per_seed"] == pytest.approx([entry["score"]]) and notes == []
+    rec["created"] = "2099-01-01T00:00:00Z"      # another run of the same cell: not its scores
+    write_json_atomic(record_path(tmp_path / "toy-ppo", cell), rec)
+    t = studies.score_checkpoints(study, "pybullet", tmp_path, workers=1)
+    assert (t["records_without_checkpoint_files"], t["kept_scores_without_checkpoint_files"]) \
+        == (1, 0)
     rows, notes = studies.study_table(study, "pybullet", tmp_path)
     assert rows[0]["per_seed"] == pytest.approx([rec["extra"]["score_last_checkpoints"]])
     assert "1 of 1 runs scored on the 10-episode curve subset" in notes[0]

@@ -277,7 +277,7 @@ def test_a_cell_already_run_by_another_study_is_shared_not_trained_again(tmp_pat
     (ck / "scores-pybullet.json").write_text(json.dumps({"records": {
         studies._record_key(r): {"iterations": [1, 2], "success": [0.5, 0.7], "score": 0.6,
                                  "eval_records": [None, None], "prior_eval_record": None,
-                                 "prior_success": 0.1 * s}
+                                 "prior_success": 0.1 * s, "record_created": r["created"]}
         for s, r in src_recs.items()}}))
     timing = _run(SHARER, tmp_path)
     assert (timing["cells"], timing["ran"], len(timing["shared"])) == (6, 3, 3)
