@@ -10,12 +10,16 @@ For each (task, engine), in one run and alternating (best of ``--repeats``):
 - ``speedup`` = serial time / batched time, and whether the outcomes (success, return,
   length, metrics of every seed) are identical.
 
-The policy is stateless and reads the whole observation (the hold action plus a small
+The default policy is stateless and reads the whole observation (the hold action plus a small
 observation-dependent wobble), so its episodes differ from seed to seed; it does not solve the
-task, so its episodes run to the time limit, as a trained policy's do on these tasks.
+task, so its episodes run to the time limit, as a trained policy's do on these tasks. It barely
+touches the objects, so its physics is cheaper than a trained policy's (SAPIEN write-on-paper:
+≈ 1.7 ms a step against ≈ 4.6 ms with the hand on the marker); ``--policy DIR`` times a saved
+policy instead (a residual-PPO checkpoint or its ``prior/``, as ``benchmark eval`` loads it),
+which grasps and writes as in a study's evaluations.
 
     python scripts/bench_eval.py [--tasks write-on-paper-v1 ...] [--engines sapien pybullet]
-        [--episodes 20] [--workers 2] [--repeats 2] [--json FILE]
+        [--episodes 20] [--workers 2] [--repeats 2] [--policy DIR] [--json FILE]
 """
 
 from __future__ import annotations
@@ -43,18 +47,30 @@ class WobblePolicy:
 
 
 def bench(task: str, backend: str, episodes: int, workers: int, repeats: int,
-          count_startup: bool, envs_per_worker: int = 1) -> dict:
+          count_startup: bool, envs_per_worker: int = 1, policy_dir: str | None = None) -> dict:
     from resbench.baselines.base import evaluate, evaluate_batched
     from resbench.baselines.env_workers import WorkerPool
     from resbench.protocol import Protocol
     from resbench.tasks.config import to_dict
     from resbench.tasks.env import EnvSpec, make_task
 
-    spec_, t = make_task(task)
-    spec = EnvSpec(spec_.entry_point, to_dict(t.config), backend)
     seeds = Protocol().eval_seeds(100)[:episodes]
-    env = spec()
-    policy = WobblePolicy(env)
+    if policy_dir is None:
+        spec_, t = make_task(task)
+        spec = EnvSpec(spec_.entry_point, to_dict(t.config), backend)
+        env = spec()
+        policy = WobblePolicy(env)
+    else:                              # a saved policy, loaded as `benchmark eval` loads it
+        from resbench.evaluate import load, locate_policy, resolve_eval_cell
+        from resbench.runner import make_env_factory
+        ref = locate_policy(policy_dir)
+        rc = resolve_eval_cell(task, backend, 100, ref, None, {})
+        spec = make_env_factory(rc)
+        policy = load(ref, rc, spec)
+        env = spec()
+        if not getattr(policy, "stateless", False):
+            raise SystemExit(f"{policy_dir}: its policy is not stateless, so it cannot be "
+                             f"evaluated batched; pick a residual-PPO or BC policy")
     best_serial = best_batched = float("inf")
     same = True
     try:
@@ -79,7 +95,7 @@ def bench(task: str, backend: str, episodes: int, workers: int, repeats: int,
             "serial_episodes_per_s": episodes / best_serial,
             "batched_episodes_per_s": episodes / best_batched,
             "speedup": best_serial / best_batched, "identical_outcomes": bool(same),
-            "worker_startup_counted": count_startup,
+            "worker_startup_counted": count_startup, "policy": policy_dir or "wobble",
             "load_average_1min": os.getloadavg()[0]}
 
 
@@ -94,6 +110,8 @@ def main() -> None:
                     help="envs each worker steps per message (one row per value)")
     ap.add_argument("--no-startup", action="store_true",
                     help="time the batched evaluation without its workers' start-up")
+    ap.add_argument("--policy", metavar="DIR",
+                    help="a saved stateless policy (default: the wobble policy)")
     ap.add_argument("--json", help="also write the rows here (atomically)")
     args = ap.parse_args()
     rows = []
@@ -101,7 +119,7 @@ def main() -> None:
         for backend in args.engines:
             for epw in args.envs_per_worker:
                 row = bench(task, backend, args.episodes, args.workers, args.repeats,
-                            not args.no_startup, epw)
+                            not args.no_startup, epw, args.policy)
                 rows.append(row)
                 print(f"{task} {backend}: {args.episodes} episodes serial "
                       f"{row['serial_s']:.1f} s, batched over {args.workers} workers x {epw} "
