@@ -452,8 +452,9 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
     ``checkpoint_dir``); writes ``scores-BACKEND.json`` there, which ``study_table`` then
     uses. Records whose checkpoint files are gone (another machine, a new checkout) keep the
     scores this function gave them before, where ``scores-BACKEND.json`` has them for that
-    very record (``_scored_this_record``), else the curve-subset score; records shared from another study (``share_identical_cells``) take that study's
-    scores of them where it has them (``shared_from`` in the entry). Each run's frozen prior
+    very record (``_scored_this_record``), else the curve-subset score; records shared from
+    another study (``share_identical_cells``) take that study's scores of them where it has
+    them (``shared_from`` in the entry). Each run's frozen prior
     alone (the BC policy saved in its ``prior/``) is scored on the same set too
     (``prior_success``; the table's "prior alone"). Returns the timing."""
     from resbench.results.records import load_record
@@ -462,11 +463,13 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
     dest = checkpoint_dir(study, out)
     before = load_checkpoint_scores(study, backend, out)
     scores, jobs, missing, kept = {}, [], 0, 0
+    done_before: set[str] = set()            # entries taken whole (shared, or scored before)
     for arm in study.arms:
         for rec in arm_records(arm, backend, records):
             entry = _shared_scores(rec, backend, out)
             if entry is not None:            # the same run, scored by the study it came from
                 scores[_record_key(rec)] = entry
+                done_before.add(_record_key(rec))
                 continue
             cks = rec.get("extra", {}).get("checkpoints") or []
             if not cks:
@@ -484,6 +487,7 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
                     old = before.get(_record_key(rec))
                     if old is not None and _scored_this_record(old, rec):
                         scores[_record_key(rec)] = old   # scored before (files gone since)
+                        done_before.add(_record_key(rec))
                         kept += 1
                     else:
                         missing += 1
@@ -504,8 +508,8 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
     _run_evals(jobs, workers, progress, lambda i, job, rec: (
         f"checkpoints: {i}/{len(jobs)} scored (seed {job[3]}, "
         f"success {rec['success_rate']:.2f})"))
-    for entry in scores.values():
-        if "shared_from" in entry:               # scored by its source study (as it was there)
+    for key, entry in scores.items():
+        if key in done_before:
             continue
         entry["success"] = [s if s is not None else float(load_record(Path(p))["success_rate"])
                             for s, p in zip(entry["success"], entry["eval_records"])]

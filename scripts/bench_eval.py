@@ -91,7 +91,8 @@ def bench(task: str, backend: str, episodes: int, workers: int, repeats: int,
         env.close()
     steps = sum(o.length for o in serial)
     return {"task": task, "backend": backend, "episodes": episodes, "env_steps": steps,
-            "workers": workers, "envs_per_worker": envs_per_worker, "serial_s": best_serial, "batched_s": best_batched,
+            "workers": workers, "envs_per_worker": envs_per_worker, "serial_s": best_serial,
+            "batched_s": best_batched,
             "serial_episodes_per_s": episodes / best_serial,
             "batched_episodes_per_s": episodes / best_batched,
             "speedup": best_serial / best_batched, "identical_outcomes": bool(same),
