@@ -335,16 +335,16 @@ def share_identical_cells(cells: Sequence, root: Path, out: Path, *, reuse_stale
             dest = record_path(root, rc.cell)
             if dest.exists():                        # written since by another sweep
                 continue
+            rel = path.relative_to(out)
             copy = {**rec, "cell": rc.cell.to_dict(),
                     "extra": {**rec.get("extra", {}), "shared_from": {
-                        "study": path.relative_to(out).parts[0],
-                        "record": path.relative_to(out).as_posix(), "cell": rec["cell"]}}}
+                        "study": rel.parts[0], "record": rel.as_posix(), "cell": rec["cell"]}}}
             write_json_atomic(dest, copy)
-            shared.append({"cell": rc.cell.key, "from": path.relative_to(out).as_posix()})
+            shared.append({"cell": rc.cell.key, "from": rel.as_posix()})
             if progress is not None:
-                progress.note(f"shared: {rc.cell.key} is the same run as "
-                              f"{path.relative_to(out).as_posix()} (same resolved spec and "
-                              f"seed); its record is copied, not trained again")
+                progress.note(f"shared: {rc.cell.key} is the same run as {rel.as_posix()} "
+                              f"(same resolved spec and seed); its record is copied, not "
+                              f"trained again")
     return shared
 
 
@@ -361,11 +361,20 @@ def arm_records(arm: Arm, backend: str, records: list[dict]) -> list[dict]:
 def checkpoint_dir(study: Study, out: Path | str) -> Path:
     """Where ``score_checkpoints`` keeps its evaluation records and scores: beside the study's
     records (``out/NAME-checkpoint-evals``), so the study's tables never read them as cells."""
-    return Path(out) / f"{study.name}-checkpoint-evals"
+    return _checkpoint_dir_of(study.name, out)
+
+
+def _checkpoint_dir_of(name: str, out: Path | str) -> Path:
+    return Path(out) / f"{name}-checkpoint-evals"
 
 
 def _scores_path(study: Study, backend: str, out: Path | str) -> Path:
-    return checkpoint_dir(study, out) / f"scores-{backend}.json"
+    return _scores_file(study.name, backend, out)
+
+
+def _scores_file(name: str, backend: str, out: Path | str) -> Path:
+    """``scores-BACKEND.json`` of the study named ``name`` (beside ``checkpoint_dir``'s records)."""
+    return _checkpoint_dir_of(name, out) / f"scores-{backend}.json"
 
 
 def _scored_this_record(entry: dict, rec: dict) -> bool:
@@ -380,19 +389,23 @@ def _scored_this_record(entry: dict, rec: dict) -> bool:
         entry["success"][its.index(final)] == float(rec["success_rate"])
 
 
-def _shared_scores(rec: dict, backend: str, out: Path | str) -> dict | None:
+def _shared_scores(rec: dict, backend: str, out: Path | str, cache: dict) -> dict | None:
     """The source study's checkpoint scores of a record copied by ``share_identical_cells``
-    (None if it is not shared, or its source has not scored it)."""
+    (None if it is not shared, or its source has not scored it); ``cache`` keeps each source
+    study's scores file as read once (None: missing or unreadable)."""
     src = rec.get("extra", {}).get("shared_from")
     if not src:
         return None
-    path = Path(out) / f"{src['study']}-checkpoint-evals" / f"scores-{backend}.json"
-    try:
-        scores = json.loads(path.read_text())["records"]
-    except (FileNotFoundError, json.JSONDecodeError, KeyError):
+    if src["study"] not in cache:
+        try:
+            cache[src["study"]] = json.loads(
+                _scores_file(src["study"], backend, out).read_text())["records"]
+        except (FileNotFoundError, json.JSONDecodeError, KeyError):
+            cache[src["study"]] = None
+    scores = cache[src["study"]]
+    if scores is None:
         return None
-    key = f"seed{src['cell']['seed']}-{src['cell']['key_hash']}-{rec['spec_hash'][:12]}"
-    entry = scores.get(key)
+    entry = scores.get(_record_key({"cell": src["cell"], "spec_hash": rec["spec_hash"]}))
     if entry is None or not _scored_this_record(entry, rec):
         return None
     return {**entry, "shared_from": src["record"]}
@@ -464,9 +477,10 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
     before = load_checkpoint_scores(study, backend, out)
     scores, jobs, missing, kept = {}, [], 0, 0
     done_before: set[str] = set()            # entries taken whole (shared, or scored before)
+    sources: dict = {}                       # source studies' scores, read once
     for arm in study.arms:
         for rec in arm_records(arm, backend, records):
-            entry = _shared_scores(rec, backend, out)
+            entry = _shared_scores(rec, backend, out, sources)
             if entry is not None:            # the same run, scored by the study it came from
                 scores[_record_key(rec)] = entry
                 done_before.add(_record_key(rec))
