@@ -354,10 +354,13 @@ def test_a_study_scores_its_checkpoints_on_the_whole_evaluation_set(toy, tmp_pat
     assert len(rc.protocol_obj.eval_seeds(2)) == 50
     assert entry["success"][0] == run_eval(rc, ref)["success_rate"]
     assert entry["score"] == pytest.approx(np.mean(entry["success"]))
-    # the run's frozen prior alone, on the same 50 episodes
-    prior = locate_policy(str(tmp_path / "work" / "prior"))
-    assert entry["prior_success"] == run_eval(resolve_eval_cell(
-        "toy-reach", "pybullet", 2, prior, None, {}), prior)["success_rate"]
+    # the run's frozen prior alone, on the same 50 episodes (its eval record; evaluating a saved
+    # policy again was checked on the checkpoint just above)
+    from resbench.results.records import load_record
+    prior_rec = load_record(Path(entry["prior_eval_record"]))
+    assert prior_rec["extra"]["policy"] == str(tmp_path / "work" / "prior")
+    assert [e["seed"] for e in prior_rec["episodes"]] == list(rc.protocol_obj.eval_seeds(2))
+    assert entry["prior_success"] == prior_rec["success_rate"]
     rows, notes = studies.study_table(study, "pybullet", tmp_path)
     assert rows[0]["prior_mean"] == entry["prior_success"]
     assert rows[0]["per_seed"] == pytest.approx([entry["score"]])

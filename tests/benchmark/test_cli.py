@@ -116,8 +116,7 @@ BAD_INPUTS = [
 ]
 
 
-def test_bad_inputs_exit_2_with_one_line_and_write_nothing(tmp_path):
-    assert len(BAD_INPUTS) >= 25
+def _bad_input_files(tmp_path):
     ok = 'tasks = ["block-insertion"]\nmethods = ["promp"]\nbackends = ["pybullet"]\n' \
          'seeds = [0]\n'
     files = {"spec_episodes.toml": ok + "episodes = 5\n",
@@ -127,16 +126,61 @@ def test_bad_inputs_exit_2_with_one_line_and_write_nothing(tmp_path):
              "spec_ok.toml": ok + "train_episodes = 5\n", "a_file": "x"}
     for name, text in files.items():
         (tmp_path / name).write_text(text)
-    before = sorted(p.name for p in tmp_path.rglob("*"))
+    return sorted(p.name for p in tmp_path.rglob("*"))
 
+
+def _main_in_process(args) -> tuple[int, str, str]:
+    """(exit code, stdout, stderr) of ``main(args)`` in this process, as the real command
+    would exit (``main``'s return value, or argparse's ``SystemExit``)."""
+    import contextlib
+    import io
+    import warnings
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
+            warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            code = main(list(args))
+        except SystemExit as e:
+            code = e.code if isinstance(e.code, int) else 1
+    return code, out.getvalue(), err.getvalue()
+
+
+def _bad_input_problem(args, fragment, code, stdout, stderr) -> str | None:
+    lines = stderr.strip().splitlines()
+    if code != 2 or len(lines) != 1 or "Traceback" in stderr or fragment not in stderr \
+            or stdout.strip():
+        return f"{args}: exit {code}, stderr {stderr!r}"
+    return None
+
+
+def test_bad_inputs_exit_2_with_one_line_and_write_nothing(tmp_path, monkeypatch):
+    """Every bad input, through ``main`` in this process (one interpreter start for all)."""
+    assert len(BAD_INPUTS) >= 25
+    before = _bad_input_files(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    problems = [_bad_input_problem(args, fragment, *_main_in_process(args))
+                for args, fragment in BAD_INPUTS]
+    problems = [p for p in problems if p]
+    assert not problems, "\n".join(problems)
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before, "a bad input wrote a file"
+
+
+#: Bad inputs of each kind (argparse's own check, a config value, a sweep file) also through the
+#: real command, which must exit as ``main`` does in-process.
+REAL_COMMAND_BAD_INPUTS = [b for b in BAD_INPUTS if b[0] in (
+    ["eval", "block-insertion"], ["run", "block-insertion", "promp", "--set", "task.clearance=0.5"],
+    ["sweep", "run", "spec_unknown.toml"])]
+
+
+def test_bad_inputs_through_the_real_command_exit_2_with_one_line(tmp_path):
+    assert len(REAL_COMMAND_BAD_INPUTS) == 3
+    before = _bad_input_files(tmp_path)
     with ThreadPoolExecutor(2) as pool:
-        results = list(pool.map(lambda a: _cli(a[0], tmp_path), BAD_INPUTS))
-    problems = []
-    for (args, fragment), out in zip(BAD_INPUTS, results):
-        lines = out.stderr.strip().splitlines()
-        if out.returncode != 2 or len(lines) != 1 or "Traceback" in out.stderr \
-                or fragment not in out.stderr or out.stdout.strip():
-            problems.append(f"{args}: exit {out.returncode}, stderr {out.stderr!r}")
+        results = list(pool.map(lambda a: _cli(a[0], tmp_path), REAL_COMMAND_BAD_INPUTS))
+    problems = [_bad_input_problem(args, fragment, out.returncode, out.stdout, out.stderr)
+                for (args, fragment), out in zip(REAL_COMMAND_BAD_INPUTS, results)]
+    problems = [p for p in problems if p]
     assert not problems, "\n".join(problems)
     assert sorted(p.name for p in tmp_path.rglob("*")) == before, "a bad input wrote a file"
 
