@@ -332,7 +332,7 @@ def test_a_study_scores_its_checkpoints_on_the_whole_evaluation_set(toy, tmp_pat
 
     from resbench import studies
     from resbench.evaluate import locate_policy, resolve_eval_cell, run_eval
-    from resbench.results.records import record_path, write_json_atomic
+    from resbench.results.records import load_record, record_path, write_json_atomic
     study = studies.Study("toy-ppo", "toy", published_finding="-",
                           arms=(studies.Arm("r", "toy-reach-v1", "residual-ppo", PPO),),
                           seeds=(2,), budget_steps=120)
@@ -356,7 +356,6 @@ def test_a_study_scores_its_checkpoints_on_the_whole_evaluation_set(toy, tmp_pat
     assert entry["score"] == pytest.approx(np.mean(entry["success"]))
     # the run's frozen prior alone, on the same 50 episodes (its eval record; evaluating a saved
     # policy again was checked on the checkpoint just above)
-    from resbench.results.records import load_record
     prior_rec = load_record(Path(entry["prior_eval_record"]))
     assert prior_rec["extra"]["policy"] == str(tmp_path / "work" / "prior")
     assert [e["seed"] for e in prior_rec["episodes"]] == list(rc.protocol_obj.eval_seeds(2))
