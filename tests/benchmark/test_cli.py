@@ -166,7 +166,7 @@ def test_bad_inputs_exit_2_with_one_line_and_write_nothing(tmp_path, monkeypatch
     assert sorted(p.name for p in tmp_path.rglob("*")) == before, "a bad input wrote a file"
 
 
-#: Bad inputs of each kind (argparse's own check, a config value, a sweep file) also through the
+#: One bad input of each kind (argparse's own check, a config value, a sweep file) also through the
 #: real command, which must exit as ``main`` does in-process.
 REAL_COMMAND_BAD_INPUTS = [b for b in BAD_INPUTS if b[0] in (
     ["eval", "block-insertion"], ["run", "block-insertion", "promp", "--set", "task.clearance=0.5"],
