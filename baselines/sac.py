@@ -20,7 +20,8 @@ Per training episode (reset seeds ``ctx.seeds(0, ·)``), per gated decision of t
    every decision of the ``always`` and ``variance`` gates);
 4. once the buffer holds ``learning_starts`` decisions, every ``train_freq`` decisions:
    ``SAC.train(gradient_steps, batch_size)`` (incremental updates; update-to-data ratio
-   ``gradient_steps / train_freq``).
+   ``gradient_steps / train_freq``); for the first ``actor_burn_in`` decisions of it only the
+   critics learn (critic burn-in, Silver et al. 2018; 0 by default).
 
 The episode's end (phase 1, the task's last step, where success is judged) is treated as a true
 terminal (``done = 1``, no bootstrap): the phase is part of the observation, so the finite horizon
@@ -61,9 +62,11 @@ those two files — the ProMP is refitted from the same demonstrations — for `
 
 from __future__ import annotations
 
+import copy
 import json
 import random
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Literal
@@ -132,6 +135,11 @@ class SacConfig:
     learning_starts: int = 200
     """Warm-up: decisions collected before the first update (with the initial residual, or
     uniform random ones when ``random_warmup``)."""
+    actor_burn_in: int = 0
+    """Critic burn-in (Silver et al., "Residual Policy Learning", 2018): for this many decisions
+    after ``learning_starts`` only the critics learn; the actor, α and their optimizers are held
+    as they are, so the residual stays at its near-zero start until Q has seen the states the
+    nominal visits. 0 = no burn-in (the actor learns from the first update on)."""
     random_warmup: bool = False
     """Act uniformly at random during the warm-up (SB3's default) instead of with the initial
     residual. Off by default: a uniform residual throws the set-point ±scale about at every step,
@@ -190,8 +198,9 @@ class SacConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"SacConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        if self.learning_starts < 0:
-            raise ValueError(f"SacConfig.learning_starts must be >= 0, got {self.learning_starts}")
+        for name in ("learning_starts", "actor_burn_in"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"SacConfig.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.tau <= 1 or not 0 <= self.gamma <= 1:
             raise ValueError(f"SacConfig: need 0 < tau <= 1 and 0 <= gamma <= 1, got tau="
                              f"{self.tau}, gamma={self.gamma}")
@@ -503,7 +512,12 @@ class ResidualSacMethod(Method):
                 if counters.decisions >= c.learning_starts and \
                         counters.decisions % c.train_freq == 0:
                     t0 = clock()
-                    model.train(gradient_steps=c.gradient_steps, batch_size=c.batch_size)
+                    if counters.decisions < c.learning_starts + c.actor_burn_in:
+                        with _actor_held(model):
+                            model.train(gradient_steps=c.gradient_steps,
+                                        batch_size=c.batch_size)
+                    else:
+                        model.train(gradient_steps=c.gradient_steps, batch_size=c.batch_size)
                     counters.gradient_s += clock() - t0
                     counters.updates += c.gradient_steps
                 obs = next_obs
@@ -513,6 +527,25 @@ class ResidualSacMethod(Method):
             counters.successes += int(bool(info["base"]["success"]))
         counters.base_steps += renv.base_steps - steps_before
         counters.episodes += 1
+
+
+@contextmanager
+def _actor_held(model: SAC):
+    """Run SB3's update with the actor and α unchanged (``SacConfig.actor_burn_in``): their
+    weights and optimizer states are put back afterwards, so only the critics (and their
+    targets) move."""
+    held = [copy.deepcopy(model.actor.state_dict()),
+            copy.deepcopy(model.actor.optimizer.state_dict())]
+    if model.log_ent_coef is not None:
+        held += [model.log_ent_coef.detach().clone(),
+                 copy.deepcopy(model.ent_coef_optimizer.state_dict())]
+    yield
+    model.actor.load_state_dict(held[0])
+    model.actor.optimizer.load_state_dict(held[1])
+    if model.log_ent_coef is not None:
+        with torch.no_grad():
+            model.log_ent_coef.copy_(held[2])
+        model.ent_coef_optimizer.load_state_dict(held[3])
 
 
 # ----------------------------------------------------------------------------- checkpoints

@@ -270,3 +270,45 @@ def test_regularized_critics_are_built_trained_and_resumed(tmp_path):
     assert resumed.curve == full.curve
     with pytest.raises(ValueError, match="critic_dropout"):
         SacConfig(critic_dropout=1.0)
+
+
+def test_critic_burn_in_holds_the_actor_and_alpha_while_the_critics_learn():
+    """``actor_burn_in``: through the burn-in SB3's update moves the critics only; the actor's
+    weights, its Adam state and α are put back exactly; after it the actor learns."""
+    from resbench.baselines.sac import _actor_held
+    model = ResidualSacMethod(tiny_config())._build_model(0)
+    rng = np.random.default_rng(0)
+    for _ in range(64):
+        o = rng.normal(size=(1, 33)).astype(np.float32)
+        model.replay_buffer.add(o, o + 0.1, rng.uniform(-1, 1, (1, 6)).astype(np.float32),
+                                np.array([rng.normal()]), np.array([0.0]), [{"discount": 0.99}])
+    model.train(gradient_steps=2, batch_size=32)      # the Adam states exist before the burn-in
+    actor = {k: v.clone() for k, v in model.actor.state_dict().items()}
+    critic = {k: v.clone() for k, v in model.critic.state_dict().items()}
+    adam = model.actor.optimizer.state_dict()["state"][0]["exp_avg"].clone()
+    alpha = model.log_ent_coef.detach().clone()
+    with _actor_held(model):
+        model.train(gradient_steps=3, batch_size=32)
+    assert all(torch.equal(v, actor[k]) for k, v in model.actor.state_dict().items())
+    assert torch.equal(model.actor.optimizer.state_dict()["state"][0]["exp_avg"], adam)
+    assert torch.equal(model.log_ent_coef.detach(), alpha)
+    assert any(not torch.equal(v, critic[k]) for k, v in model.critic.state_dict().items())
+    model.train(gradient_steps=1, batch_size=32)
+    assert any(not torch.equal(v, actor[k]) for k, v in model.actor.state_dict().items())
+
+
+def test_a_run_with_burn_in_trains_the_actor_only_after_it():
+    """End to end on the fake plant: a burn-in as long as the run leaves the deterministic
+    policy the initial one (every curve point equals a run with no updates at all), a shorter
+    one does not."""
+    ctx = fake_context(4, seed=0)
+    frozen = ResidualSacMethod(tiny_config(actor_burn_in=10_000)).train(ctx)
+    untrained = ResidualSacMethod(tiny_config(learning_starts=10_000)).train(
+        fake_context(4, seed=0))
+    assert frozen.extra["gradient_steps"] > 0 and untrained.extra["gradient_steps"] == 0
+    assert final_eval(frozen, ctx) == final_eval(untrained, ctx)
+    short = ResidualSacMethod(tiny_config(actor_burn_in=10)).train(fake_context(4, seed=0))
+    assert short.extra["decisions"] > 20 + 10
+    assert final_eval(short, ctx) != final_eval(untrained, ctx)
+    with pytest.raises(ValueError, match="actor_burn_in"):
+        SacConfig(actor_burn_in=-1)
