@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import math
 import weakref
+from itertools import chain
 from operator import itemgetter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -120,6 +121,8 @@ class _Articulation:
     dof_inverse: np.ndarray
     """The inverse permutation: ``q = q_pybullet[dof_inverse]``."""
     tau_list: list[float] = field(default_factory=list)
+    drive_terms: tuple | None = None
+    """``_drive_motors``' per-drive constants, with the drive they were computed for."""
 
 
 @dataclass(frozen=True)
@@ -307,20 +310,30 @@ class PyBulletEngine(EngineCommon, Engine):
                       tau_other: np.ndarray) -> None:
         """Command the velocity motors that realise the implicit drive (module docstring)."""
         d, dt, cid = art.act.drive, self.dt, self._cid
+        terms = art.drive_terms
+        if terms is None or terms[0] is not d:  # per drive: what does not change step to step
+            n = art.act.n
+            inv = art.dof_inverse
+            terms = art.drive_terms = (
+                d, np.diag(dt * dt * d.kp + dt * d.kd), (d.kp == 0) & (d.kd == 0),
+                (inv[:, None] * n + inv[None, :]).ravel(), (n, n), [0.0] * n)
+        _, damping, unactuated, mass_order, shape, zeros = terms
         order = art.dof_order
         qp, qdp = q[order].tolist(), qd[order].tolist()
-        mass = np.array(p.calculateMassMatrix(art.uid, qp, physicsClientId=cid))
-        bias = np.array(p.calculateInverseDynamics(art.uid, qp, qdp, [0.0] * len(qp),
-                                                   physicsClientId=cid))
-        mass, bias = mass[np.ix_(art.dof_inverse, art.dof_inverse)], bias[art.dof_inverse]
+        # PyBullet's dof order back to the URDF's (the same values as mass[ix_(inv, inv)])
+        mass = np.fromiter(chain.from_iterable(p.calculateMassMatrix(
+            art.uid, qp, physicsClientId=cid)), float, len(mass_order))[mass_order].reshape(shape)
+        bias = np.array(p.calculateInverseDynamics(art.uid, qp, qdp, zeros,
+                                                   physicsClientId=cid))[art.dof_inverse]
         K, D = d.kp, d.kd
         e = d.q_target - q
-        qdd = np.linalg.solve(mass + np.diag(dt * dt * K + dt * D),
-                              K * (e - dt * qd) - D * qd - bias + tau_other)
+        e_next = e - dt * qd
+        d_qd = D * qd
+        qdd = np.linalg.solve(mass + damping, K * e_next - d_qd - bias + tau_other)
         v_next = qd + dt * qdd
-        tau = K * (e - dt * qd - dt * dt * qdd) - D * v_next
-        bound = np.minimum(d.force_limit, np.maximum(1.05 * np.abs(tau), np.abs(K * e - D * qd)))
-        bound[(K == 0) & (D == 0)] = 0.0
+        tau = K * (e_next - dt * dt * qdd) - D * v_next
+        bound = np.minimum(d.force_limit, np.maximum(1.05 * np.abs(tau), np.abs(K * e - d_qd)))
+        bound[unactuated] = 0.0
         p.setJointMotorControlArray(art.uid, art.joint_indices, p.VELOCITY_CONTROL,
                                     targetVelocities=v_next.tolist(), forces=bound.tolist(),
                                     physicsClientId=cid)
