@@ -187,6 +187,13 @@ class SacConfig:
     6 × this). −1 is SB3's default −dim(action): a near-zero tanh-Gaussian residual then settles
     at σ ≈ exp(−1 − ½ ln 2πe) ≈ 0.09 per component, ≈ 2.2 mm of noise at the 2.5 cm scale, twice
     the block's 1 mm clearance. Each nat lower divides that σ by e (−2: ≈ 0.8 mm)."""
+    test_policy: Literal["mean", "sample"] = "mean"
+    """What the trained residual does when it is evaluated (curve points, the score, ``benchmark
+    eval``): ``mean``, the actor's squashed mean action (SB3's deterministic ``predict``, the
+    usual choice); ``sample``, a draw of the tanh-Gaussian actor as in training (SAC maximises the
+    return of that stochastic policy), from a generator seeded at each episode's first step by
+    the policy's seed and the episode's first observation, so an episode's outcome still depends
+    on its reset seed alone (``_sampled_actor``). Training is the same either way."""
     demos: DemoConfig = field(default_factory=DemoConfig)
     """Demonstrations the ProMP is fitted to (the same as the ``promp`` method's)."""
     promp: ProMPConfig = field(default_factory=ProMPConfig)
@@ -224,6 +231,9 @@ class SacConfig:
         if not 0 < self.residual_increment <= 1:
             raise ValueError(f"SacConfig.residual_increment must be in (0, 1], got "
                              f"{self.residual_increment!r}")
+        if self.test_policy not in ("mean", "sample"):
+            raise ValueError(f"SacConfig.test_policy must be 'mean' or 'sample', got "
+                             f"{self.test_policy!r}")
         if self.residual_mode == "incremental" and not self.last_action_feature:
             raise ValueError("SacConfig: residual_mode = 'incremental' needs "
                              "last_action_feature = true (u_{t-1} is part of the state)")
@@ -429,9 +439,9 @@ class ResidualSacMethod(Method):
                 raise ValueError(f"the checkpoint in {work_dir} has {counters.episodes} "
                                  f"training episodes, more than the {ctx.train_episodes} asked "
                                  f"for; use a fresh work_dir")
-        policy = residual_policy(ResidualComposer(promp, gate, c.scale, T, c.last_action_feature,
-                                                  c.increment),
-                                 _deterministic_actor(model))
+        policy = _test_policy(model, ResidualComposer(promp, gate, c.scale, T,
+                                                      c.last_action_feature, c.increment),
+                              c.test_policy, ctx.seed)
         env = ctx.make_env()
         try:
             renv = ResidualEnv(env, promp, gate, c.scale, T, reset_seeds=ctx.train_seeds,
@@ -652,6 +662,40 @@ def _deterministic_actor(model: SAC) -> Callable[[np.ndarray], np.ndarray]:
     return actor
 
 
+def _sampled_actor(model: SAC, seed: int):
+    """``(actor, reseed)``: ``actor(features)`` draws ``u = tanh(μ + σ ε)``, ε ~ N(0, I), from the
+    actor's Gaussian (SB3's ``get_action_dist_params``: the same μ and clamped log σ it samples
+    in training); ``reseed(obs)`` restarts ε's generator from ``seed`` and ``obs``."""
+    rng = [np.random.default_rng(0)]
+
+    def reseed(obs: np.ndarray) -> None:
+        bits = np.frombuffer(np.ascontiguousarray(obs, dtype=np.float64).tobytes(), np.uint32)
+        rng[0] = np.random.default_rng([int(seed) & 0xFFFFFFFF, *bits.tolist()])
+
+    def actor(features: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            mean, log_std, _ = model.actor.get_action_dist_params(
+                torch.as_tensor(np.asarray(features, dtype=np.float32)[None]))
+        mu, sigma = mean.numpy()[0].astype(float), np.exp(log_std.numpy()[0].astype(float))
+        return np.tanh(mu + sigma * rng[0].standard_normal(mu.shape)).astype(np.float32)
+    return actor, reseed
+
+
+def _test_policy(model: SAC, composer: ResidualComposer, test_policy: str, seed: int):
+    """The evaluated policy (``SacConfig.test_policy``): the composer with the actor's mean, or
+    with its seeded samples (reseeded at each episode's step 0)."""
+    if test_policy == "mean":
+        return residual_policy(composer, _deterministic_actor(model))
+    actor, reseed = _sampled_actor(model, seed)
+    inner = residual_policy(composer, actor)
+
+    def policy(obs: np.ndarray, step: int) -> np.ndarray:
+        if step == 0:
+            reseed(obs)
+        return inner(obs, step)
+    return policy
+
+
 @dataclass
 class _DemoSource:
     demos: Callable[[int, int], np.ndarray]
@@ -713,5 +757,5 @@ def load_policy(work_dir: Path, demos: Callable[[int, int], np.ndarray],
     gate = make_gate(c.gate, promp, max_episode_steps, radius=c.gate_radius, eps=c.gate_eps)
     composer = ResidualComposer(promp, gate, c.scale, max_episode_steps, c.last_action_feature,
                                 c.increment)
-    return residual_policy(composer, _deterministic_actor(model)), {
+    return _test_policy(model, composer, c.test_policy, int(meta["seed"])), {
         "class": "residual-sac", "seed": meta["seed"], "config": meta["config"]}

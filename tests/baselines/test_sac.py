@@ -312,3 +312,50 @@ def test_a_run_with_burn_in_trains_the_actor_only_after_it():
     assert final_eval(short, ctx) != final_eval(untrained, ctx)
     with pytest.raises(ValueError, match="actor_burn_in"):
         SacConfig(actor_burn_in=-1)
+
+
+def test_the_sampled_test_policy_draws_from_the_actors_gaussian_reproducibly():
+    """``_sampled_actor``: atanh of its draws has the actor's μ and σ (SB3's
+    ``get_action_dist_params``); the same seed and first observation give the same draws."""
+    from resbench.baselines.sac import _sampled_actor
+    model = ResidualSacMethod(tiny_config(init_log_std=-1.0, init_mean_scale=1.0))._build_model(0)
+    f = np.linspace(-1, 1, 33).astype(np.float32)
+    with torch.no_grad():
+        mean, log_std, _ = model.actor.get_action_dist_params(torch.as_tensor(f[None]))
+    mu, sigma = mean.numpy()[0], np.exp(log_std.numpy()[0])
+    actor, reseed = _sampled_actor(model, seed=7)
+    reseed(np.zeros(5))
+    x = np.arctanh(np.clip([actor(f) for _ in range(4000)], -1 + 1e-7, 1 - 1e-7))
+    assert np.allclose(x.mean(0), mu, atol=4 * sigma.max() / np.sqrt(4000) + 1e-6)
+    assert np.allclose(x.std(0), sigma, rtol=0.06)
+    reseed(np.ones(5))
+    a = [actor(f) for _ in range(3)]
+    reseed(np.zeros(5))
+    b = [actor(f) for _ in range(3)]
+    reseed(np.ones(5))
+    assert np.array_equal(a, [actor(f) for _ in range(3)]) and not np.array_equal(a, b)
+
+
+def test_the_sampled_test_policy_is_a_seeded_function_of_each_episode(tmp_path):
+    """``test_policy = "sample"`` end to end on the fake plant: training is the same as with
+    ``mean`` (its counters agree; the curves do not, they evaluate the test policy), episodes
+    evaluated in another order give the same outcomes, the saved policy replays them, and they
+    differ from the mean's."""
+    from resbench.baselines.sac import load_policy
+    ctx = fake_context(3, seed=0, work_dir=tmp_path)
+    sampled = ResidualSacMethod(tiny_config(learning_starts=5, test_policy="sample")).train(ctx)
+    mean = ResidualSacMethod(tiny_config(learning_starts=5)).train(fake_context(3, seed=0))
+    for key in ("decisions", "gradient_steps", "train_successes"):
+        assert sampled.extra[key] == mean.extra[key]
+    env = ctx.make_env()
+    seeds = ctx.curve_seeds
+    def outcomes(policy, order):
+        return {o.seed: {k: v for k, v in o.to_record().items() if k != "index"}
+                for o in evaluate(env, policy, order)}
+    forward = outcomes(sampled.policy, seeds)
+    assert outcomes(sampled.policy, seeds[::-1]) == forward
+    policy, _ = load_policy(tmp_path, ctx.demos, ctx.max_episode_steps)
+    assert outcomes(policy, seeds) == forward
+    assert outcomes(mean.policy, seeds) != forward
+    with pytest.raises(ValueError, match="test_policy"):
+        SacConfig(test_policy="median")
