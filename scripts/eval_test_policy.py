@@ -1,0 +1,68 @@
+"""Score saved residual-SAC policies again with the other test policy (mean action or samples).
+
+``SacConfig.test_policy`` only changes what a trained actor does when it is evaluated, so the
+policies a sweep already trained can be scored both ways without training again. For each ``ok``
+residual-SAC record under the given result directories this copies the policy its run saved
+(``extra.checkpoint``: ``policy.json`` + ``policy.safetensors``) to ``OUT/.work/<cell>``, sets
+``test_policy`` in the copy's config, and runs ``benchmark eval`` on the record's task, engine
+and seed (the protocol's 50 held-out episodes), into ``OUT``, named ``<method>-<key
+hash>-<test policy>``. Prints one line per policy: the record's score and the new one.
+
+    python scripts/eval_test_policy.py --test-policy sample --out results/sac_learner/round2_sampled \
+        results/sac_learner/round2 results/sac_learner/round2_baseline
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+from resbench.cli import main as benchmark
+from resbench.results.records import load_record
+from resbench.tasks.atomic import atomic_write
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("results", nargs="+", type=Path, help="result directories of sweeps")
+    ap.add_argument("--test-policy", choices=["mean", "sample"], required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    a = ap.parse_args()
+    records = sorted(f for d in a.results for f in d.glob("*/*/*/*.json"))
+    done = 0
+    for path in records:
+        r = load_record(path)
+        checkpoint = (r.get("extra") or {}).get("checkpoint")
+        if r.get("status") != "ok" or not checkpoint:
+            continue
+        source = Path(checkpoint)
+        meta = json.loads((source / "policy.json").read_text())
+        if meta.get("policy_class") != "residual-sac":
+            continue
+        cell = r["cell"]
+        name = f"{cell['method']}-{cell['key_hash']}-{a.test_policy}"
+        target = a.out / ".work" / f"{name}-seed{cell['seed']}"
+        target.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(source / "policy.safetensors", target / "policy.safetensors")
+        meta["config"]["test_policy"] = a.test_policy
+        with atomic_write(target / "policy.json") as f:
+            json.dump(meta, f)
+        code = benchmark(["eval", cell["task"], "--policy", str(target), "--backend",
+                          cell["backend"], "--seeds", str(cell["seed"]), "--name", name,
+                          "--out", str(a.out)])
+        if code:
+            sys.exit(f"benchmark eval failed on {target} (exit {code})")
+        new = load_record(next((a.out / cell["task"] / name / cell["backend"]).glob(
+            f"seed{cell['seed']}-*.json")))
+        overrides = json.dumps(cell.get("overrides", {}).get("method", {}))
+        print(f"{cell['method']} seed {cell['seed']} {overrides}: {r['success_rate']:.2f} -> "
+              f"{new['success_rate']:.2f} ({a.test_policy})", flush=True)
+        done += 1
+    print(f"{done} policies scored with test_policy = {a.test_policy!r}")
+
+
+if __name__ == "__main__":
+    main()
