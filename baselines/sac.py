@@ -549,13 +549,15 @@ def _actor_held(model: SAC):
     if model.log_ent_coef is not None:
         held += [model.log_ent_coef.detach().clone(),
                  copy.deepcopy(model.ent_coef_optimizer.state_dict())]
-    yield
-    model.actor.load_state_dict(held[0])
-    model.actor.optimizer.load_state_dict(held[1])
-    if model.log_ent_coef is not None:
-        with torch.no_grad():
-            model.log_ent_coef.copy_(held[2])
-        model.ent_coef_optimizer.load_state_dict(held[3])
+    try:
+        yield
+    finally:
+        model.actor.load_state_dict(held[0])
+        model.actor.optimizer.load_state_dict(held[1])
+        if model.log_ent_coef is not None:
+            with torch.no_grad():
+                model.log_ent_coef.copy_(held[2])
+            model.ent_coef_optimizer.load_state_dict(held[3])
 
 
 # ----------------------------------------------------------------------------- checkpoints
