@@ -61,7 +61,8 @@ class Trained:
     protocol's evaluation set (``resbench.protocol``)."""
 
     policy: Policy
-    """The final policy (deterministic where the method's policy is stochastic)."""
+    """The final policy: deterministic, or drawing from a generator seeded by the episode (an
+    episode's outcome depends on its reset seed alone; ``resbench.protocol``)."""
     curve: list[dict] = field(default_factory=list)
     """Curve points below the budget (``ctx.curve_point``); the runner adds the final one."""
     extra: dict = field(default_factory=dict)

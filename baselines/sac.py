@@ -28,8 +28,9 @@ terminal (``done = 1``, no bootstrap): the phase is part of the observation, so 
 is a property of the state, not a time limit cutting an infinite task.
 
 At the protocol's curve budgets (``ctx.curve_budgets``: 0, K, 2K, ... training episodes) the
-deterministic policy (the actor's mean action, squashed) is evaluated on the protocol's curve
-subset (``ctx.curve_point``); after the last training episode ``train`` returns that policy and
+test policy (``SacConfig.test_policy``: by default seeded draws of the tanh-Gaussian actor, the
+policy SAC optimises; or its squashed mean) is evaluated on the protocol's curve subset
+(``ctx.curve_point``); after the last training episode ``train`` returns that policy and
 the runner scores it on the whole held-out evaluation set (``resbench.protocol``). Training
 resets use the protocol's training stream (``ctx.train_seeds``), disjoint from it.
 
@@ -55,7 +56,7 @@ the uninterrupted run (tested), because everything a run's future depends on —
 moments, buffer, all four RNG streams, the counters — is restored exactly, and the env's reset
 restores the engine's post-build snapshot, so an episode does not depend on what ran before.
 Each checkpoint also writes ``policy.safetensors`` (the actor alone); with the runner's
-``policy.json`` beside it, ``load_policy`` rebuilds the trained (deterministic) policy from
+``policy.json`` beside it, ``load_policy`` rebuilds the trained policy (its test policy) from
 those two files — the ProMP is refitted from the same demonstrations — for ``benchmark eval
 --policy DIR`` and leaderboard artifacts.
 """
@@ -66,7 +67,7 @@ import copy
 import json
 import random
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Literal
@@ -187,13 +188,17 @@ class SacConfig:
     6 × this). −1 is SB3's default −dim(action): a near-zero tanh-Gaussian residual then settles
     at σ ≈ exp(−1 − ½ ln 2πe) ≈ 0.09 per component, ≈ 2.2 mm of noise at the 2.5 cm scale, twice
     the block's 1 mm clearance. Each nat lower divides that σ by e (−2: ≈ 0.8 mm)."""
-    test_policy: Literal["mean", "sample"] = "mean"
+    test_policy: Literal["mean", "sample"] = "sample"
     """What the trained residual does when it is evaluated (curve points, the score, ``benchmark
-    eval``): ``mean``, the actor's squashed mean action (SB3's deterministic ``predict``, the
-    usual choice); ``sample``, a draw of the tanh-Gaussian actor as in training (SAC maximises the
-    return of that stochastic policy), from a generator seeded at each episode's first step by
-    the policy's seed and the episode's first observation, so an episode's outcome still depends
-    on its reset seed alone (``_sampled_actor``). Training is the same either way."""
+    eval``): ``sample`` (the default), a draw of the tanh-Gaussian actor as in training (SAC
+    maximises the return of that stochastic policy), from a generator seeded at each episode's
+    first step by the policy's seed and the episode's first observation, so an episode's outcome
+    still depends on its reset seed alone (``_sampled_actor``); ``mean``, the actor's squashed
+    mean action (SB3's deterministic ``predict``, the usual choice elsewhere, and what every
+    policy saved before this field existed used). Training is the same either way. Chosen on
+    seeds 100–102 (never a study seed): the sampled action beat the mean in 12 of 15 trained
+    PyBullet policies and on 3 of 3 SAPIEN seeds (results/README, "Residual SAC learner, rounds
+    2 and 3")."""
     demos: DemoConfig = field(default_factory=DemoConfig)
     """Demonstrations the ProMP is fitted to (the same as the ``promp`` method's)."""
     promp: ProMPConfig = field(default_factory=ProMPConfig)
@@ -304,7 +309,32 @@ class SmdpReplayBuffer(ReplayBuffer):
     """The arrays a checkpoint stores."""
 
 
-class RegularizedCritic(ContinuousCritic):
+class ActorLossCritic(ContinuousCritic):
+    """SB3's critic, whose weights take no gradient from the actor's loss.
+
+    SB3's ``SAC.train`` backpropagates the actor's loss ``α log π − min_j Q_j(s, a_π)`` through
+    the critics to ``a_π``, and autograd also computes the critics' weight gradients on the way,
+    which nothing uses: the actor's optimizer steps only the actor, and the critic's next update
+    zeroes them before its own backward pass. A forward pass whose ``actions`` require gradient
+    (that call, and only it: the critic's own loss uses the buffer's actions, the target runs
+    under ``no_grad``) therefore runs with the weights' ``requires_grad`` off, which skips those
+    products. Every value and every update is the same bits (tested); a gradient step costs
+    ≈ 5 % less (``scripts/bench_sac_update.py``)."""
+
+    def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        if not (torch.is_grad_enabled() and actions.requires_grad):
+            return super().forward(obs, actions)
+        weights = [p for p in self.parameters() if p.requires_grad]
+        for p in weights:
+            p.requires_grad_(False)
+        try:
+            return super().forward(obs, actions)
+        finally:
+            for p in weights:
+                p.requires_grad_(True)
+
+
+class RegularizedCritic(ActorLossCritic):
     """SB3's critic with each hidden layer ``Linear → Dropout → LayerNorm → ReLU`` (DroQ's
     order), the output layer plain; everything else (features, n critics, forward) is SB3's."""
 
@@ -336,7 +366,9 @@ class RegularizedCritic(ContinuousCritic):
 
 
 class RegularizedSacPolicy(SACPolicy):
-    """SB3's ``MlpPolicy`` for SAC whose critics are :class:`RegularizedCritic`."""
+    """SB3's ``MlpPolicy`` for SAC whose critics are :class:`RegularizedCritic` when dropout or
+    layer norm is asked for, else :class:`ActorLossCritic` (SB3's critic, built with the same
+    draws of torch's generator, so the same initial weights as ``MlpPolicy``)."""
 
     def __init__(self, *args, critic_dropout: float = 0.0, critic_layer_norm: bool = False,
                  **kwargs):
@@ -345,7 +377,9 @@ class RegularizedSacPolicy(SACPolicy):
 
     def make_critic(self, features_extractor=None) -> ContinuousCritic:
         critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
-        return RegularizedCritic(**critic_kwargs, **self._critic_reg).to(self.device)
+        if self._critic_reg["dropout"] > 0 or self._critic_reg["layer_norm"]:
+            return RegularizedCritic(**critic_kwargs, **self._critic_reg).to(self.device)
+        return ActorLossCritic(**critic_kwargs).to(self.device)
 
 
 class _SpacesOnly(gym.Env):
@@ -398,12 +432,13 @@ class ResidualSacMethod(Method):
         dim = FEATURE_DIM if c.last_action_feature else FEATURE_DIM - 6
         obs_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
         act_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
-        regularized = c.critic_dropout > 0 or c.critic_layer_norm
-        policy_kwargs = {"net_arch": list(c.net_arch), "n_critics": c.n_critics}
-        if regularized:
-            policy_kwargs.update(critic_dropout=c.critic_dropout,
-                                 critic_layer_norm=c.critic_layer_norm)
-        model = SAC(RegularizedSacPolicy if regularized else "MlpPolicy",
+        # Adam's multi-tensor (``foreach``) step: the same arithmetic as its per-parameter loop,
+        # the same bits (tested), in fewer calls (a gradient step ≈ 5 % cheaper).
+        policy_kwargs = {"net_arch": list(c.net_arch), "n_critics": c.n_critics,
+                         "critic_dropout": c.critic_dropout,
+                         "critic_layer_norm": c.critic_layer_norm,
+                         "optimizer_kwargs": {"foreach": True}}
+        model = SAC(RegularizedSacPolicy,
                     _SpacesOnly(obs_space, act_space),
                     learning_rate=c.learning_rate, buffer_size=c.buffer_size,
                     batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, ent_coef=c.sb3_ent_coef,
@@ -522,11 +557,8 @@ class ResidualSacMethod(Method):
                 if counters.decisions >= c.learning_starts and \
                         counters.decisions % c.train_freq == 0:
                     t0 = clock()
-                    if counters.decisions < c.learning_starts + c.actor_burn_in:
-                        with _actor_held(model):
-                            model.train(gradient_steps=c.gradient_steps,
-                                        batch_size=c.batch_size)
-                    else:
+                    burn_in = counters.decisions < c.learning_starts + c.actor_burn_in
+                    with _actor_held(model) if burn_in else nullcontext():
                         model.train(gradient_steps=c.gradient_steps, batch_size=c.batch_size)
                     counters.gradient_s += clock() - t0
                     counters.updates += c.gradient_steps
@@ -668,18 +700,19 @@ def _sampled_actor(model: SAC, seed: int):
     """``(actor, reseed)``: ``actor(features)`` draws ``u = tanh(μ + σ ε)``, ε ~ N(0, I), from the
     actor's Gaussian (SB3's ``get_action_dist_params``: the same μ and clamped log σ it samples
     in training); ``reseed(obs)`` restarts ε's generator from ``seed`` and ``obs``."""
-    rng = [np.random.default_rng(0)]
+    rng = np.random.default_rng(0)
 
     def reseed(obs: np.ndarray) -> None:
+        nonlocal rng
         bits = np.frombuffer(np.ascontiguousarray(obs, dtype=np.float64).tobytes(), np.uint32)
-        rng[0] = np.random.default_rng([int(seed) & 0xFFFFFFFF, *bits.tolist()])
+        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, *bits.tolist()])
 
     def actor(features: np.ndarray) -> np.ndarray:
         with torch.no_grad():
             mean, log_std, _ = model.actor.get_action_dist_params(
                 torch.as_tensor(np.asarray(features, dtype=np.float32)[None]))
         mu, sigma = mean.numpy()[0].astype(float), np.exp(log_std.numpy()[0].astype(float))
-        return np.tanh(mu + sigma * rng[0].standard_normal(mu.shape)).astype(np.float32)
+        return np.tanh(mu + sigma * rng.standard_normal(mu.shape)).astype(np.float32)
     return actor, reseed
 
 
@@ -725,7 +758,7 @@ def save_policy(work_dir: Path, method: "ResidualSacMethod", ctx: RunContext, mo
 
 def load_policy(work_dir: Path, demos: Callable[[int, int], np.ndarray],
                 max_episode_steps: int) -> tuple[Callable[[np.ndarray, int], np.ndarray], dict]:
-    """The deterministic residual policy saved in ``work_dir`` and its identity.
+    """The residual policy saved in ``work_dir`` (with its config's test policy) and its identity.
 
     Reads only ``policy.json`` (``save_policy``: the method config, the seed and the episode
     length of training) and ``policy.safetensors`` (the actor's weights);
@@ -748,7 +781,11 @@ def load_policy(work_dir: Path, demos: Callable[[int, int], np.ndarray],
         raise ValueError(f"the policy in {work_dir} was trained with {meta.get('max_episode_steps')}"
                          f"-step episodes; the evaluation task has {max_episode_steps}")
     from resbench.tasks.config import apply_overrides
-    method = ResidualSacMethod(apply_overrides(SacConfig(), meta["config"], "policy config"))
+    config = meta.get("config")
+    if isinstance(config, dict):
+        # a policy saved before ``test_policy`` existed was scored with its mean action
+        config = {"test_policy": "mean", **config}
+    method = ResidualSacMethod(apply_overrides(SacConfig(), config, "policy config"))
     c = method.config
     model = method._build_model(int(meta["seed"]))
     try:

@@ -13,10 +13,12 @@ Protocol ``resbench-eval/1``
   (stream, s, i) give two different integers, so no training episode is ever an evaluation
   episode (not merely unlikely to be one).
 - **Score.** A method trains for its budget (``train_episodes`` training episodes, reset from the
-  training stream; 0 for fixed methods such as ``promp``), then its final policy (deterministic
-  where the method has a stochastic one) runs once on every episode of the evaluation set. Its
-  score for the seed is the success rate on that set. The runner, not the method, runs this
-  final evaluation, so no method can be scored differently.
+  training stream; 0 for fixed methods such as ``promp``), then its final policy runs once on every
+  episode of the evaluation set. The policy is reproducible: a deterministic one, or a
+  stochastic one whose draws come from a generator seeded by the policy and the episode (the
+  residual-SAC methods' sampled test actions), so an episode's outcome depends on its reset
+  seed alone. Its score for the seed is the success rate on that set. The runner, not the
+  method, runs this final evaluation, so no method can be scored differently.
 - **Learning curve.** Learners are also evaluated at ``train_episodes`` = 0, K, 2K, ... below
   their budget (K = ``curve_every``, default 10) on the **first** ``curve_episodes`` (default 10)
   episodes of the evaluation set — a fixed subset, the same at every point and for every method;

@@ -277,9 +277,12 @@ def run_study(study: Study, backend: str, out: Path | str, executor, *,
         cells += resolved
         timing["sweeps"].append({"arms": labels, "cells": len(resolved),
                                  "train_episodes": spec.train_episodes})
-    # One pool for every arm, seed by seed (arms in the study's order within a seed): the
-    # workers stay busy across arms, and an interrupted study has whole seeds first.
-    cells.sort(key=lambda rc: rc.cell.seed)
+    # One pool for every arm, seed by seed: the workers stay busy across arms, and an
+    # interrupted study has whole seeds first. Within a seed the learners go first (in the
+    # study's order) and fixed methods, which only score, last: the last cell of the study is
+    # then a short one and the other worker idles at the end for a fixed method's score, not
+    # a learner's run (block insertion: ≈ 25 s instead of ≈ 100 s of one core).
+    cells.sort(key=lambda rc: (rc.cell.seed, not rc.method["learns"]))
     shared = share_identical_cells(cells, root, Path(out), reuse_stale=reuse_stale,
                                    progress=progress)
     res = run_cells(cells, root, executor, progress=progress, reuse_stale=reuse_stale,

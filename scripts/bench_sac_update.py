@@ -2,20 +2,28 @@
 
 Builds the model exactly as ``ResidualSacMethod`` does (its observation and action spaces, one
 torch thread), fills the replay buffer with random transitions and times ``train(gradient_steps,
-batch_size)``, interleaving the widths and keeping the best of ``--repeats`` (a noisy machine).
+batch_size)``, interleaving the variants and keeping the best of ``--repeats`` (a noisy machine).
 What a block-insertion study spends on gradient steps scales with this number: a gated cell makes
-≈ 5,600 of them at the default update-to-data ratio of 2, an always-on cell ≈ 11,600.
+≈ 2,800 of them at the default update-to-data ratio of 1, an always-on cell ≈ 5,800.
+
+``--sb3-update`` adds, at the first width, SB3's own update — its critic (weight gradients from
+the actor's loss computed and thrown away) and Adam's per-parameter loop — beside the suite's
+(``ActorLossCritic``, Adam ``foreach``; the same bits, tested), so the gain is a ratio of one run.
 
     python scripts/bench_sac_update.py [--widths 256 128 64] [--steps 200] [--repeats 3]
+                                       [--sb3-update]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import time
 
 import numpy as np
+
+SB3 = "SB3 update"
 
 
 def build(width: int, layers: int):
@@ -34,32 +42,62 @@ def build(width: int, layers: int):
     return model
 
 
+@contextlib.contextmanager
+def sb3_update(model):
+    """SB3's own critic forward and Adam's per-parameter loop, for the duration."""
+    from stable_baselines3.common.policies import ContinuousCritic
+
+    from resbench.baselines.sac import ActorLossCritic
+    groups = [g for o in (model.actor.optimizer, model.critic.optimizer) for g in o.param_groups]
+    own = ActorLossCritic.forward
+    ActorLossCritic.forward = ContinuousCritic.forward
+    for g in groups:
+        g["foreach"] = False
+    try:
+        yield
+    finally:
+        ActorLossCritic.forward = own
+        for g in groups:
+            g["foreach"] = True
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--widths", type=int, nargs="+", default=[256, 128, 64])
     ap.add_argument("--layers", type=int, default=2, help="hidden layers (default 2)")
     ap.add_argument("--steps", type=int, default=200, help="gradient steps per timing")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--sb3-update", action="store_true",
+                    help="also time SB3's own update at the first width")
     ap.add_argument("--json", help="also write the results here")
     a = ap.parse_args()
-    models = {w: build(w, a.layers) for w in a.widths}
-    best = {w: float("inf") for w in a.widths}
-    for w, m in models.items():                 # warm-up: first calls allocate
-        m.train(gradient_steps=10, batch_size=m.batch_size)
-    for _ in range(a.repeats):
-        for w, m in models.items():
+    models = {str(w): build(w, a.layers) for w in a.widths}
+    if a.sb3_update:
+        models[SB3] = build(a.widths[0], a.layers)
+
+    def timed(name: str, steps: int) -> float:
+        m = models[name]
+        with sb3_update(m) if name == SB3 else contextlib.nullcontext():
             t = time.perf_counter()
-            m.train(gradient_steps=a.steps, batch_size=m.batch_size)
-            best[w] = min(best[w], (time.perf_counter() - t) / a.steps)
-    ref = best[a.widths[0]]
-    print(f"| hidden layers | ms per gradient step | vs {a.widths[0]} |")
-    print("|---|---:|---:|")
-    for w in a.widths:
-        print(f"| {a.layers} × {w} | {1e3 * best[w]:.1f} | {best[w] / ref:.2f} |")
+            m.train(gradient_steps=steps, batch_size=m.batch_size)
+            return (time.perf_counter() - t) / steps
+
+    best = {name: float("inf") for name in models}
+    for name in models:                         # warm-up: first calls allocate
+        timed(name, 10)
+    for _ in range(a.repeats):
+        for name in models:
+            best[name] = min(best[name], timed(name, a.steps))
+    ref = best[str(a.widths[0])]
+    print(f"| hidden layers | update | ms per gradient step | vs {a.widths[0]} |")
+    print("|---|---|---:|---:|")
+    for name, t in best.items():
+        width, kind = (a.widths[0], "SB3's") if name == SB3 else (int(name), "the suite's")
+        print(f"| {a.layers} × {width} | {kind} | {1e3 * t:.1f} | {t / ref:.2f} |")
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"layers": a.layers, "batch_size": models[a.widths[0]].batch_size,
-                       "ms_per_step": {str(w): 1e3 * best[w] for w in a.widths}}, f, indent=1)
+            json.dump({"layers": a.layers, "batch_size": models[str(a.widths[0])].batch_size,
+                       "ms_per_step": {k: 1e3 * v for k, v in best.items()}}, f, indent=1)
 
 
 if __name__ == "__main__":

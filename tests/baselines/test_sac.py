@@ -182,10 +182,14 @@ def test_the_entropy_target_reaches_sb3_per_action_dimension(per_dim):
 def test_learning_raises_the_return_on_the_fake_plant():
     """40 short episodes of residual SAC on the fake plant (13 mm bias) must raise the
     evaluation return: SAC optimises the return, which on this plant rewards reaching the goal
-    early as much as ending on it. Measured over seeds 0–4 the return rose in all five
-    (0.54–0.63 → 0.65–1.10); this deterministic run (seed 0) goes 0.60 → 0.81."""
+    early as much as ending on it. Scored with the actor's mean action: over seeds 0–4 the
+    return rose in four of five (0.49–0.75 → 0.62–1.08; seed 4 fell, 0.68 → 0.62); this
+    deterministic run (seed 0) goes 0.61 → 0.74. (With sampled test actions, the default of the
+    benchmark's methods, the same runs rose on seeds 1–3 only, by 0.01–0.12: on this smooth
+    plant the draws' noise costs return that the block's rim does not reward.)"""
     ctx = fake_context(40, seed=0, curve_every=20, curve_episodes=5)
-    r = ResidualSacMethod(tiny_config(gate="always", gradient_steps=2)).train(ctx)
+    r = ResidualSacMethod(tiny_config(gate="always", gradient_steps=2,
+                                      test_policy="mean")).train(ctx)
     first = r.curve[0]["mean_return"]
     last = ctx.curve_point(ctx.make_env(), r.policy, 40)["mean_return"]
     assert last > first + 0.1, (r.curve, last)
@@ -343,8 +347,10 @@ def test_the_sampled_test_policy_is_a_seeded_function_of_each_episode(tmp_path):
     differ from the mean's."""
     from resbench.baselines.sac import load_policy
     ctx = fake_context(3, seed=0, work_dir=tmp_path)
-    sampled = ResidualSacMethod(tiny_config(learning_starts=5, test_policy="sample")).train(ctx)
-    mean = ResidualSacMethod(tiny_config(learning_starts=5)).train(fake_context(3, seed=0))
+    sampled = ResidualSacMethod(tiny_config(learning_starts=5)).train(ctx)    # the default
+    assert SacConfig().test_policy == "sample"
+    mean = ResidualSacMethod(tiny_config(learning_starts=5, test_policy="mean")).train(
+        fake_context(3, seed=0))
     for key in ("decisions", "gradient_steps", "train_successes"):
         assert sampled.extra[key] == mean.extra[key]
     env = ctx.make_env()
@@ -359,3 +365,75 @@ def test_the_sampled_test_policy_is_a_seeded_function_of_each_episode(tmp_path):
     assert outcomes(mean.policy, seeds) != forward
     with pytest.raises(ValueError, match="test_policy"):
         SacConfig(test_policy="median")
+
+
+def test_a_policy_saved_before_the_test_policy_field_loads_with_the_mean_action(tmp_path):
+    """``policy.json`` files written before ``test_policy`` existed lack it; those policies were
+    scored with the mean action, and ``load_policy`` keeps that (not today's default)."""
+    from resbench.baselines.sac import load_policy
+    ctx = fake_context(3, seed=0, work_dir=tmp_path)
+    trained = ResidualSacMethod(tiny_config(learning_starts=5, test_policy="mean")).train(ctx)
+    meta = json.loads((tmp_path / "policy.json").read_text())
+    del meta["config"]["test_policy"]
+    (tmp_path / "policy.json").write_text(json.dumps(meta))
+    policy, _ = load_policy(tmp_path, ctx.demos, ctx.max_episode_steps)
+    assert [o.to_record() for o in evaluate(ctx.make_env(), policy, ctx.curve_seeds)] == \
+        final_eval(trained, ctx)
+
+
+def _filled_model(seed: int = 0):
+    model = ResidualSacMethod(tiny_config())._build_model(seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(64):
+        o = rng.normal(size=(1, 33)).astype(np.float32)
+        model.replay_buffer.add(o, o + 0.1, rng.uniform(-1, 1, (1, 6)).astype(np.float32),
+                                np.array([rng.normal()]), np.array([0.0]), [{"discount": 0.99}])
+    return model
+
+
+def test_the_actors_loss_leaves_the_critics_weights_without_gradient():
+    """``ActorLossCritic``: with actions that require gradient (the actor's loss) the critics
+    pass gradient to the actions only; with the buffer's actions (the critics' loss) their
+    weights get it as in SB3."""
+    model = _filled_model()
+    obs = torch.zeros(4, 33)
+    acts = torch.zeros(4, 6, requires_grad=True)
+    sum(q.sum() for q in model.critic(obs, acts)).backward()
+    assert acts.grad is not None and acts.grad.abs().sum() > 0
+    assert all(p.grad is None for p in model.critic.parameters())
+    assert all(p.requires_grad for p in model.critic.parameters())     # put back
+    sum(q.sum() for q in model.critic(obs, torch.zeros(4, 6))).backward()
+    assert all(p.grad is not None for p in model.critic.parameters())
+
+
+def test_the_faster_update_is_sb3s_update_bit_for_bit(monkeypatch):
+    """The critic that skips the unused weight gradients and Adam's ``foreach`` step give the
+    very bits of SB3's own critic and per-parameter Adam: initial weights, then 30 updates."""
+    from stable_baselines3.common.policies import ContinuousCritic
+    from stable_baselines3.sac.policies import SACPolicy
+
+    from resbench.baselines.sac import ActorLossCritic, RegularizedSacPolicy
+    spaces = (gym.spaces.Box(-np.inf, np.inf, (33,), np.float32),
+              gym.spaces.Box(-1.0, 1.0, (6,), np.float32))
+    built = []
+    for cls in (SACPolicy, RegularizedSacPolicy):
+        torch.manual_seed(0)
+        built.append(cls(*spaces, lr_schedule=lambda _: 3e-4, net_arch=[32, 32]).state_dict())
+    assert built[0].keys() == built[1].keys()
+    assert all(torch.equal(built[0][k], built[1][k]) for k in built[0])
+
+    fast = _filled_model()
+    assert type(fast.critic) is ActorLossCritic
+    assert all(g["foreach"] for o in (fast.actor.optimizer, fast.critic.optimizer)
+               for g in o.param_groups)
+    fast.train(gradient_steps=30, batch_size=32)
+    monkeypatch.setattr(ActorLossCritic, "forward", ContinuousCritic.forward)
+    plain = _filled_model()
+    for opt in (plain.actor.optimizer, plain.critic.optimizer):
+        for g in opt.param_groups:
+            g["foreach"] = False
+    plain.train(gradient_steps=30, batch_size=32)
+    a, b = fast.policy.state_dict(), plain.policy.state_dict()
+    assert any(not torch.equal(a[k], built[1][k]) for k in built[1] if k in a)   # it trained
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert torch.equal(fast.log_ent_coef.detach(), plain.log_ent_coef.detach())

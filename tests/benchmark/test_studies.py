@@ -76,6 +76,36 @@ def test_all_arms_share_one_pool_seed_by_seed(tmp_path, monkeypatch):
     assert asked == [[(0, 0.2), (0, 0.8), (1, 0.2), (1, 0.8), (2, 0.2), (2, 0.8)]]
 
 
+def test_within_a_seed_the_learners_run_before_the_fixed_methods(tmp_path, monkeypatch):
+    """A fixed method (``learns`` false: it only scores) listed first still runs after the
+    seed's learners, so the study does not end on a long learner run beside an idle worker."""
+    import dataclasses
+
+    import resbench.sweeps.run as sweep_run
+    asked = []
+    real = sweep_run.run_cells
+
+    def spy(cells, *a, **kw):
+        asked.append([(rc.cell.seed, rc.cell.method) for rc in cells])
+        return real(cells, *a, **kw)
+
+    def resolver(cell, task_config=None):
+        rc = fake_resolver(cell, task_config)
+        return dataclasses.replace(rc, method={**rc.method, "learns": cell.method != "fixed"})
+
+    study = studies.Study(
+        "order", "x", published_finding="-",
+        arms=(studies.Arm("f", "t", "fixed", {"level": 0.1}),
+              studies.Arm("a", "t", "m", {"level": 0.2}),
+              studies.Arm("b", "t", "n", {"level": 0.8})),
+        baseline="f", seeds=(0, 1), budget_steps=40)
+    monkeypatch.setattr(sweep_run, "run_cells", spy)
+    studies.run_study(study, "pybullet", tmp_path, LocalExecutor(1),
+                      cell_fn="fake_cells:scored_cell", resolver=resolver,
+                      resolve_task=lambda t: t, episode_steps=lambda t: 10)
+    assert asked == [[(0, "m"), (0, "n"), (0, "fixed"), (1, "m"), (1, "n"), (1, "fixed")]]
+
+
 def test_failed_cells_are_left_out_and_said(tmp_path):
     bad = studies.Study("bad", "x", published_finding="-",
                         arms=(studies.Arm("fine", "t", "ok"), studies.Arm("boom", "t", "raise")),
