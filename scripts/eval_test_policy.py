@@ -30,6 +30,8 @@ def main() -> None:
     ap.add_argument("results", nargs="+", type=Path, help="result directories of sweeps")
     ap.add_argument("--test-policy", choices=["mean", "sample"], required=True)
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--backend", help="only the records of this engine (run one process per "
+                    "engine to use two cores)")
     a = ap.parse_args()
     records = sorted(f for d in a.results for f in d.glob("*/*/*/*.json"))
     done = 0
@@ -43,6 +45,8 @@ def main() -> None:
         if meta.get("policy_class") != "residual-sac":
             continue
         cell = r["cell"]
+        if a.backend is not None and cell["backend"] != a.backend:
+            continue
         name = f"{cell['method']}-{cell['key_hash']}-{a.test_policy}"
         target = a.out / ".work" / f"{name}-seed{cell['seed']}"
         target.mkdir(parents=True, exist_ok=True)
