@@ -318,8 +318,9 @@ class ActorLossCritic(ContinuousCritic):
     zeroes them before its own backward pass. A forward pass whose ``actions`` require gradient
     (that call, and only it: the critic's own loss uses the buffer's actions, the target runs
     under ``no_grad``) therefore runs with the weights' ``requires_grad`` off, which skips those
-    products. Every value and every update is the same bits (tested); a gradient step costs
-    ≈ 5 % less (``scripts/bench_sac_update.py``)."""
+    products. Every value and every update is the same bits (tested); with Adam's ``foreach``
+    step (``_build_model``), SB3's own update takes 1.10× as long idle (``python
+    scripts/bench_sac_update.py --widths 256 --sb3-update``: 14.7 against 13.4 ms)."""
 
     def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, ...]:
         if not (torch.is_grad_enabled() and actions.requires_grad):
@@ -433,7 +434,7 @@ class ResidualSacMethod(Method):
         obs_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
         act_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
         # Adam's multi-tensor (``foreach``) step: the same arithmetic as its per-parameter loop,
-        # the same bits (tested), in fewer calls (a gradient step ≈ 5 % cheaper).
+        # the same bits (tested), in fewer calls (see ``ActorLossCritic`` for the gain).
         policy_kwargs = {"net_arch": list(c.net_arch), "n_critics": c.n_critics,
                          "critic_dropout": c.critic_dropout,
                          "critic_layer_norm": c.critic_layer_norm,

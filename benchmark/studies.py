@@ -277,12 +277,15 @@ def run_study(study: Study, backend: str, out: Path | str, executor, *,
         cells += resolved
         timing["sweeps"].append({"arms": labels, "cells": len(resolved),
                                  "train_episodes": spec.train_episodes})
-    # One pool for every arm, seed by seed: the workers stay busy across arms, and an
-    # interrupted study has whole seeds first. Within a seed the learners go first (in the
-    # study's order) and fixed methods, which only score, last: the last cell of the study is
-    # then a short one and the other worker idles at the end for a fixed method's score, not
-    # a learner's run (block insertion: ≈ 25 s instead of ≈ 100 s of one core).
-    cells.sort(key=lambda rc: (rc.cell.seed, not rc.method["learns"]))
+    # One pool for every arm: the workers stay busy across arms. The learners run seed by seed
+    # (an interrupted study has their whole seeds first), then every fixed method's cells,
+    # which only score: the study ends on short cells, so a worker that runs out of cells
+    # idles for a fraction of a fixed method's score, not of a learner's run. Block insertion
+    # (list scheduling of the 20 measured cell times of the sampled-action study on 2
+    # workers): 31.5 / 26.3 min with each seed's promp first, 31.0 / 25.8 with it last in its
+    # seed, 30.2 / 25.4 with all promp cells last (PyBullet / SAPIEN; the cells' work / 2:
+    # 30.2 / 25.3).
+    cells.sort(key=lambda rc: (not rc.method["learns"], rc.cell.seed))
     shared = share_identical_cells(cells, root, Path(out), reuse_stale=reuse_stale,
                                    progress=progress)
     res = run_cells(cells, root, executor, progress=progress, reuse_stale=reuse_stale,

@@ -76,9 +76,9 @@ def test_all_arms_share_one_pool_seed_by_seed(tmp_path, monkeypatch):
     assert asked == [[(0, 0.2), (0, 0.8), (1, 0.2), (1, 0.8), (2, 0.2), (2, 0.8)]]
 
 
-def test_within_a_seed_the_learners_run_before_the_fixed_methods(tmp_path, monkeypatch):
-    """A fixed method (``learns`` false: it only scores) listed first still runs after the
-    seed's learners, so the study does not end on a long learner run beside an idle worker."""
+def test_the_learners_run_seed_by_seed_before_every_fixed_method(tmp_path, monkeypatch):
+    """A fixed method (``learns`` false: it only scores) listed first still runs after every
+    learner's cells, so the study does not end on a long learner run beside an idle worker."""
     import dataclasses
 
     import resbench.sweeps.run as sweep_run
@@ -103,7 +103,7 @@ def test_within_a_seed_the_learners_run_before_the_fixed_methods(tmp_path, monke
     studies.run_study(study, "pybullet", tmp_path, LocalExecutor(1),
                       cell_fn="fake_cells:scored_cell", resolver=resolver,
                       resolve_task=lambda t: t, episode_steps=lambda t: 10)
-    assert asked == [[(0, "m"), (0, "n"), (0, "fixed"), (1, "m"), (1, "n"), (1, "fixed")]]
+    assert asked == [[(0, "m"), (0, "n"), (1, "m"), (1, "n"), (0, "fixed"), (1, "fixed")]]
 
 
 def test_failed_cells_are_left_out_and_said(tmp_path):
