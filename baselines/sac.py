@@ -31,7 +31,10 @@ At the protocol's curve budgets (``ctx.curve_budgets``: 0, K, 2K, ... training e
 test policy (``SacConfig.test_policy``: by default seeded draws of the tanh-Gaussian actor, the
 policy SAC optimises; or its squashed mean) is evaluated on the protocol's curve subset
 (``ctx.curve_point``); after the last training episode ``train`` returns that policy and
-the runner scores it on the whole held-out evaluation set (``resbench.protocol``). Training
+the runner scores it on the whole held-out evaluation set (``resbench.protocol``). The test
+policy's weights are the actor's (``SacConfig.test_actor = "last"``), or a tracked copy: their
+moving average over gradient steps, or the actor at the end of the best window of training
+episodes (``_ActorSelection``; chosen from training episodes only). Training
 resets use the protocol's training stream (``ctx.train_seeds``), disjoint from it.
 
 Determinism and checkpoints
@@ -99,7 +102,9 @@ CHECKPOINT_JSON = "residual_sac.json"
 CHECKPOINT_TENSORS = "residual_sac.safetensors"
 """The tensor file's name before it was named by its hash (still read, removed on saving)."""
 _TENSORS_STEM = "residual_sac"
-_CHECKPOINT_FORMAT = 2
+_CHECKPOINT_FORMAT = 3
+"""3: with the tracked test actors (``_ActorSelection``)."""
+TEST_ACTORS = ("last", "ema", "best-window")
 
 
 @dataclass(frozen=True)
@@ -199,6 +204,22 @@ class SacConfig:
     seeds 100–102 (never a study seed): the sampled action beat the mean in 12 of 15 trained
     PyBullet policies and on 3 of 3 SAPIEN seeds (results/README, "Residual SAC learner, rounds
     2 and 3")."""
+    test_actor: Literal["last", "ema", "best-window"] = "last"
+    """Whose weights the test policy uses (curve points, the score, the saved policy):
+    ``last``, the actor at the end of training; ``ema``, an exponential moving average of the
+    actor's weights over its gradient steps (weight averaging for stability, Nikishin et al.,
+    "Improving Stability in Deep Reinforcement Learning with Weight Averaging", 2018; rate
+    ``ema_tau``); ``best-window``, the actor at the end of the ``select_window`` consecutive
+    training episodes with the most successes so far (ties: the later; before the first whole
+    window, the initial actor) — a selection from the training episodes alone, never from
+    evaluation episodes. Every run tracks all three (training does not depend on them) and saves
+    each as ``actor-<name>.safetensors``, so one training run can be scored with each."""
+    ema_tau: float = 0.005
+    """``test_actor = "ema"``: θ̄ ← θ̄ + τ (θ − θ̄) after every gradient step (SB3's Polyak rate
+    of the target critics)."""
+    select_window: int = 10
+    """``test_actor = "best-window"``: training episodes per window (the protocol's curve
+    interval)."""
     demos: DemoConfig = field(default_factory=DemoConfig)
     """Demonstrations the ProMP is fitted to (the same as the ``promp`` method's)."""
     promp: ProMPConfig = field(default_factory=ProMPConfig)
@@ -239,6 +260,14 @@ class SacConfig:
         if self.test_policy not in ("mean", "sample"):
             raise ValueError(f"SacConfig.test_policy must be 'mean' or 'sample', got "
                              f"{self.test_policy!r}")
+        if self.test_actor not in TEST_ACTORS:
+            raise ValueError(f"SacConfig.test_actor must be one of {', '.join(TEST_ACTORS)}, "
+                             f"got {self.test_actor!r}")
+        if not 0 < self.ema_tau <= 1:
+            raise ValueError(f"SacConfig.ema_tau must be in (0, 1], got {self.ema_tau!r}")
+        if not (isinstance(self.select_window, int) and self.select_window >= 1):
+            raise ValueError(f"SacConfig.select_window must be an integer >= 1, got "
+                             f"{self.select_window!r}")
         if self.residual_mode == "incremental" and not self.last_action_feature:
             raise ValueError("SacConfig: residual_mode = 'incremental' needs "
                              "last_action_feature = true (u_{t-1} is part of the state)")
@@ -421,6 +450,69 @@ class _Counters:
     """Wall time of the curve points' evaluations, s."""
 
 
+class _ActorSelection:
+    """The candidate test actors of ``SacConfig.test_actor``, tracked in every run: the weight
+    average (``ema``) and the best training window's actor (``best-window``). Copies of the
+    actor that training never reads, so a run's training is the same whichever is tested."""
+
+    def __init__(self, model: SAC, tau: float, window: int):
+        self.model, self.tau, self.window = model, tau, window
+        self.ema, self.best = _frozen_copy(model.actor), _frozen_copy(model.actor)
+        self.successes: list[int] = []
+        """Success (0/1) of every training episode so far."""
+        self.best_rate = -1.0
+        """Success rate of the best window so far (−1: no whole window yet)."""
+        self.best_episode = 0
+        """Training episodes done when ``best`` was copied (0: the initial actor)."""
+
+    def actor(self, name: str):
+        return {"last": self.model.actor, "ema": self.ema, "best-window": self.best}[name]
+
+    def after_update(self, steps: int) -> None:
+        """``steps`` gradient steps were taken: θ̄ ← θ̄ + τ' (θ − θ̄), τ' = 1 − (1 − τ)^steps."""
+        t = 1.0 - (1.0 - self.tau) ** steps
+        with torch.no_grad():
+            for avg, p in zip(self.ema.parameters(), self.model.actor.parameters()):
+                avg.lerp_(p, t)
+
+    def after_episode(self, success: bool) -> None:
+        self.successes.append(int(bool(success)))
+        if len(self.successes) >= self.window:
+            rate = sum(self.successes[-self.window:]) / self.window
+            if rate >= self.best_rate:
+                self.best.load_state_dict(self.model.actor.state_dict())
+                self.best_rate, self.best_episode = rate, len(self.successes)
+
+    def state(self, tensors: dict[str, torch.Tensor]) -> dict:
+        """Put the copies' weights into ``tensors``; return the rest as JSON."""
+        for name, module in (("ema", self.ema), ("best", self.best)):
+            for k, v in module.state_dict().items():
+                tensors[f"select.{name}.{k}"] = v.detach().clone().contiguous()
+        return {"successes": self.successes, "best_rate": self.best_rate,
+                "best_episode": self.best_episode}
+
+    def restore(self, meta: dict, tensors: dict[str, torch.Tensor]) -> None:
+        for name, module in (("ema", self.ema), ("best", self.best)):
+            prefix = f"select.{name}."
+            module.load_state_dict({k[len(prefix):]: v for k, v in tensors.items()
+                                    if k.startswith(prefix)})
+        self.successes = [int(x) for x in meta["successes"]]
+        self.best_rate, self.best_episode = float(meta["best_rate"]), int(meta["best_episode"])
+
+
+def _frozen_copy(actor):
+    """An independent copy of SB3's actor (weights only: no optimizer, no gradients)."""
+    optimizer = getattr(actor, "optimizer", None)
+    actor.optimizer = None
+    try:
+        twin = copy.deepcopy(actor)
+    finally:
+        actor.optimizer = optimizer
+    twin.requires_grad_(False)
+    twin.set_training_mode(False)
+    return twin
+
+
 class ResidualSacMethod(Method):
     """Residual SAC over the ProMP with a gate (module docstring)."""
 
@@ -466,10 +558,11 @@ class ResidualSacMethod(Method):
         model = self._build_model(ctx.seed)
         explore = np.random.default_rng(np.random.SeedSequence([ctx.seed, 2]))
         counters, curve = _Counters(), []
+        selection = _ActorSelection(model, c.ema_tau, c.select_window)
         resumed_from = None
         work_dir = Path(ctx.work_dir) if ctx.work_dir is not None else None
         if work_dir is not None and (work_dir / CHECKPOINT_JSON).exists():
-            counters, curve = load_checkpoint(work_dir, self, ctx, model, explore)
+            counters, curve = load_checkpoint(work_dir, self, ctx, model, explore, selection)
             resumed_from = counters.episodes
             if counters.episodes > ctx.train_episodes:
                 raise ValueError(f"the checkpoint in {work_dir} has {counters.episodes} "
@@ -477,7 +570,7 @@ class ResidualSacMethod(Method):
                                  f"for; use a fresh work_dir")
         policy = _test_policy(model, ResidualComposer(promp, gate, c.scale, T,
                                                       c.last_action_feature, c.increment),
-                              c.test_policy, ctx.seed)
+                              c.test_policy, ctx.seed, selection.actor(c.test_actor))
         env = ctx.make_env()
         try:
             renv = ResidualEnv(env, promp, gate, c.scale, T, reset_seeds=ctx.train_seeds,
@@ -488,8 +581,9 @@ class ResidualSacMethod(Method):
 
             def checkpoint() -> None:
                 if work_dir is not None:
-                    save_checkpoint(work_dir, self, ctx, model, explore, counters, curve)
-                    save_policy(work_dir, self, ctx, model)
+                    save_checkpoint(work_dir, self, ctx, model, explore, counters, curve,
+                                    selection)
+                    save_policy(work_dir, self, ctx, model, selection)
 
             while True:
                 done_points = {p["train_episodes"] for p in curve}
@@ -501,7 +595,7 @@ class ResidualSacMethod(Method):
                     checkpoint()
                 if counters.episodes >= ctx.train_episodes:
                     break
-                self._train_episode(model, renv, explore, counters)
+                self._train_episode(model, renv, explore, counters, selection)
                 last = f", last curve point {curve[-1]['success_rate']:.0%}" if curve else ""
                 ctx.progress(counters.episodes, ctx.train_episodes,
                              f"decisions {counters.decisions}{last}")
@@ -515,6 +609,8 @@ class ResidualSacMethod(Method):
             "no_decision_episodes": counters.no_decision_episodes,
             "gradient_steps": counters.updates,
             "train_successes": counters.successes,
+            "test_actor": {"name": c.test_actor, "best_window_rate": selection.best_rate,
+                           "best_window_episode": selection.best_episode},
             "resumed_from_episode": resumed_from,
             # Where the time went (s; the run's, summed over resumes): env (physics, the 1 kHz
             # controller, task code), gradient steps, actor forward passes, curve evaluations.
@@ -524,7 +620,7 @@ class ResidualSacMethod(Method):
         return Trained(policy=policy, curve=curve, extra=extra, checkpoint=work_dir)
 
     def _train_episode(self, model: SAC, renv: ResidualEnv, explore: np.random.Generator,
-                       counters: _Counters) -> None:
+                       counters: _Counters, selection: _ActorSelection | None = None) -> None:
         """One training episode of the semi-MDP (steps 1–4 of the module docstring)."""
         c = self.config
         buffer: SmdpReplayBuffer = model.replay_buffer
@@ -561,13 +657,17 @@ class ResidualSacMethod(Method):
                     burn_in = counters.decisions < c.learning_starts + c.actor_burn_in
                     with _actor_held(model) if burn_in else nullcontext():
                         model.train(gradient_steps=c.gradient_steps, batch_size=c.batch_size)
+                    if selection is not None:
+                        selection.after_update(c.gradient_steps)
                     counters.gradient_s += clock() - t0
                     counters.updates += c.gradient_steps
                 obs = next_obs
-            counters.successes += int(bool(info["base"]["success"]))
         else:
             counters.no_decision_episodes += 1
-            counters.successes += int(bool(info["base"]["success"]))
+        success = bool(info["base"]["success"])
+        counters.successes += int(success)
+        if selection is not None:
+            selection.after_episode(success)
         counters.base_steps += renv.base_steps - steps_before
         counters.episodes += 1
 
@@ -607,7 +707,8 @@ def _identity(method: ResidualSacMethod, ctx: RunContext) -> dict:
 
 
 def save_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, model: SAC,
-                    explore: np.random.Generator, counters: _Counters, curve: list[dict]) -> None:
+                    explore: np.random.Generator, counters: _Counters, curve: list[dict],
+                    selection: _ActorSelection) -> None:
     """Write the tensor file, then the JSON that commits it (module docstring)."""
     work_dir.mkdir(parents=True, exist_ok=True)
     tensors: dict[str, torch.Tensor] = {}
@@ -639,6 +740,7 @@ def save_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
             "explore": explore.bit_generator.state,
         },
         "curve": curve,
+        "selection": selection.state(tensors),
     }
     write_state(work_dir, _TENSORS_STEM, tensors, meta, CHECKPOINT_JSON,
                 also_remove=(CHECKPOINT_TENSORS,))
@@ -652,9 +754,10 @@ def checkpoint_tensors(work_dir: Path) -> Path:
 
 
 def load_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, model: SAC,
-                    explore: np.random.Generator
+                    explore: np.random.Generator, selection: _ActorSelection
                     ) -> tuple[_Counters, list[dict]]:
-    """Restore ``model``, the RNGs and ``explore`` in place; return counters and curve.
+    """Restore ``model``, the RNGs, ``explore`` and ``selection`` in place; return counters and
+    curve.
     Raises ``ValueError`` if the checkpoint belongs to another configuration."""
     meta = json.loads((work_dir / CHECKPOINT_JSON).read_text())
     if meta.get("format") != _CHECKPOINT_FORMAT:
@@ -686,21 +789,34 @@ def load_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
     random.setstate((rng["python"][0], tuple(rng["python"][1]), rng["python"][2]))
     torch.set_rng_state(torch.tensor(rng["torch"], dtype=torch.uint8))
     explore.bit_generator.state = rng["explore"]
+    selection.restore(meta["selection"], tensors)
     return _Counters(**meta["counters"]), meta["curve"]
 
 
 # ----------------------------------------------------------------------------- evaluation
-def _deterministic_actor(model: SAC) -> Callable[[np.ndarray], np.ndarray]:
-    """The actor's squashed mean action, ``u = tanh(μ(features))``."""
-    def actor(features: np.ndarray) -> np.ndarray:
-        return model.policy.predict(features, deterministic=True)[0]
-    return actor
+def _deterministic_actor(model: SAC, weights=None) -> Callable[[np.ndarray], np.ndarray]:
+    """The squashed mean action ``u = tanh(μ(features))`` of the model's actor, or of
+    ``weights`` (another actor module of the same shape), the same steps as SB3's ``predict``."""
+    if weights is None or weights is model.actor:
+        def actor(features: np.ndarray) -> np.ndarray:
+            return model.policy.predict(features, deterministic=True)[0]
+        return actor
+
+    def other(features: np.ndarray) -> np.ndarray:
+        obs, vectorized = model.policy.obs_to_tensor(features)
+        with torch.no_grad():
+            u = weights(obs, deterministic=True).cpu().numpy().reshape((-1, 6))
+        u = model.policy.unscale_action(u)
+        return u if vectorized else u.squeeze(axis=0)
+    return other
 
 
-def _sampled_actor(model: SAC, seed: int):
+def _sampled_actor(model: SAC, seed: int, weights=None):
     """``(actor, reseed)``: ``actor(features)`` draws ``u = tanh(μ + σ ε)``, ε ~ N(0, I), from the
     actor's Gaussian (SB3's ``get_action_dist_params``: the same μ and clamped log σ it samples
-    in training); ``reseed(obs)`` restarts ε's generator from ``seed`` and ``obs``."""
+    in training; of ``weights`` if given, another actor module); ``reseed(obs)`` restarts ε's
+    generator from ``seed`` and ``obs``."""
+    net = model.actor if weights is None else weights
     rng = np.random.default_rng(0)
 
     def reseed(obs: np.ndarray) -> None:
@@ -710,19 +826,21 @@ def _sampled_actor(model: SAC, seed: int):
 
     def actor(features: np.ndarray) -> np.ndarray:
         with torch.no_grad():
-            mean, log_std, _ = model.actor.get_action_dist_params(
+            mean, log_std, _ = net.get_action_dist_params(
                 torch.as_tensor(np.asarray(features, dtype=np.float32)[None]))
         mu, sigma = mean.numpy()[0].astype(float), np.exp(log_std.numpy()[0].astype(float))
         return np.tanh(mu + sigma * rng.standard_normal(mu.shape)).astype(np.float32)
     return actor, reseed
 
 
-def _test_policy(model: SAC, composer: ResidualComposer, test_policy: str, seed: int):
+def _test_policy(model: SAC, composer: ResidualComposer, test_policy: str, seed: int,
+                 weights=None):
     """The evaluated policy (``SacConfig.test_policy``): the composer with the actor's mean, or
-    with its seeded samples (reseeded at each episode's step 0)."""
+    with its seeded samples (reseeded at each episode's step 0); the actor is the model's or
+    ``weights`` (``SacConfig.test_actor``)."""
     if test_policy == "mean":
-        return residual_policy(composer, _deterministic_actor(model))
-    actor, reseed = _sampled_actor(model, seed)
+        return residual_policy(composer, _deterministic_actor(model, weights))
+    actor, reseed = _sampled_actor(model, seed, weights)
     inner = residual_policy(composer, actor)
 
     def policy(obs: np.ndarray, step: int) -> np.ndarray:
@@ -742,14 +860,33 @@ POLICY_TENSORS = "policy.safetensors"
 artifact need, without the training state (critics, optimizers, replay buffer, RNGs)."""
 
 
-def save_policy(work_dir: Path, method: "ResidualSacMethod", ctx: RunContext, model: SAC) -> Path:
-    """Write the actor's weights to ``work_dir/policy.safetensors`` and what rebuilds the policy
-    (config, seed, episode length, files) to ``policy.json``, atomically, weights first; the
-    runner adds the run's provenance to ``policy.json``."""
+def actor_file(name: str) -> str:
+    """The file ``save_policy`` writes the ``test_actor`` candidate ``name`` to."""
+    if name not in TEST_ACTORS:
+        raise ValueError(f"unknown test actor {name!r}; expected one of {', '.join(TEST_ACTORS)}")
+    return f"actor-{name}.safetensors"
+
+
+def save_policy(work_dir: Path, method: "ResidualSacMethod", ctx: RunContext, model: SAC,
+                selection: _ActorSelection | None = None) -> Path:
+    """Write the test actor's weights (``SacConfig.test_actor``) to
+    ``work_dir/policy.safetensors`` and what rebuilds the policy (config, seed, episode length,
+    files) to ``policy.json``, atomically, weights first; with ``selection``, each candidate
+    test actor to ``actor_file(name)`` too. The runner adds the run's provenance to
+    ``policy.json``."""
     work_dir = Path(work_dir)
-    tensors = {k: v.detach().clone().contiguous() for k, v in model.actor.state_dict().items()}
+
+    def weights(module) -> bytes:
+        return save_tensors({k: v.detach().clone().contiguous()
+                             for k, v in module.state_dict().items()})
+    chosen = model.actor
+    if selection is not None:
+        chosen = selection.actor(method.config.test_actor)
+        for name in TEST_ACTORS:
+            with atomic_write(work_dir / actor_file(name), "wb") as f:
+                f.write(weights(selection.actor(name)))
     with atomic_write(work_dir / POLICY_TENSORS, "wb") as f:
-        f.write(save_tensors(tensors))
+        f.write(weights(chosen))
     with atomic_write(work_dir / "policy.json") as f:
         json.dump({"format": 1, "policy_class": method.policy_class,
                    "config": to_dict(method.config), "seed": ctx.seed,

@@ -1,15 +1,20 @@
-"""Score saved residual-SAC policies again with the other test policy (mean action or samples).
+"""Score saved residual-SAC policies again with another test policy or test actor.
 
-``SacConfig.test_policy`` only changes what a trained actor does when it is evaluated, so the
-policies a sweep already trained can be scored both ways without training again. For each ``ok``
+``SacConfig.test_policy`` (mean action or samples) and ``SacConfig.test_actor`` (the last actor,
+its weight average, the best training window's) only change what is evaluated, so the policies a
+sweep already trained can be scored each way without training again. For each ``ok``
 residual-SAC record under the given result directories this copies the policy its run saved
-(``extra.checkpoint``: ``policy.json`` + ``policy.safetensors``) to ``OUT/.work/<cell>``, sets
-``test_policy`` in the copy's config, and runs ``benchmark eval`` on the record's task, engine
+(``extra.checkpoint``: ``policy.json`` + ``policy.safetensors``, or with ``--test-actor`` the
+run's ``actor-<name>.safetensors``) to ``OUT/.work/<cell>``, sets ``test_policy`` /
+``test_actor`` in the copy's config, and runs ``benchmark eval`` on the record's task, engine
 and seed (the protocol's 50 held-out episodes), into ``OUT``, named ``<method>-<key
-hash>-<test policy>``. Prints one line per policy: the record's score and the new one.
+hash>-<test policy>[-<test actor>]``. Prints one line per policy: the record's score and the new
+one.
 
     python scripts/eval_test_policy.py --test-policy sample --out results/sac_learner/round2_sampled \
         results/sac_learner/round2 results/sac_learner/round2_baseline
+    python scripts/eval_test_policy.py --test-actor ema --out results/sac_learner/round5_ema \
+        results/sac_learner/round5
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from resbench.baselines.sac import TEST_ACTORS, actor_file
 from resbench.cli import main as benchmark
 from resbench.results.records import load_record
 from resbench.tasks.atomic import atomic_write
@@ -28,11 +34,16 @@ from resbench.tasks.atomic import atomic_write
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("results", nargs="+", type=Path, help="result directories of sweeps")
-    ap.add_argument("--test-policy", choices=["mean", "sample"], required=True)
+    ap.add_argument("--test-policy", choices=["mean", "sample"],
+                    help="default: the record's own")
+    ap.add_argument("--test-actor", choices=list(TEST_ACTORS),
+                    help="default: the record's own (policy.safetensors)")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--backend", help="only the records of this engine (run one process per "
                     "engine to use two cores)")
     a = ap.parse_args()
+    if a.test_policy is None and a.test_actor is None:
+        ap.error("give --test-policy, --test-actor or both")
     records = sorted(f for d in a.results for f in d.glob("*/*/*/*.json"))
     done = 0
     for path in records:
@@ -47,11 +58,20 @@ def main() -> None:
         cell = r["cell"]
         if a.backend is not None and cell["backend"] != a.backend:
             continue
-        name = f"{cell['method']}-{cell['key_hash']}-{a.test_policy}"
+        test_policy = a.test_policy or meta["config"].get("test_policy", "mean")
+        name = f"{cell['method']}-{cell['key_hash']}-{test_policy}"
+        weights = source / "policy.safetensors"
+        if a.test_actor is not None:
+            name += f"-{a.test_actor}"
+            weights = source / actor_file(a.test_actor)
+            if not weights.exists():
+                sys.exit(f"{weights} is missing: the run of {path} predates test_actor; "
+                         f"train it again to score its other actors")
+            meta["config"]["test_actor"] = a.test_actor
         target = a.out / ".work" / f"{name}-seed{cell['seed']}"
         target.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(source / "policy.safetensors", target / "policy.safetensors")
-        meta["config"]["test_policy"] = a.test_policy
+        shutil.copyfile(weights, target / "policy.safetensors")
+        meta["config"]["test_policy"] = test_policy
         with atomic_write(target / "policy.json") as f:
             json.dump(meta, f)
         code = benchmark(["eval", cell["task"], "--policy", str(target), "--backend",
@@ -63,9 +83,10 @@ def main() -> None:
             f"seed{cell['seed']}-*.json")))
         overrides = json.dumps(cell.get("overrides", {}).get("method", {}))
         print(f"{cell['method']} seed {cell['seed']} {overrides}: {r['success_rate']:.2f} -> "
-              f"{new['success_rate']:.2f} ({a.test_policy})", flush=True)
+              f"{new['success_rate']:.2f} ({name.split(cell['key_hash'] + '-')[1]})", flush=True)
         done += 1
-    print(f"{done} policies scored with test_policy = {a.test_policy!r}")
+    print(f"{done} policies scored with test_policy = {a.test_policy!r}, test_actor = "
+          f"{a.test_actor!r} (None: the record's own)")
 
 
 if __name__ == "__main__":

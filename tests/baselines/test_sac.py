@@ -33,6 +33,9 @@ def tiny_config(**changes) -> SacConfig:
     return SacConfig(**base)
 
 
+_tiny_config = tiny_config
+
+
 class Interrupted(Exception):
     pass
 
@@ -61,7 +64,12 @@ def test_training_resets_come_from_the_training_stream_only():
     assert ctx.curve_seeds == [episode_seed(EVAL, 2, i) for i in range(3)]
 
 
-def test_resume_after_an_interruption_gives_the_uninterrupted_curve(tmp_path):
+@pytest.mark.parametrize("changes", [{}, {"test_actor": "best-window", "select_window": 2}])
+def test_resume_after_an_interruption_gives_the_uninterrupted_curve(tmp_path, changes):
+    """Also with a tested actor that is a copy (``best-window``): the tracked copies are part of
+    the checkpoint (the last assertion compares every tensor, theirs included)."""
+    def tiny_config(**more):
+        return _tiny_config(**changes, **more)
     ctx = fake_context(6, seed=1, work_dir=tmp_path / "a")
     full = ResidualSacMethod(tiny_config()).train(ctx)
 
@@ -89,6 +97,9 @@ def test_resume_after_an_interruption_gives_the_uninterrupted_curve(tmp_path):
     wa = load_file(str(checkpoint_tensors(tmp_path / "a")))
     wb = load_file(str(checkpoint_tensors(work)))
     assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+    assert any(k.startswith("select.ema.") for k in wa)
+    assert any(k.startswith("select.best.") for k in wa)
+    assert resumed.extra["test_actor"] == full.extra["test_actor"]
 
 
 def test_checkpoint_is_safetensors_and_json_and_guards_its_config(tmp_path):
@@ -171,6 +182,12 @@ def test_config_rejects_nonsense():
     assert SacConfig(ent_coef=0.2, learn_ent_coef=False).sb3_ent_coef == 0.2
     with pytest.raises(ValueError, match="target_entropy_per_dim"):
         SacConfig(target_entropy_per_dim=float("nan"))
+    with pytest.raises(ValueError, match="test_actor must be one of last, ema, best-window"):
+        SacConfig(test_actor="best")
+    with pytest.raises(ValueError, match="ema_tau"):
+        SacConfig(ema_tau=0.0)
+    with pytest.raises(ValueError, match="select_window"):
+        SacConfig(select_window=0)
 
 
 @pytest.mark.parametrize("per_dim", [-1.0, -2.5])
@@ -437,3 +454,67 @@ def test_the_faster_update_is_sb3s_update_bit_for_bit(monkeypatch):
     assert any(not torch.equal(a[k], built[1][k]) for k in built[1] if k in a)   # it trained
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert torch.equal(fast.log_ent_coef.detach(), plain.log_ent_coef.detach())
+
+
+def _set_actor(model, value: float) -> None:
+    with torch.no_grad():
+        for p in model.actor.parameters():
+            p.fill_(value)
+
+
+def test_the_tracked_test_actors_are_the_weight_average_and_the_best_window():
+    """``_ActorSelection`` against a hand computation: the average moves by τ' = 1 − (1 − τ)^k
+    after k gradient steps; the best window is the latest of the windows with the most
+    successes, and its actor is the actor at that window's end."""
+    from resbench.baselines.sac import _ActorSelection
+    model = ResidualSacMethod(tiny_config())._build_model(0)
+    start = [p.detach().clone() for p in model.actor.parameters()]
+    sel = _ActorSelection(model, tau=0.1, window=2)
+    _set_actor(model, 1.0)
+    sel.after_update(1)
+    _set_actor(model, 2.0)
+    sel.after_update(2)
+    for avg, p0 in zip(sel.ema.parameters(), start):
+        e1 = p0 + 0.1 * (1.0 - p0)
+        assert torch.allclose(avg, e1 + 0.19 * (2.0 - e1), atol=1e-6)
+    assert all(not p.requires_grad for p in sel.ema.parameters())
+    for episode, success in enumerate([1, 0, 1, 1, 0, 1], start=1):
+        _set_actor(model, float(episode))       # the actor at the end of this episode
+        sel.after_episode(bool(success))
+    # windows of 2 end at episodes 2..6 with rates .5, .5, 1, .5, .5
+    assert (sel.best_rate, sel.best_episode) == (1.0, 4)
+    assert all(torch.all(p == 4.0) for p in sel.best.parameters())
+    assert all(torch.all(p == 6.0) for p in sel.actor("last").parameters())
+
+
+def test_training_is_the_same_whichever_actor_is_tested_and_each_is_saved(tmp_path):
+    """``test_actor`` changes only what is evaluated: the training bits (every tensor of the
+    model, the counters) are the same for the three; each run saves all three candidates and
+    its tested one as ``policy.safetensors``, which ``load_policy`` replays."""
+    from resbench.baselines.sac import actor_file, load_policy
+    runs = {}
+    for name in ("last", "ema", "best-window"):
+        ctx = fake_context(4, seed=2, work_dir=tmp_path / name)
+        runs[name] = (ctx, ResidualSacMethod(tiny_config(learning_starts=5, test_actor=name,
+                                                         select_window=2)).train(ctx))
+    def model_tensors(name):
+        t = load_file(str(checkpoint_tensors(tmp_path / name)))
+        return {k: v for k, v in t.items() if k.startswith("policy.")}
+    ref = model_tensors("last")
+    for name, (ctx, trained) in runs.items():
+        t = model_tensors(name)
+        assert t.keys() == ref.keys() and all(torch.equal(t[k], ref[k]) for k in t)
+        for key in ("decisions", "gradient_steps", "train_successes"):
+            assert trained.extra[key] == runs["last"][1].extra[key]
+        saved = load_file(str(tmp_path / name / "policy.safetensors"))
+        chosen = load_file(str(tmp_path / name / actor_file(name)))
+        assert saved.keys() == chosen.keys() and all(torch.equal(saved[k], chosen[k])
+                                                      for k in saved)
+        policy, _ = load_policy(tmp_path / name, ctx.demos, ctx.max_episode_steps)
+        assert [o.to_record() for o in evaluate(ctx.make_env(), policy, ctx.curve_seeds)] == \
+            final_eval(trained, ctx)
+    assert runs["last"][1].extra["gradient_steps"] > 0
+    last = load_file(str(tmp_path / "last" / actor_file("last")))
+    ema = load_file(str(tmp_path / "last" / actor_file("ema")))
+    assert any(not torch.equal(last[k], ema[k]) for k in last), "the average must lag the actor"
+    assert runs["best-window"][1].extra["test_actor"]["best_window_episode"] >= 2
