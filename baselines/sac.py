@@ -167,8 +167,14 @@ class SacConfig:
     """Decisions between two updates."""
     tau: float = 0.005
     """Polyak coefficient of the target critics."""
-    gamma: float = 0.99
-    """Discount per base (10 Hz) step; a decision spanning k steps bootstraps with γᵏ."""
+    gamma: float = 0.9
+    """Discount per base (10 Hz) step; a decision spanning k steps bootstraps with γᵏ. 0.9 (a
+    horizon of ≈ 10 steps, 1 s; a shorter horizon regularises a critic fitted from little data:
+    Jiang et al. 2015, Amit et al. 2020): chosen together with ``test_actor = "ema"`` on seeds
+    100–102 (never a study seed; variance gate, 50 episodes, both engines), where the two
+    together averaged 0.60 (PyBullet) and 0.35 (SAPIEN) against 0.27 and 0.35 for 0.99 with the
+    last actor (``results/README.md``, "Residual SAC learner, rounds 4–6"); it was 0.99 (SB3's)
+    before."""
     net_arch: tuple[int, ...] = (256, 256)
     """Hidden layer sizes of the actor and of each critic."""
     n_critics: int = 2
@@ -204,7 +210,7 @@ class SacConfig:
     seeds 100–102 (never a study seed): the sampled action beat the mean in 12 of 15 trained
     PyBullet policies and on 3 of 3 SAPIEN seeds (results/README, "Residual SAC learner, rounds
     2 and 3")."""
-    test_actor: Literal["last", "ema", "best-window"] = "last"
+    test_actor: Literal["last", "ema", "best-window"] = "ema"
     """Whose weights the test policy uses (curve points, the score, the saved policy):
     ``last``, the actor at the end of training; ``ema``, an exponential moving average of the
     actor's weights over its gradient steps (weight averaging for stability, Nikishin et al.,
@@ -213,7 +219,10 @@ class SacConfig:
     training episodes with the most successes so far (ties: the later; before the first whole
     window, the initial actor) — a selection from the training episodes alone, never from
     evaluation episodes. Every run tracks all three (training does not depend on them) and saves
-    each as ``actor-<name>.safetensors``, so one training run can be scored with each."""
+    each as ``actor-<name>.safetensors``, so one training run can be scored with each. ``ema``
+    is the default (with ``gamma = 0.9``, see there): on seeds 100–102 the average scored higher
+    than the last actor of the same training in 9 of 12 runs (both engines, γ 0.99 and 0.9), and
+    ``best-window`` no higher (0.26 against 0.27 on PyBullet); it was ``last`` before."""
     ema_tau: float = 0.005
     """``test_actor = "ema"``: θ̄ ← θ̄ + τ (θ − θ̄) after every gradient step (SB3's Polyak rate
     of the target critics)."""
@@ -922,7 +931,8 @@ def load_policy(work_dir: Path, demos: Callable[[int, int], np.ndarray],
     config = meta.get("config")
     if isinstance(config, dict):
         # a policy saved before ``test_policy`` existed was scored with its mean action
-        config = {"test_policy": "mean", **config}
+        # (and one saved before ``test_actor`` existed holds the last actor's weights)
+        config = {"test_policy": "mean", "test_actor": "last", **config}
     method = ResidualSacMethod(apply_overrides(SacConfig(), config, "policy config"))
     c = method.config
     model = method._build_model(int(meta["seed"]))

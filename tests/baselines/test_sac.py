@@ -117,7 +117,7 @@ def test_checkpoint_is_safetensors_and_json_and_guards_its_config(tmp_path):
     assert again.extra["resumed_from_episode"] == 2 and len(again.curve) == 1
     assert again.extra["gradient_steps"] == meta["counters"]["updates"]   # no training again
     with pytest.raises(ValueError, match="another configuration"):
-        ResidualSacMethod(tiny_config(learning_starts=5, gamma=0.9)).train(
+        ResidualSacMethod(tiny_config(learning_starts=5, gamma=0.8)).train(
             fake_context(2, seed=0, work_dir=tmp_path))
     checkpoint_tensors(tmp_path).write_bytes(b"damaged")
     with pytest.raises(ValueError, match="does not match residual_sac.json"):
@@ -203,10 +203,12 @@ def test_learning_raises_the_return_on_the_fake_plant():
     return rose in four of five (0.49–0.75 → 0.62–1.08; seed 4 fell, 0.68 → 0.62); this
     deterministic run (seed 0) goes 0.61 → 0.74. (With sampled test actions, the default of the
     benchmark's methods, the same runs rose on seeds 1–3 only, by 0.01–0.12: on this smooth
-    plant the draws' noise costs return that the block's rim does not reward.)"""
+    plant the draws' noise costs return that the block's rim does not reward.) These numbers are
+    of the discount 0.99 and the last actor, the defaults when they were measured, so the test
+    names both."""
     ctx = fake_context(40, seed=0, curve_every=20, curve_episodes=5)
-    r = ResidualSacMethod(tiny_config(gate="always", gradient_steps=2,
-                                      test_policy="mean")).train(ctx)
+    r = ResidualSacMethod(tiny_config(gate="always", gradient_steps=2, test_policy="mean",
+                                      gamma=0.99, test_actor="last")).train(ctx)
     first = r.curve[0]["mean_return"]
     last = ctx.curve_point(ctx.make_env(), r.policy, 40)["mean_return"]
     assert last > first + 0.1, (r.curve, last)
@@ -365,7 +367,7 @@ def test_the_sampled_test_policy_is_a_seeded_function_of_each_episode(tmp_path):
     from resbench.baselines.sac import load_policy
     ctx = fake_context(3, seed=0, work_dir=tmp_path)
     sampled = ResidualSacMethod(tiny_config(learning_starts=5)).train(ctx)    # the default
-    assert SacConfig().test_policy == "sample"
+    assert SacConfig().test_policy == "sample" and SacConfig().test_actor == "ema"
     mean = ResidualSacMethod(tiny_config(learning_starts=5, test_policy="mean")).train(
         fake_context(3, seed=0))
     for key in ("decisions", "gradient_steps", "train_successes"):
@@ -385,13 +387,15 @@ def test_the_sampled_test_policy_is_a_seeded_function_of_each_episode(tmp_path):
 
 
 def test_a_policy_saved_before_the_test_policy_field_loads_with_the_mean_action(tmp_path):
-    """``policy.json`` files written before ``test_policy`` existed lack it; those policies were
-    scored with the mean action, and ``load_policy`` keeps that (not today's default)."""
+    """``policy.json`` files written before ``test_policy`` and ``test_actor`` existed lack them;
+    those policies were scored with the mean action of the last actor, and ``load_policy`` keeps
+    that (not today's defaults)."""
     from resbench.baselines.sac import load_policy
     ctx = fake_context(3, seed=0, work_dir=tmp_path)
-    trained = ResidualSacMethod(tiny_config(learning_starts=5, test_policy="mean")).train(ctx)
+    trained = ResidualSacMethod(tiny_config(learning_starts=5, test_policy="mean",
+                                            test_actor="last")).train(ctx)
     meta = json.loads((tmp_path / "policy.json").read_text())
-    del meta["config"]["test_policy"]
+    del meta["config"]["test_policy"], meta["config"]["test_actor"]
     (tmp_path / "policy.json").write_text(json.dumps(meta))
     policy, _ = load_policy(tmp_path, ctx.demos, ctx.max_episode_steps)
     assert [o.to_record() for o in evaluate(ctx.make_env(), policy, ctx.curve_seeds)] == \
