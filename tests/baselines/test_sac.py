@@ -522,3 +522,17 @@ def test_training_is_the_same_whichever_actor_is_tested_and_each_is_saved(tmp_pa
     ema = load_file(str(tmp_path / "last" / actor_file("ema")))
     assert any(not torch.equal(last[k], ema[k]) for k in last), "the average must lag the actor"
     assert runs["best-window"][1].extra["test_actor"]["best_window_episode"] >= 2
+
+
+def test_the_mean_action_of_a_tracked_actor_is_sb3s_predict_of_its_weights(tmp_path):
+    """``test_policy = "mean"`` with a tracked actor goes through ``_deterministic_actor``'s own
+    copy of SB3's ``predict`` steps; ``load_policy`` puts the saved weights into the model's
+    actor and uses ``predict`` itself. The two must give the same episodes, bit for bit."""
+    from resbench.baselines.sac import load_policy
+    ctx = fake_context(4, seed=5, work_dir=tmp_path)
+    trained = ResidualSacMethod(tiny_config(learning_starts=5, test_policy="mean",
+                                            test_actor="ema")).train(ctx)
+    assert trained.extra["gradient_steps"] > 0
+    policy, _ = load_policy(tmp_path, ctx.demos, ctx.max_episode_steps)
+    assert [o.to_record() for o in evaluate(ctx.make_env(), policy, ctx.curve_seeds)] == \
+        final_eval(trained, ctx)
