@@ -59,15 +59,16 @@ def main() -> None:
         if a.backend is not None and cell["backend"] != a.backend:
             continue
         test_policy = a.test_policy or meta["config"].get("test_policy", "mean")
-        name = f"{cell['method']}-{cell['key_hash']}-{test_policy}"
+        variant = test_policy
         weights = source / "policy.safetensors"
         if a.test_actor is not None:
-            name += f"-{a.test_actor}"
+            variant += f"-{a.test_actor}"
             weights = source / actor_file(a.test_actor)
             if not weights.exists():
                 sys.exit(f"{weights} is missing: the run of {path} predates test_actor; "
                          f"train it again to score its other actors")
             meta["config"]["test_actor"] = a.test_actor
+        name = f"{cell['method']}-{cell['key_hash']}-{variant}"
         target = a.out / ".work" / f"{name}-seed{cell['seed']}"
         target.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(weights, target / "policy.safetensors")
@@ -83,7 +84,7 @@ def main() -> None:
             f"seed{cell['seed']}-*.json")))
         overrides = json.dumps(cell.get("overrides", {}).get("method", {}))
         print(f"{cell['method']} seed {cell['seed']} {overrides}: {r['success_rate']:.2f} -> "
-              f"{new['success_rate']:.2f} ({name.split(cell['key_hash'] + '-')[1]})", flush=True)
+              f"{new['success_rate']:.2f} ({variant})", flush=True)
         done += 1
     print(f"{done} policies scored with test_policy = {a.test_policy!r}, test_actor = "
           f"{a.test_actor!r} (None: the record's own)")
