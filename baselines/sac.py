@@ -70,10 +70,11 @@ import copy
 import json
 import random
 import time
+from collections import deque
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Literal
+from typing import Callable, Literal, get_args
 
 import gymnasium as gym
 import numpy as np
@@ -104,7 +105,22 @@ CHECKPOINT_TENSORS = "residual_sac.safetensors"
 _TENSORS_STEM = "residual_sac"
 _CHECKPOINT_FORMAT = 3
 """3: with the tracked test actors (``_ActorSelection``)."""
-TEST_ACTORS = ("last", "ema", "best-window")
+TestActor = Literal["last", "ema", "best-window"]
+TEST_ACTORS: tuple[str, ...] = get_args(TestActor)
+RESIDUAL_AXES: dict[str, tuple[int, ...]] = {
+    "pose": (0, 1, 2, 3, 4, 5), "position": (0, 1, 2), "lateral": (0, 1)}
+"""``SacConfig.residual_axes``: the components of the residual ``u`` (6,) = [Δp/s_p, Δω/s_ω]
+the learner acts on."""
+
+
+def embed_action(a: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
+    """The residual ``u`` (6,) of a learner action ``a`` on ``axes`` (the other components 0);
+    ``a`` itself when it acts on all six."""
+    if len(axes) == 6:
+        return a
+    u = np.zeros(6, dtype=np.asarray(a).dtype)
+    u[list(axes)] = a
+    return u
 
 
 @dataclass(frozen=True)
@@ -125,6 +141,11 @@ class SacConfig:
     last_action_feature: bool = True
     """Give the residual its previous action u_{t−1} as a feature (see ``baselines/residual.py``:
     it lets the residual hold a correction, like an integral term)."""
+    residual_axes: Literal["pose", "position", "lateral"] = "pose"
+    """Which components of the residual the learner acts on (its action has that many
+    dimensions; the others stay 0): ``pose``, all six (Δp, Δω); ``position``, the translation Δp
+    (3); ``lateral``, Δp's x and y in the target frame (2), the components the scripted integral
+    residual corrects (``scripts/scripted_residual.py``, 70–80 % on the variance gate)."""
     residual_mode: Literal["absolute", "incremental"] = "absolute"
     """``absolute``: the learner's action u_t is the residual. ``incremental``: it is a change,
     u_t = clip(u_{t−1} + ``residual_increment`` · a_t, ±1) (``baselines/residual.py``,
@@ -210,7 +231,7 @@ class SacConfig:
     seeds 100–102 (never a study seed): the sampled action beat the mean in 12 of 15 trained
     PyBullet policies and on 3 of 3 SAPIEN seeds (results/README, "Residual SAC learner, rounds
     2 and 3")."""
-    test_actor: Literal["last", "ema", "best-window"] = "ema"
+    test_actor: TestActor = "ema"
     """Whose weights the test policy uses (curve points, the score, the saved policy):
     ``last``, the actor at the end of training; ``ema``, an exponential moving average of the
     actor's weights over its gradient steps (weight averaging for stability, Nikishin et al.,
@@ -266,6 +287,9 @@ class SacConfig:
         if not 0 < self.residual_increment <= 1:
             raise ValueError(f"SacConfig.residual_increment must be in (0, 1], got "
                              f"{self.residual_increment!r}")
+        if self.residual_axes not in RESIDUAL_AXES:
+            raise ValueError(f"SacConfig.residual_axes must be one of {', '.join(RESIDUAL_AXES)}, "
+                             f"got {self.residual_axes!r}")
         if self.test_policy not in ("mean", "sample"):
             raise ValueError(f"SacConfig.test_policy must be 'mean' or 'sample', got "
                              f"{self.test_policy!r}")
@@ -284,6 +308,11 @@ class SacConfig:
     @property
     def scale(self) -> ResidualScale:
         return ResidualScale(self.residual_position_scale, self.residual_rotation_scale)
+
+    @property
+    def axes(self) -> tuple[int, ...]:
+        """The components of ``u`` the learner acts on (``residual_axes``)."""
+        return RESIDUAL_AXES[self.residual_axes]
 
     @property
     def increment(self) -> float | None:
@@ -467,15 +496,18 @@ class _ActorSelection:
     def __init__(self, model: SAC, tau: float, window: int):
         self.model, self.tau, self.window = model, tau, window
         self.ema, self.best = _frozen_copy(model.actor), _frozen_copy(model.actor)
-        self.successes: list[int] = []
-        """Success (0/1) of every training episode so far."""
+        self.recent: deque[int] = deque(maxlen=window)
+        """Success (0/1) of the last ``window`` training episodes."""
+        self.episodes = 0
+        """Training episodes so far."""
         self.best_rate = -1.0
         """Success rate of the best window so far (−1: no whole window yet)."""
         self.best_episode = 0
         """Training episodes done when ``best`` was copied (0: the initial actor)."""
 
     def actor(self, name: str):
-        return {"last": self.model.actor, "ema": self.ema, "best-window": self.best}[name]
+        actors = dict(zip(TEST_ACTORS, (self.model.actor, self.ema, self.best)))
+        return actors[name]
 
     def after_update(self, steps: int) -> None:
         """``steps`` gradient steps were taken: θ̄ ← θ̄ + τ' (θ − θ̄), τ' = 1 − (1 − τ)^steps."""
@@ -485,27 +517,32 @@ class _ActorSelection:
                 avg.lerp_(p, t)
 
     def after_episode(self, success: bool) -> None:
-        self.successes.append(int(bool(success)))
-        if len(self.successes) >= self.window:
-            rate = sum(self.successes[-self.window:]) / self.window
+        self.recent.append(int(bool(success)))
+        self.episodes += 1
+        if len(self.recent) == self.window:
+            rate = sum(self.recent) / self.window
             if rate >= self.best_rate:
                 self.best.load_state_dict(self.model.actor.state_dict())
-                self.best_rate, self.best_episode = rate, len(self.successes)
+                self.best_rate, self.best_episode = rate, self.episodes
 
     def state(self, tensors: dict[str, torch.Tensor]) -> dict:
         """Put the copies' weights into ``tensors``; return the rest as JSON."""
         for name, module in (("ema", self.ema), ("best", self.best)):
             for k, v in module.state_dict().items():
                 tensors[f"select.{name}.{k}"] = v.detach().clone().contiguous()
-        return {"successes": self.successes, "best_rate": self.best_rate,
-                "best_episode": self.best_episode}
+        return {"recent": list(self.recent), "episodes": self.episodes,
+                "best_rate": self.best_rate, "best_episode": self.best_episode}
 
     def restore(self, meta: dict, tensors: dict[str, torch.Tensor]) -> None:
         for name, module in (("ema", self.ema), ("best", self.best)):
             prefix = f"select.{name}."
             module.load_state_dict({k[len(prefix):]: v for k, v in tensors.items()
                                     if k.startswith(prefix)})
-        self.successes = [int(x) for x in meta["successes"]]
+        if "successes" in meta:     # checkpoints before ``recent``: every episode's outcome
+            meta = dict(meta, recent=meta["successes"][-self.window:],
+                        episodes=len(meta["successes"]))
+        self.recent = deque((int(x) for x in meta["recent"]), maxlen=self.window)
+        self.episodes = int(meta["episodes"])
         self.best_rate, self.best_episode = float(meta["best_rate"]), int(meta["best_episode"])
 
 
@@ -533,7 +570,7 @@ class ResidualSacMethod(Method):
         c = self.config
         dim = FEATURE_DIM if c.last_action_feature else FEATURE_DIM - 6
         obs_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
-        act_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+        act_space = gym.spaces.Box(-1.0, 1.0, (len(c.axes),), np.float32)
         # Adam's multi-tensor (``foreach``) step: the same arithmetic as its per-parameter loop,
         # the same bits (tested), in fewer calls (see ``ActorLossCritic`` for the gain).
         policy_kwargs = {"net_arch": list(c.net_arch), "n_critics": c.n_critics,
@@ -579,7 +616,7 @@ class ResidualSacMethod(Method):
                                  f"for; use a fresh work_dir")
         policy = _test_policy(model, ResidualComposer(promp, gate, c.scale, T,
                                                       c.last_action_feature, c.increment),
-                              c.test_policy, ctx.seed, selection.actor(c.test_actor))
+                              c.test_policy, ctx.seed, selection.actor(c.test_actor), c.axes)
         env = ctx.make_env()
         try:
             renv = ResidualEnv(env, promp, gate, c.scale, T, reset_seeds=ctx.train_seeds,
@@ -644,11 +681,11 @@ class ResidualSacMethod(Method):
             while not done:
                 t0 = clock()
                 if c.random_warmup and counters.decisions < c.learning_starts:
-                    u = explore.uniform(-1.0, 1.0, 6).astype(np.float32)
+                    u = explore.uniform(-1.0, 1.0, len(c.axes)).astype(np.float32)
                 else:
                     u = model.policy.predict(obs, deterministic=False)[0]
                 t1 = clock()
-                next_obs, _, terminated, truncated, info = renv.step(u)
+                next_obs, _, terminated, truncated, info = renv.step(embed_action(u, c.axes))
                 counters.act_s += t1 - t0
                 counters.sim_s += clock() - t1
                 done = terminated or truncated
@@ -805,19 +842,13 @@ def load_checkpoint(work_dir: Path, method: ResidualSacMethod, ctx: RunContext, 
 # ----------------------------------------------------------------------------- evaluation
 def _deterministic_actor(model: SAC, weights=None) -> Callable[[np.ndarray], np.ndarray]:
     """The squashed mean action ``u = tanh(μ(features))`` of the model's actor, or of
-    ``weights`` (another actor module of the same shape), the same steps as SB3's ``predict``."""
-    if weights is None or weights is model.actor:
-        def actor(features: np.ndarray) -> np.ndarray:
-            return model.policy.predict(features, deterministic=True)[0]
-        return actor
+    ``weights`` (another actor module of the same shape): SB3's ``predict`` of that actor (an
+    SB3 ``Actor`` is a ``BasePolicy`` that squashes its output)."""
+    net = model.actor if weights is None else weights
 
-    def other(features: np.ndarray) -> np.ndarray:
-        obs, vectorized = model.policy.obs_to_tensor(features)
-        with torch.no_grad():
-            u = weights(obs, deterministic=True).cpu().numpy().reshape((-1, 6))
-        u = model.policy.unscale_action(u)
-        return u if vectorized else u.squeeze(axis=0)
-    return other
+    def actor(features: np.ndarray) -> np.ndarray:
+        return net.predict(features, deterministic=True)[0]
+    return actor
 
 
 def _sampled_actor(model: SAC, seed: int, weights=None):
@@ -843,14 +874,15 @@ def _sampled_actor(model: SAC, seed: int, weights=None):
 
 
 def _test_policy(model: SAC, composer: ResidualComposer, test_policy: str, seed: int,
-                 weights=None):
+                 weights=None, axes: tuple[int, ...] = RESIDUAL_AXES["pose"]):
     """The evaluated policy (``SacConfig.test_policy``): the composer with the actor's mean, or
     with its seeded samples (reseeded at each episode's step 0); the actor is the model's or
-    ``weights`` (``SacConfig.test_actor``)."""
+    ``weights`` (``SacConfig.test_actor``), acting on the residual's components ``axes``."""
     if test_policy == "mean":
-        return residual_policy(composer, _deterministic_actor(model, weights))
+        mean = _deterministic_actor(model, weights)
+        return residual_policy(composer, lambda f: embed_action(mean(f), axes))
     actor, reseed = _sampled_actor(model, seed, weights)
-    inner = residual_policy(composer, actor)
+    inner = residual_policy(composer, lambda f: embed_action(actor(f), axes))
 
     def policy(obs: np.ndarray, step: int) -> np.ndarray:
         if step == 0:
@@ -944,5 +976,5 @@ def load_policy(work_dir: Path, demos: Callable[[int, int], np.ndarray],
     gate = make_gate(c.gate, promp, max_episode_steps, radius=c.gate_radius, eps=c.gate_eps)
     composer = ResidualComposer(promp, gate, c.scale, max_episode_steps, c.last_action_feature,
                                 c.increment)
-    return _test_policy(model, composer, c.test_policy, int(meta["seed"])), {
+    return _test_policy(model, composer, c.test_policy, int(meta["seed"]), axes=c.axes), {
         "class": "residual-sac", "seed": meta["seed"], "config": meta["config"]}
