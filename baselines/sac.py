@@ -32,9 +32,10 @@ test policy (``SacConfig.test_policy``: by default seeded draws of the tanh-Gaus
 policy SAC optimises; or its squashed mean) is evaluated on the protocol's curve subset
 (``ctx.curve_point``); after the last training episode ``train`` returns that policy and
 the runner scores it on the whole held-out evaluation set (``resbench.protocol``). The test
-policy's weights are the actor's (``SacConfig.test_actor = "last"``), or a tracked copy: their
-moving average over gradient steps, or the actor at the end of the best window of training
-episodes (``_ActorSelection``; chosen from training episodes only). Training
+policy's weights (``SacConfig.test_actor``) are by default a tracked copy, the moving average
+of the actor's weights over its gradient steps (``ema``), or the actor's own (``last``), or the
+actor at the end of the best window of training episodes (``best-window``; chosen from training
+episodes only); ``_ActorSelection`` tracks all three in every run. Training
 resets use the protocol's training stream (``ctx.train_seeds``), disjoint from it.
 
 Determinism and checkpoints
@@ -243,7 +244,10 @@ class SacConfig:
     each as ``actor-<name>.safetensors``, so one training run can be scored with each. ``ema``
     is the default (with ``gamma = 0.9``, see there): on seeds 100–102 the average scored higher
     than the last actor of the same training in 9 of 12 runs (both engines, γ 0.99 and 0.9), and
-    ``best-window`` no higher (0.26 against 0.27 on PyBullet); it was ``last`` before."""
+    ``best-window`` no higher (0.26 against 0.27 on PyBullet); it was ``last`` before. On the
+    study's seeds the gain did not carry: over its 30 trained runs the average scored higher
+    than the last actor on 16, lower on 11 (+0.016 on average; ``results/README.md``, the
+    block-insertion study with γ 0.9)."""
     ema_tau: float = 0.005
     """``test_actor = "ema"``: θ̄ ← θ̄ + τ (θ − θ̄) after every gradient step (SB3's Polyak rate
     of the target critics)."""
@@ -400,6 +404,26 @@ class ActorLossCritic(ContinuousCritic):
         finally:
             for p in weights:
                 p.requires_grad_(True)
+
+
+@contextmanager
+def sb3_own_update(model: SAC):
+    """For the duration, ``model`` updates as SB3 alone would: its critics compute the weight
+    gradients of the actor's loss (``ContinuousCritic.forward``; patched on the class, so every
+    model in this process) and its Adam optimizers step parameter by parameter (``foreach``
+    off). The reference that ``ActorLossCritic`` and the ``foreach`` step are measured and
+    tested against."""
+    groups = [g for o in (model.actor.optimizer, model.critic.optimizer) for g in o.param_groups]
+    own, foreach = ActorLossCritic.forward, [g["foreach"] for g in groups]
+    ActorLossCritic.forward = ContinuousCritic.forward
+    for g in groups:
+        g["foreach"] = False
+    try:
+        yield
+    finally:
+        ActorLossCritic.forward = own
+        for g, f in zip(groups, foreach):
+            g["foreach"] = f
 
 
 class RegularizedCritic(ActorLossCritic):
@@ -962,9 +986,10 @@ def load_policy(work_dir: Path, demos: Callable[[int, int], np.ndarray],
     from resbench.tasks.config import apply_overrides
     config = meta.get("config")
     if isinstance(config, dict):
-        # a policy saved before ``test_policy`` existed was scored with its mean action
-        # (and one saved before ``test_actor`` existed holds the last actor's weights)
-        config = {"test_policy": "mean", "test_actor": "last", **config}
+        # a policy saved before ``test_policy`` existed was scored with its mean action, one
+        # saved before ``test_actor`` existed holds the last actor's weights, and one saved
+        # before ``residual_axes`` existed acts on the whole pose
+        config = {"test_policy": "mean", "test_actor": "last", "residual_axes": "pose", **config}
     method = ResidualSacMethod(apply_overrides(SacConfig(), config, "policy config"))
     c = method.config
     model = method._build_model(int(meta["seed"]))

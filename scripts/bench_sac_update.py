@@ -23,6 +23,8 @@ import time
 
 import numpy as np
 
+from resbench.baselines.sac import sb3_own_update
+
 SB3 = "SB3 update"
 
 
@@ -37,28 +39,10 @@ def build(width: int, layers: int):
     for _ in range(2_000):
         buf.add(rng.standard_normal((1, dim)).astype(np.float32),
                 rng.standard_normal((1, dim)).astype(np.float32),
-                rng.uniform(-1, 1, (1, 6)).astype(np.float32), rng.standard_normal(1), np.zeros(1),
+                rng.uniform(-1, 1, (1, model.action_space.shape[0])).astype(np.float32),
+                rng.standard_normal(1), np.zeros(1),
                 [{"discount": 0.99}])
     return model
-
-
-@contextlib.contextmanager
-def sb3_update(model):
-    """SB3's own critic forward and Adam's per-parameter loop, for the duration."""
-    from stable_baselines3.common.policies import ContinuousCritic
-
-    from resbench.baselines.sac import ActorLossCritic
-    groups = [g for o in (model.actor.optimizer, model.critic.optimizer) for g in o.param_groups]
-    own = ActorLossCritic.forward
-    ActorLossCritic.forward = ContinuousCritic.forward
-    for g in groups:
-        g["foreach"] = False
-    try:
-        yield
-    finally:
-        ActorLossCritic.forward = own
-        for g in groups:
-            g["foreach"] = True
 
 
 def main() -> None:
@@ -77,7 +61,7 @@ def main() -> None:
 
     def timed(name: str, steps: int) -> float:
         m = models[name]
-        with sb3_update(m) if name == SB3 else contextlib.nullcontext():
+        with sb3_own_update(m) if name == SB3 else contextlib.nullcontext():
             t = time.perf_counter()
             m.train(gradient_steps=steps, batch_size=m.batch_size)
             return (time.perf_counter() - t) / steps

@@ -427,13 +427,13 @@ def test_the_actors_loss_leaves_the_critics_weights_without_gradient():
     assert all(p.grad is not None for p in model.critic.parameters())
 
 
-def test_the_faster_update_is_sb3s_update_bit_for_bit(monkeypatch):
+def test_the_faster_update_is_sb3s_update_bit_for_bit():
     """The critic that skips the unused weight gradients and Adam's ``foreach`` step give the
     very bits of SB3's own critic and per-parameter Adam: initial weights, then 30 updates."""
     from stable_baselines3.common.policies import ContinuousCritic
     from stable_baselines3.sac.policies import SACPolicy
 
-    from resbench.baselines.sac import ActorLossCritic, RegularizedSacPolicy
+    from resbench.baselines.sac import ActorLossCritic, RegularizedSacPolicy, sb3_own_update
     spaces = (gym.spaces.Box(-np.inf, np.inf, (33,), np.float32),
               gym.spaces.Box(-1.0, 1.0, (6,), np.float32))
     built = []
@@ -448,12 +448,14 @@ def test_the_faster_update_is_sb3s_update_bit_for_bit(monkeypatch):
     assert all(g["foreach"] for o in (fast.actor.optimizer, fast.critic.optimizer)
                for g in o.param_groups)
     fast.train(gradient_steps=30, batch_size=32)
-    monkeypatch.setattr(ActorLossCritic, "forward", ContinuousCritic.forward)
     plain = _filled_model()
-    for opt in (plain.actor.optimizer, plain.critic.optimizer):
-        for g in opt.param_groups:
-            g["foreach"] = False
-    plain.train(gradient_steps=30, batch_size=32)
+    with sb3_own_update(plain):
+        assert ActorLossCritic.forward is ContinuousCritic.forward
+        assert not any(g["foreach"] for o in (plain.actor.optimizer, plain.critic.optimizer)
+                       for g in o.param_groups)
+        plain.train(gradient_steps=30, batch_size=32)
+    assert ActorLossCritic.forward is not ContinuousCritic.forward          # put back
+    assert all(g["foreach"] for g in plain.critic.optimizer.param_groups)
     a, b = fast.policy.state_dict(), plain.policy.state_dict()
     assert any(not torch.equal(a[k], built[1][k]) for k in built[1] if k in a)   # it trained
     assert all(torch.equal(a[k], b[k]) for k in a)
@@ -525,9 +527,9 @@ def test_training_is_the_same_whichever_actor_is_tested_and_each_is_saved(tmp_pa
 
 
 def test_the_mean_action_of_a_tracked_actor_is_sb3s_predict_of_its_weights(tmp_path):
-    """``test_policy = "mean"`` with a tracked actor goes through ``_deterministic_actor``'s own
-    copy of SB3's ``predict`` steps; ``load_policy`` puts the saved weights into the model's
-    actor and uses ``predict`` itself. The two must give the same episodes, bit for bit."""
+    """``test_policy = "mean"`` with a tracked actor is SB3's ``predict`` of that copy;
+    ``load_policy`` puts the saved weights into the model's actor and predicts with it. The two
+    must give the same episodes, bit for bit."""
     from resbench.baselines.sac import load_policy
     ctx = fake_context(4, seed=5, work_dir=tmp_path)
     trained = ResidualSacMethod(tiny_config(learning_starts=5, test_policy="mean",
@@ -536,3 +538,41 @@ def test_the_mean_action_of_a_tracked_actor_is_sb3s_predict_of_its_weights(tmp_p
     policy, _ = load_policy(tmp_path, ctx.demos, ctx.max_episode_steps)
     assert [o.to_record() for o in evaluate(ctx.make_env(), policy, ctx.curve_seeds)] == \
         final_eval(trained, ctx)
+
+
+@pytest.mark.parametrize("axes", ["position", "lateral"])
+def test_the_residual_acts_on_its_axes_only_and_its_saved_policy_replays(tmp_path, axes):
+    """``residual_axes``: the learner's action has as many dimensions as the axes; every
+    set-point the trained policy sends differs from the ProMP's nominal (the ``none`` gate's
+    set-points on the same episodes) only in those components, and ``load_policy`` replays it."""
+    from resbench.baselines.sac import RESIDUAL_AXES, embed_action, load_policy
+    from test_residual import FakeInsertionEnv
+    assert embed_action(np.array([0.5, -1.0]), (0, 1)).tolist() == [0.5, -1.0, 0, 0, 0, 0]
+    a = np.arange(6.0)
+    assert embed_action(a, RESIDUAL_AXES["pose"]) is a
+    cfg = tiny_config(learning_starts=5, residual_axes=axes)
+    model = ResidualSacMethod(cfg)._build_model(0)
+    assert model.action_space.shape == (len(RESIDUAL_AXES[axes]),)
+    ctx = fake_context(3, seed=1, work_dir=tmp_path)
+    trained = ResidualSacMethod(cfg).train(ctx)
+    assert trained.extra["gradient_steps"] > 0
+    nominal = ResidualSacMethod(tiny_config(gate="none")).train(fake_context(1, seed=1))
+
+    def setpoints(policy, seed):
+        env = FakeInsertionEnv(ctx.max_episode_steps)
+        evaluate(env, policy, [seed])
+        return np.array(env.actions)
+    free = {"position": 3, "lateral": 2}[axes]      # components the residual may move
+    moved = False
+    for seed in ctx.curve_seeds:
+        got, nom = setpoints(trained.policy, seed), setpoints(nominal.policy, seed)
+        assert got.shape == nom.shape
+        assert np.array_equal(got[:, free:3], nom[:, free:3])
+        np.testing.assert_allclose(got[:, 3:], nom[:, 3:], rtol=0, atol=1e-12)
+        moved |= bool(np.any(got[:, :free] != nom[:, :free]))
+    assert moved, "the residual must have moved the set-point somewhere for the test to mean much"
+    policy, _ = load_policy(tmp_path, ctx.demos, ctx.max_episode_steps)
+    assert [o.to_record() for o in evaluate(ctx.make_env(), policy, ctx.curve_seeds)] == \
+        final_eval(trained, ctx)
+    with pytest.raises(ValueError, match="residual_axes must be one of pose, position, lateral"):
+        tiny_config(residual_axes="xyz")
