@@ -142,11 +142,19 @@ class SacConfig:
     last_action_feature: bool = True
     """Give the residual its previous action u_{t−1} as a feature (see ``baselines/residual.py``:
     it lets the residual hold a correction, like an integral term)."""
-    residual_axes: Literal["pose", "position", "lateral"] = "pose"
+    residual_axes: Literal["pose", "position", "lateral"] = "position"
     """Which components of the residual the learner acts on (its action has that many
     dimensions; the others stay 0): ``pose``, all six (Δp, Δω); ``position``, the translation Δp
     (3); ``lateral``, Δp's x and y in the target frame (2), the components the scripted integral
-    residual corrects (``scripts/scripted_residual.py``, 70–80 % on the variance gate)."""
+    residual corrects (``scripts/scripted_residual.py``, 70–80 % on the variance gate).
+    ``position`` is the default (it was ``pose`` before): the controller tracks the orientation
+    within ≈ 0.5° and the clearance is lateral, so the rotation components add exploration noise
+    (tilt that jams the block) and nothing the task needs. On seeds 100–102 (never a study seed;
+    variance gate, 50 episodes, γ 0.9, the moving-average actor) it scored level with ``pose``
+    (mean 0.60 / 0.38 on PyBullet / SAPIEN against 0.60 / 0.35) and its training episodes
+    inserted almost twice as often (104 of 300 against 58); ``lateral`` was worse (0.21 / 0.11:
+    the residual must push down too) (``results/README.md``, "Residual SAC learner, rounds 7 and
+    8")."""
     residual_mode: Literal["absolute", "incremental"] = "absolute"
     """``absolute``: the learner's action u_t is the residual. ``incremental``: it is a change,
     u_t = clip(u_{t−1} + ``residual_increment`` · a_t, ±1) (``baselines/residual.py``,
@@ -218,7 +226,7 @@ class SacConfig:
     """Tune α towards ``target_entropy`` (SB3's ``"auto_<ent_coef>"``)."""
     target_entropy_per_dim: float = -1.0
     """The entropy α is tuned towards, per action dimension (nats; SB3's ``target_entropy`` is
-    6 × this). −1 is SB3's default −dim(action): a near-zero tanh-Gaussian residual then settles
+    dim(action) × this, dim(action) = 3 with ``residual_axes = "position"``). −1 is SB3's default −dim(action): a near-zero tanh-Gaussian residual then settles
     at σ ≈ exp(−1 − ½ ln 2πe) ≈ 0.09 per component, ≈ 2.2 mm of noise at the 2.5 cm scale, twice
     the block's 1 mm clearance. Each nat lower divides that σ by e (−2: ≈ 0.8 mm)."""
     test_policy: Literal["mean", "sample"] = "sample"

@@ -191,9 +191,12 @@ def test_config_rejects_nonsense():
 
 
 @pytest.mark.parametrize("per_dim", [-1.0, -2.5])
-def test_the_entropy_target_reaches_sb3_per_action_dimension(per_dim):
-    model = ResidualSacMethod(SacConfig(target_entropy_per_dim=per_dim))._build_model(0)
-    assert model.target_entropy == 6 * per_dim
+@pytest.mark.parametrize("axes, dim", [("pose", 6), ("position", 3), ("lateral", 2)])
+def test_the_entropy_target_reaches_sb3_per_action_dimension(per_dim, axes, dim):
+    model = ResidualSacMethod(SacConfig(target_entropy_per_dim=per_dim,
+                                        residual_axes=axes))._build_model(0)
+    assert model.action_space.shape == (dim,)
+    assert model.target_entropy == dim * per_dim
 
 
 def test_learning_raises_the_return_on_the_fake_plant():
@@ -301,9 +304,10 @@ def test_critic_burn_in_holds_the_actor_and_alpha_while_the_critics_learn():
     from resbench.baselines.sac import _actor_held
     model = ResidualSacMethod(tiny_config())._build_model(0)
     rng = np.random.default_rng(0)
+    dim = model.action_space.shape[0]
     for _ in range(64):
         o = rng.normal(size=(1, 33)).astype(np.float32)
-        model.replay_buffer.add(o, o + 0.1, rng.uniform(-1, 1, (1, 6)).astype(np.float32),
+        model.replay_buffer.add(o, o + 0.1, rng.uniform(-1, 1, (1, dim)).astype(np.float32),
                                 np.array([rng.normal()]), np.array([0.0]), [{"discount": 0.99}])
     model.train(gradient_steps=2, batch_size=32)      # the Adam states exist before the burn-in
     actor = {k: v.clone() for k, v in model.actor.state_dict().items()}
@@ -405,9 +409,10 @@ def test_a_policy_saved_before_the_test_policy_field_loads_with_the_mean_action(
 def _filled_model(seed: int = 0):
     model = ResidualSacMethod(tiny_config())._build_model(seed)
     rng = np.random.default_rng(seed)
+    dim = model.action_space.shape[0]
     for _ in range(64):
         o = rng.normal(size=(1, 33)).astype(np.float32)
-        model.replay_buffer.add(o, o + 0.1, rng.uniform(-1, 1, (1, 6)).astype(np.float32),
+        model.replay_buffer.add(o, o + 0.1, rng.uniform(-1, 1, (1, dim)).astype(np.float32),
                                 np.array([rng.normal()]), np.array([0.0]), [{"discount": 0.99}])
     return model
 
@@ -417,13 +422,13 @@ def test_the_actors_loss_leaves_the_critics_weights_without_gradient():
     pass gradient to the actions only; with the buffer's actions (the critics' loss) their
     weights get it as in SB3."""
     model = _filled_model()
-    obs = torch.zeros(4, 33)
-    acts = torch.zeros(4, 6, requires_grad=True)
+    obs, dim = torch.zeros(4, 33), model.action_space.shape[0]
+    acts = torch.zeros(4, dim, requires_grad=True)
     sum(q.sum() for q in model.critic(obs, acts)).backward()
     assert acts.grad is not None and acts.grad.abs().sum() > 0
     assert all(p.grad is None for p in model.critic.parameters())
     assert all(p.requires_grad for p in model.critic.parameters())     # put back
-    sum(q.sum() for q in model.critic(obs, torch.zeros(4, 6))).backward()
+    sum(q.sum() for q in model.critic(obs, torch.zeros(4, dim))).backward()
     assert all(p.grad is not None for p in model.critic.parameters())
 
 
