@@ -302,13 +302,7 @@ def test_critic_burn_in_holds_the_actor_and_alpha_while_the_critics_learn():
     """``actor_burn_in``: through the burn-in SB3's update moves the critics only; the actor's
     weights, its Adam state and α are put back exactly; after it the actor learns."""
     from resbench.baselines.sac import _actor_held
-    model = ResidualSacMethod(tiny_config())._build_model(0)
-    rng = np.random.default_rng(0)
-    dim = model.action_space.shape[0]
-    for _ in range(64):
-        o = rng.normal(size=(1, 33)).astype(np.float32)
-        model.replay_buffer.add(o, o + 0.1, rng.uniform(-1, 1, (1, dim)).astype(np.float32),
-                                np.array([rng.normal()]), np.array([0.0]), [{"discount": 0.99}])
+    model = _filled_model()
     model.train(gradient_steps=2, batch_size=32)      # the Adam states exist before the burn-in
     actor = {k: v.clone() for k, v in model.actor.state_dict().items()}
     critic = {k: v.clone() for k, v in model.critic.state_dict().items()}
@@ -567,7 +561,7 @@ def test_the_residual_acts_on_its_axes_only_and_its_saved_policy_replays(tmp_pat
         env = FakeInsertionEnv(ctx.max_episode_steps)
         evaluate(env, policy, [seed])
         return np.array(env.actions)
-    free = {"position": 3, "lateral": 2}[axes]      # components the residual may move
+    free = len(RESIDUAL_AXES[axes])     # the residual may move u[:free] (both axes are prefixes)
     moved = False
     for seed in ctx.curve_seeds:
         got, nom = setpoints(trained.policy, seed), setpoints(nominal.policy, seed)
