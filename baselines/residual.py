@@ -23,6 +23,9 @@ approach's scale (≈ 30 cm) so the residual cannot undo the primitive. s_ω = 0
 controller already tracks orientation within ≈ 0.5° (ProMP-only runs end at 0.2–0.4°), and a
 larger bound lets an imprecise residual tilt the block past the few degrees a 1 mm-a-side
 clearance tolerates — with s_ω = 0.1 rad, trained residuals ended 2–5° off and jammed.
+The residual-SAC methods bound the translation at s_p = 4 cm
+(``SacConfig.residual_position_scale``, measured: more success on both engines than at 2.5 cm,
+since SAC's exploration noise scales with the bound).
 
 Gates
 -----

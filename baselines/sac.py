@@ -10,9 +10,9 @@ Per training episode (reset seeds ``ctx.seeds(0, ·)``), per gated decision of t
 
 1. action ``u``: a sample of SAC's stochastic tanh-Gaussian actor, which starts as an almost
    zero residual with small noise (``init_mean_scale``, ``init_log_std``: the method starts as
-   the ProMP, Silver et al. 2018); with ``random_warmup``, instead uniform in [-1, 1]⁶ from a
-   seeded generator while the buffer holds fewer than ``learning_starts`` decisions (SB3's
-   warm-up);
+   the ProMP, Silver et al. 2018); with ``random_warmup``, instead uniform in [-1, 1]^dim
+   (dim = the number of ``residual_axes``, 3 by default) from a seeded generator while the
+   buffer holds fewer than ``learning_starts`` decisions (SB3's warm-up);
 2. ``ResidualEnv.step(u)`` → the k ≥ 1 base rewards up to the next decision;
 3. the transition ``(s, u, Σ_{i<k} γⁱ rᵢ, s', done, γᵏ)`` goes into ``SmdpReplayBuffer``, whose
    per-transition discount γᵏ SB3's ``SAC.train`` uses in its target
@@ -134,8 +134,13 @@ class SacConfig:
     """Distance gate: radius around the hole's mouth, metres (5 cm)."""
     gate_eps: float = 0.003
     """Variance gate: threshold ε on the ProMP's position std, metres (3 mm)."""
-    residual_position_scale: float = 0.025
-    """Largest residual translation per axis, metres (2.5 cm)."""
+    residual_position_scale: float = 0.04
+    """Largest residual translation per axis, metres (4 cm). 4 cm is the default (it was 2.5 cm
+    before): on seeds 100–102 (never a study seed; variance gate, 50 episodes, translation-only
+    residual) it averaged 0.80 / 0.84 success on PyBullet / SAPIEN against 0.60 / 0.38 at 2.5 cm,
+    every seed ≥ 0.70 (``results/README.md``, "Residual SAC learner, round 9"); at 1 and 1.5 cm
+    almost no training episode inserted. The exploration noise scales with the bound (≈ 0.09 of
+    it per component at the entropy target), so the larger bound also explores more."""
     residual_rotation_scale: float = 0.02
     """Largest residual rotation-vector component, radians (0.02 rad ≈ 1.1°; see
     ``baselines/residual.py`` for why not more)."""
@@ -146,22 +151,24 @@ class SacConfig:
     """Which components of the residual the learner acts on (its action has that many
     dimensions; the others stay 0): ``pose``, all six (Δp, Δω); ``position``, the translation Δp
     (3); ``lateral``, Δp's x and y in the target frame (2), the components the scripted integral
-    residual corrects (``scripts/scripted_residual.py``, 70–80 % on the variance gate).
+    residual corrects (``scripts/scripted_residual.py``, 70–80 % on the variance gate, so the
+    task does not need a vertical residual).
     ``position`` is the default (it was ``pose`` before): the controller tracks the orientation
     within ≈ 0.5° and the clearance is lateral, so the rotation components add exploration noise
     (tilt that jams the block) and nothing the task needs. On seeds 100–102 (never a study seed;
     variance gate, 50 episodes, γ 0.9, the moving-average actor) it scored level with ``pose``
     (mean 0.60 / 0.38 on PyBullet / SAPIEN against 0.60 / 0.35) and its training episodes
-    inserted almost twice as often (104 of 300 against 58); ``lateral`` was worse (0.21 / 0.11:
-    the residual must push down too) (``results/README.md``, "Residual SAC learner, rounds 7 and
-    8")."""
+    inserted almost twice as often (104 of 300 against 58); ``lateral`` was worse (0.21 / 0.11),
+    although the scripted lateral residual shows the physics needs no vertical component: the
+    learner's successes lean on its vertical exploration (``results/README.md``, "Residual SAC
+    learner, rounds 7 and 8")."""
     residual_mode: Literal["absolute", "incremental"] = "absolute"
     """``absolute``: the learner's action u_t is the residual. ``incremental``: it is a change,
     u_t = clip(u_{t−1} + ``residual_increment`` · a_t, ±1) (``baselines/residual.py``,
     "Incremental residual"): the integral term by construction. Needs ``last_action_feature``."""
     residual_increment: float = 0.1
     """Largest change of u per decision in the incremental mode, as a fraction of the scale
-    (0.1: 2.5 mm of translation per 10 Hz step at the 2.5 cm scale)."""
+    (0.1: 4 mm of translation per 10 Hz step at the 4 cm scale)."""
     learning_rate: float = 3e-4
     """Adam learning rate of actor, critics and entropy coefficient."""
     buffer_size: int = 100_000
@@ -182,7 +189,7 @@ class SacConfig:
     so the warm-up data shows nothing of the states the nominal actually visits."""
     init_log_std: float = -2.0
     """Initial log σ (pre-tanh) of the residual's Gaussian: the bias of SB3's ``log_std`` layer.
-    −2 gives σ ≈ 0.14, i.e. exploration of ≈ ±3.5 mm about the nominal at the 2.5 cm scale (SB3's
+    −2 gives σ ≈ 0.14, i.e. exploration of ≈ ±5.4 mm about the nominal at the 4 cm scale (SB3's
     default 0 gives σ = 1: a residual that is noise everywhere)."""
     init_mean_scale: float = 0.01
     """Factor applied to the initial weights and bias of the mean layer, so the initial residual
@@ -226,9 +233,10 @@ class SacConfig:
     """Tune α towards ``target_entropy`` (SB3's ``"auto_<ent_coef>"``)."""
     target_entropy_per_dim: float = -1.0
     """The entropy α is tuned towards, per action dimension (nats; SB3's ``target_entropy`` is
-    dim(action) × this, dim(action) = 3 with ``residual_axes = "position"``). −1 is SB3's default −dim(action): a near-zero tanh-Gaussian residual then settles
-    at σ ≈ exp(−1 − ½ ln 2πe) ≈ 0.09 per component, ≈ 2.2 mm of noise at the 2.5 cm scale, twice
-    the block's 1 mm clearance. Each nat lower divides that σ by e (−2: ≈ 0.8 mm)."""
+    dim(action) × this, dim(action) = 3 with ``residual_axes = "position"``). −1 is SB3's
+    default −dim(action): a near-zero tanh-Gaussian residual then settles at
+    σ ≈ exp(−1 − ½ ln 2πe) ≈ 0.09 per component, ≈ 3.5 mm of noise at the 4 cm scale, over three
+    times the block's 1 mm clearance. Each nat lower divides that σ by e (−2: ≈ 1.3 mm)."""
     test_policy: Literal["mean", "sample"] = "sample"
     """What the trained residual does when it is evaluated (curve points, the score, ``benchmark
     eval``): ``sample`` (the default), a draw of the tanh-Gaussian actor as in training (SAC
@@ -530,8 +538,6 @@ class _ActorSelection:
         self.ema, self.best = _frozen_copy(model.actor), _frozen_copy(model.actor)
         self.recent: deque[int] = deque(maxlen=window)
         """Success (0/1) of the last ``window`` training episodes."""
-        self.episodes = 0
-        """Training episodes so far."""
         self.best_rate = -1.0
         """Success rate of the best window so far (−1: no whole window yet)."""
         self.best_episode = 0
@@ -548,22 +554,22 @@ class _ActorSelection:
             for avg, p in zip(self.ema.parameters(), self.model.actor.parameters()):
                 avg.lerp_(p, t)
 
-    def after_episode(self, success: bool) -> None:
+    def after_episode(self, success: bool, episodes: int) -> None:
+        """Training episode number ``episodes`` (counted from 1) ended with ``success``."""
         self.recent.append(int(bool(success)))
-        self.episodes += 1
         if len(self.recent) == self.window:
             rate = sum(self.recent) / self.window
             if rate >= self.best_rate:
                 self.best.load_state_dict(self.model.actor.state_dict())
-                self.best_rate, self.best_episode = rate, self.episodes
+                self.best_rate, self.best_episode = rate, episodes
 
     def state(self, tensors: dict[str, torch.Tensor]) -> dict:
         """Put the copies' weights into ``tensors``; return the rest as JSON."""
         for name, module in (("ema", self.ema), ("best", self.best)):
             for k, v in module.state_dict().items():
                 tensors[f"select.{name}.{k}"] = v.detach().clone().contiguous()
-        return {"recent": list(self.recent), "episodes": self.episodes,
-                "best_rate": self.best_rate, "best_episode": self.best_episode}
+        return {"recent": list(self.recent), "best_rate": self.best_rate,
+                "best_episode": self.best_episode}
 
     def restore(self, meta: dict, tensors: dict[str, torch.Tensor]) -> None:
         for name, module in (("ema", self.ema), ("best", self.best)):
@@ -571,10 +577,8 @@ class _ActorSelection:
             module.load_state_dict({k[len(prefix):]: v for k, v in tensors.items()
                                     if k.startswith(prefix)})
         if "successes" in meta:     # checkpoints before ``recent``: every episode's outcome
-            meta = dict(meta, recent=meta["successes"][-self.window:],
-                        episodes=len(meta["successes"]))
+            meta = dict(meta, recent=meta["successes"][-self.window:])
         self.recent = deque((int(x) for x in meta["recent"]), maxlen=self.window)
-        self.episodes = int(meta["episodes"])
         self.best_rate, self.best_episode = float(meta["best_rate"]), int(meta["best_episode"])
 
 
@@ -648,7 +652,8 @@ class ResidualSacMethod(Method):
                                  f"for; use a fresh work_dir")
         policy = _test_policy(model, ResidualComposer(promp, gate, c.scale, T,
                                                       c.last_action_feature, c.increment),
-                              c.test_policy, ctx.seed, selection.actor(c.test_actor), c.axes)
+                              c.test_policy, ctx.seed, selection.actor(c.test_actor),
+                              axes=c.axes)
         env = ctx.make_env()
         try:
             renv = ResidualEnv(env, promp, gate, c.scale, T, reset_seeds=ctx.train_seeds,
@@ -744,10 +749,10 @@ class ResidualSacMethod(Method):
             counters.no_decision_episodes += 1
         success = bool(info["base"]["success"])
         counters.successes += int(success)
-        if selection is not None:
-            selection.after_episode(success)
         counters.base_steps += renv.base_steps - steps_before
         counters.episodes += 1
+        if selection is not None:
+            selection.after_episode(success, counters.episodes)
 
 
 @contextmanager
@@ -906,7 +911,7 @@ def _sampled_actor(model: SAC, seed: int, weights=None):
 
 
 def _test_policy(model: SAC, composer: ResidualComposer, test_policy: str, seed: int,
-                 weights=None, axes: tuple[int, ...] = RESIDUAL_AXES["pose"]):
+                 weights=None, *, axes: tuple[int, ...]):
     """The evaluated policy (``SacConfig.test_policy``): the composer with the actor's mean, or
     with its seeded samples (reseeded at each episode's step 0); the actor is the model's or
     ``weights`` (``SacConfig.test_actor``), acting on the residual's components ``axes``."""

@@ -485,7 +485,7 @@ def test_the_tracked_test_actors_are_the_weight_average_and_the_best_window():
     assert all(not p.requires_grad for p in sel.ema.parameters())
     for episode, success in enumerate([1, 0, 1, 1, 0, 1], start=1):
         _set_actor(model, float(episode))       # the actor at the end of this episode
-        sel.after_episode(bool(success))
+        sel.after_episode(bool(success), episode)
     # windows of 2 end at episodes 2..6 with rates .5, .5, 1, .5, .5
     assert (sel.best_rate, sel.best_episode) == (1.0, 4)
     assert all(torch.all(p == 4.0) for p in sel.best.parameters())
