@@ -12,7 +12,15 @@ the protocol's evaluation episodes of root seed 0 (``--episodes``, default 20), 
   tip, the tip's lateral distance to the hole's axis, and its height above the mouth;
 - the same errors averaged over the open steps.
 
+With ``--policy DIR`` (a trained residual policy's folder, ``policy.json`` +
+``policy.safetensors``, as for ``benchmark eval --policy``) the rollouts are that policy's
+instead of the ProMP's; the gates are still evaluated as above (where they would open), and the
+tracking error is then the distance to the **nominal** (ProMP) set-point, the lag the residual
+has to remove: e.g. how far off the hole's axis a trained always-on residual brings the block by
+the phase at which the gates open.
+
     python scripts/gate_analysis.py [--engines pybullet sapien] [--episodes 20] [--json FILE]
+    python scripts/gate_analysis.py --engines sapien --policy results/studies/block-insertion/.work/<cell>
 """
 
 from __future__ import annotations
@@ -23,7 +31,7 @@ import json
 import numpy as np
 
 
-def analyse(engine: str, episodes: int) -> dict:
+def analyse(engine: str, episodes: int, policy_dir: str | None = None) -> dict:
     from resbench.baselines.base import RunContext
     from resbench.baselines.nominal import NominalPolicy, fit_promp
     from resbench.baselines.residual import make_gate
@@ -47,6 +55,11 @@ def analyse(engine: str, episodes: int) -> dict:
              for g in ("distance", "variance")}
     from resbench.baselines.gates import GateInput
     nominal = NominalPolicy(promp, T)
+    act = nominal
+    if policy_dir is not None:
+        from pathlib import Path
+        from resbench.baselines.sac import load_policy
+        act, _ = load_policy(Path(policy_dir), ctx.demos, T)
     seeds = rc.protocol_obj.eval_seeds(0)[:episodes]
     opens = {g: [] for g in gates}
     first = {g: [] for g in gates}
@@ -57,11 +70,12 @@ def analyse(engine: str, episodes: int) -> dict:
             obs, _ = env.reset(seed=seed)
             rows = []
             for t in range(T):
-                a = nominal(obs, t)
+                nom = nominal(obs, t)
+                a = act(obs, t)
                 inp = GateInput(step=t, phase=min(t / (T - 1), 1.0), position=obs[:3])
                 beta = {g: gates[g](inp) for g in gates}
                 tip = np.asarray(obs[:3], dtype=float)
-                rows.append((beta, float(np.linalg.norm(a[:2] - tip[:2])),
+                rows.append((beta, float(np.linalg.norm(nom[:2] - tip[:2])),
                              float(np.linalg.norm(tip[:2])), float(tip[2])))
                 obs, _, term, trunc, info = env.step(a)
                 if term or trunc:
@@ -76,7 +90,8 @@ def analyse(engine: str, episodes: int) -> dict:
                     at_open[g].extend(r[1:] for r, o in zip(rows, b) if o)
     finally:
         env.close()
-    out = {"engine": engine, "episodes": len(seeds), "promp_success": successes / len(seeds)}
+    out = {"engine": engine, "episodes": len(seeds), "policy": policy_dir,
+           "promp_success" if policy_dir is None else "success": successes / len(seeds)}
     both = np.concatenate(opens["distance"]) == np.concatenate(opens["variance"])
     out["agreement"] = float(both.mean())
     for g in gates:
@@ -99,8 +114,10 @@ def main(argv=None) -> int:
     ap.add_argument("--engines", nargs="+", default=["pybullet", "sapien"])
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--json", help="write the results here")
+    ap.add_argument("--policy", help="roll out this trained residual policy (its folder) instead "
+                                     "of the ProMP")
     a = ap.parse_args(argv)
-    res = [analyse(e, a.episodes) for e in a.engines]
+    res = [analyse(e, a.episodes, a.policy) for e in a.engines]
     print("| engine | gate | share of steps open | first opens at phase (range) | at first "
           "opening: tracking error / lateral to axis / height above mouth (mm) | while open: "
           "tracking / lateral (mm) |")
@@ -113,8 +130,9 @@ def main(argv=None) -> int:
                   f"{x['first_tracking_mm']:.1f} / {x['first_lateral_mm']:.1f} / "
                   f"{x['first_height_mm']:.1f} | {x['open_tracking_mm']:.1f} / "
                   f"{x['open_lateral_mm']:.1f} |")
+        who = "ProMP-only" if a.policy is None else "the policy's"
         print(f"| {r['engine']} | (both) | gates agree on {r['agreement']:.0%} of steps; "
-              f"ProMP-only success {r['promp_success']:.0%} | | | |")
+              f"{who} success {r.get('promp_success', r.get('success')):.0%} | | | |")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(res, f, indent=1)
