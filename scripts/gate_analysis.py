@@ -130,9 +130,10 @@ def main(argv=None) -> int:
                   f"{x['first_tracking_mm']:.1f} / {x['first_lateral_mm']:.1f} / "
                   f"{x['first_height_mm']:.1f} | {x['open_tracking_mm']:.1f} / "
                   f"{x['open_lateral_mm']:.1f} |")
-        who = "ProMP-only" if a.policy is None else "the policy's"
+        who, key = ("ProMP-only", "promp_success") if a.policy is None else ("the policy's",
+                                                                             "success")
         print(f"| {r['engine']} | (both) | gates agree on {r['agreement']:.0%} of steps; "
-              f"{who} success {r.get('promp_success', r.get('success')):.0%} | | | |")
+              f"{who} success {r[key]:.0%} | | | |")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(res, f, indent=1)
