@@ -1,55 +1,166 @@
 """Simulated seconds per wall-clock second: the full env vs raw engine stepping, per engine.
 
-For each engine, in one run:
-- ``env``: ``TaskEnv("block-insertion")`` stepping the nominal hold action (Cartesian impedance
+For each engine, in one run, from the reset of seed 0, along ``--motion`` (``demo``: the task's
+scripted demonstration, approach and insertion into the hole, one whole 12 s episode by default;
+``hold``: the start pose held, the arm standing):
+- ``env``: ``TaskEnv("block-insertion")`` stepping the motion's set-points (Cartesian impedance
   at 1 kHz + physics, observation/reward at 10 Hz) — the cost a method pays;
-- ``raw``: the same scene (built by the same task, same episode) stepped with ``engine.step()``
-  only, the controller's first torque held constant by the engine;
-- ``ratio`` = env / raw (target ≥ 0.80);
+- ``replay``: the same scene stepped by the engine's own calls only (PhysX ``set_qf`` + step,
+  PyBullet ``setJointMotorControlArray`` + ``stepSimulation``), sending the torques the env's
+  controller sent, recorded in an untimed pass: the env's own trajectory (checked: the same
+  joint positions at the end), so the same contacts and solver work, without the controller,
+  the state reads or the task code — the like-for-like reference;
+- ``raw``: the same scene stepped with ``engine.step()`` only, the controller's first torque
+  held constant by the engine (this script's reference before ``replay``). Without feedback the
+  arm falls within about 2 s and lies on the ground, a different scene state whose physics
+  costs more (PyBullet ≈ 43 against ≈ 23 µs a step), so ``ratio`` flatters the env over long
+  blocks; kept to compare with the earlier tables;
+- ``ratio_replay`` = env / replay speed (the target ≥ 0.80), ``ratio`` = env / raw: each the
+  median over ``--repeats`` rounds of the ratio of blocks timed back to back (``bench_env``);
 and ManiSkill3's CPU ``PegInsertionSide-v1`` (its own physics rate) for reference.
 
-    python scripts/bench_env_speed.py [--seconds 6] [--engines pybullet sapien] [--no-maniskill]
+    python scripts/bench_env_speed.py [--motion demo|hold] [--seconds 12] [--repeats 5]
+                                      [--engines pybullet sapien] [--no-maniskill] [--json FILE]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import numpy as np
 
 
-def bench_env(backend: str, seconds: float, repeats: int) -> dict:
+def record_torques(env, run) -> list:
+    """The torques the robot's 1 kHz loop sends to the engine while ``run()`` steps ``env``
+    (untimed): float32 arrays on SAPIEN (what its loop sends), float64 on PyBullet."""
+    robot = env.task.robot
+    torque, sent = robot._torque, []
+    out = getattr(torque, "float32_out", None)
+
+    def recording(q, qd):
+        tau = torque(q, qd)
+        sent.append(out.copy() if out is not None and env.engine.name == "sapien" else tau.copy())
+        return tau
+    if out is not None:
+        recording.float32_out = out
+    robot._torque = recording
+    try:
+        env.reset(seed=0)
+        run()
+    finally:
+        robot._torque = torque
+    return sent
+
+
+def replay_loop(env, sent: list):
+    """``replay()``: one engine step per torque in ``sent``, by the engine's own calls only."""
+    engine, name = env.engine, env.task.robot.name
+    if engine.name == "sapien":
+        set_qf = engine._arts[name].handle.set_qf
+
+        def replay():
+            step = engine._system.step   # a reset may move the scene into a new PhysX system
+            for tau in sent:
+                set_qf(tau)
+                step()
+        return replay
+    if engine.name == "pybullet":
+        import pybullet as p
+        art, cid = engine._arts[name], engine._cid
+        uid, idx, mode = art.uid, art.joint_indices, p.TORQUE_CONTROL
+        send, advance = p.setJointMotorControlArray, p.stepSimulation
+        forces = [tau.tolist() for tau in sent]
+
+        def replay():
+            for f in forces:
+                send(uid, idx, mode, forces=f, physicsClientId=cid)
+                advance(physicsClientId=cid)
+        return replay
+    raise ValueError(f"no replay loop for engine {engine.name!r}")
+
+
+def episode_actions(env, motion: str, n: int) -> list:
+    """``n`` set-points from the reset of seed 0: ``hold`` (the start pose, the arm stands) or
+    ``demo`` (the task's scripted demonstration of seed 0, approach and insertion into the
+    hole: the motion and contacts of a real episode)."""
+    obs, _ = env.reset(seed=0)
+    if motion == "hold":
+        return [np.asarray(obs[:7], dtype=np.float64)] * n
+    from resbench.tasks.demos.block_insertion import demonstrate
+    poses = demonstrate(env.task.config, np.random.default_rng(0))[1:]
+    return [np.asarray(poses[min(k, len(poses) - 1)], dtype=np.float64) for k in range(n)]
+
+
+def bench_env(backend: str, seconds: float, repeats: int, motion: str = "demo") -> dict:
+    """``repeats`` rounds, each an env, a raw and a replay block of ``seconds`` simulated
+    seconds from the same reset, back to back (their order reversed every other round), so the
+    timings of a round see the same machine speed. The ratios reported are the **medians of the
+    rounds' paired ratios**; ``ratio_best`` (best raw / best env over all rounds) and the ranges
+    of the paired ratios are kept beside them. On a machine whose speed drifts by tens of percent
+    within a minute (measured here), a ratio of best times taken seconds apart reads that
+    drift as env overhead; a paired ratio does not."""
     from resbench.tasks.env import TaskEnv
     env = TaskEnv("block-insertion", backend)
-    obs, _ = env.reset(seed=0)
-    hold = np.asarray(obs[:7], dtype=np.float64)
-    n = int(round(seconds * 10))
-    sim_time = n * env.task.control_substeps * env.task.physics_dt
-    best_env = best_raw = float("inf")
-    for _ in range(repeats):  # interleaved, best of, on a noisy machine
+    n = max(1, int(round(seconds * 10)))
+    actions = episode_actions(env, motion, n)
+    steps = n * env.task.control_substeps
+    sim_time = steps * env.task.physics_dt
+
+    def time_env() -> float:
         env.reset(seed=0)
         t = time.perf_counter()
-        for _ in range(n):
-            env.step(hold)
-        best_env = min(best_env, time.perf_counter() - t)
+        for a in actions:
+            env.step(a)
+        return time.perf_counter() - t
+
+    def time_raw() -> float:
         env.reset(seed=0)
-        # Same scene, same state: the controller's torque of the first step is computed once and
-        # held by the engine (its zero-order hold), so the arm stands as in the env loop.
+        # Same scene, same start: the controller's torque of the first step is computed once and
+        # held by the engine (its zero-order hold); the arm then falls (module docstring).
         env.task.control(env.engine)
-        steps = n * env.task.control_substeps
         step = env.engine.step
         t = time.perf_counter()
         for _ in range(steps):
             step(1)
-        best_raw = min(best_raw, time.perf_counter() - t)
+        return time.perf_counter() - t
+
+    sent = record_torques(env, lambda: [env.step(a) for a in actions])
+    if len(sent) != steps:
+        raise RuntimeError(f"recorded {len(sent)} torques for {steps} physics steps")
+    q_env = env.engine.get_joint_state(env.task.robot.name)[0]
+    replay = replay_loop(env, sent)
+    env.reset(seed=0)
+    replay()
+    drift = float(np.abs(env.engine.get_joint_state(env.task.robot.name)[0] - q_env).max())
+
+    def time_replay() -> float:
+        env.reset(seed=0)
+        t = time.perf_counter()
+        replay()
+        return time.perf_counter() - t
+
+    time_env(), time_raw(), time_replay()  # warm-up (compiled kernels, caches), not counted
+    envs, raws, replays = [], [], []
+    for r in range(repeats):
+        order = [(envs, time_env), (raws, time_raw), (replays, time_replay)]
+        for out, fn in (order if r % 2 == 0 else order[::-1]):
+            out.append(fn())
     env.close()
-    return {"engine": backend, "sim_s": sim_time,
+    paired = np.array(raws) / np.array(envs)
+    paired_replay = np.array(replays) / np.array(envs)
+    best_env, best_raw = min(envs), min(raws)
+    return {"engine": backend, "motion": motion, "sim_s": sim_time, "rounds": repeats,
+            "ratio_replay": float(np.median(paired_replay)),
+            "replay_max_joint_difference_rad": drift,
+            "ratio_replay_min": float(paired_replay.min()),
+            "ratio_replay_max": float(paired_replay.max()),
+            "replay_us_per_physics_step": 1e6 * min(replays) / steps,
             "env_sim_per_wall": sim_time / best_env, "raw_sim_per_wall": sim_time / best_raw,
-            "ratio": best_raw / best_env,
-            "env_us_per_physics_step": 1e6 * best_env / (n * 100),
-            "raw_us_per_physics_step": 1e6 * best_raw / (n * 100)}
+            "ratio": float(np.median(paired)), "ratio_best": best_raw / best_env,
+            "ratio_min": float(paired.min()), "ratio_max": float(paired.max()),
+            "env_us_per_physics_step": 1e6 * best_env / steps,
+            "raw_us_per_physics_step": 1e6 * best_raw / steps}
 
 
 def bench_maniskill(seconds: float) -> dict:
@@ -76,33 +187,43 @@ def bench_maniskill(seconds: float) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=6.0, help="simulated seconds per timing")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--motion", choices=("demo", "hold"), default="demo",
+                    help="set-points: the scripted demonstration (default) or the start pose")
+    ap.add_argument("--seconds", type=float, default=12.0,
+                    help="simulated seconds per timed block (default 12, one episode)")
+    ap.add_argument("--repeats", type=int, default=5,
+                    help="rounds of one env, one raw and one replay block each (default 5)")
     ap.add_argument("--engines", nargs="+", default=["pybullet", "sapien"])
     ap.add_argument("--no-maniskill", action="store_true")
-    ap.add_argument("--json", help="also write the results here")
+    ap.add_argument("--json", help="also write the results here (atomically)")
     args = ap.parse_args()
-    rows = [bench_env(e, args.seconds, args.repeats) for e in args.engines]
+    rows = [bench_env(e, args.seconds, args.repeats, args.motion) for e in args.engines]
     if not args.no_maniskill:
         try:
-            rows.append(bench_maniskill(args.seconds))
+            rows.append(bench_maniskill(max(args.seconds, 6.0)))
         except Exception as e:  # reported, not hidden: ManiSkill may need a render device
             rows.append({"engine": "maniskill3 PegInsertionSide-v1", "error": repr(e)})
-    print("| engine | env sim-s / wall-s | raw sim-s / wall-s | env / raw | env µs/step | raw µs/step |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print(f"motion {args.motion}, {args.seconds:g} simulated s per block, {args.repeats} rounds")
+    print("| engine | env sim-s / wall-s | raw sim-s / wall-s | env / raw, paired median [range] "
+          "| best env / best raw | env / replay, paired median [range] | env µs/step "
+          "| raw µs/step | replay µs/step |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         if "error" in r:
-            print(f"| {r['engine']} | error: {r['error']} | | | | |")
+            print(f"| {r['engine']} | error: {r['error']} | | | | | | | |")
         elif "raw_sim_per_wall" in r:
             print(f"| {r['engine']} | {r['env_sim_per_wall']:.2f} | {r['raw_sim_per_wall']:.2f} | "
-                  f"{100 * r['ratio']:.0f}% | {r['env_us_per_physics_step']:.0f} | "
-                  f"{r['raw_us_per_physics_step']:.0f} |")
+                  f"{100 * r['ratio']:.0f}% [{100 * r['ratio_min']:.0f}, {100 * r['ratio_max']:.0f}] | "
+                  f"{100 * r['ratio_best']:.0f}% | {100 * r['ratio_replay']:.0f}% "
+                  f"[{100 * r['ratio_replay_min']:.0f}, {100 * r['ratio_replay_max']:.0f}] | "
+                  f"{r['env_us_per_physics_step']:.0f} | {r['raw_us_per_physics_step']:.0f} | "
+                  f"{r['replay_us_per_physics_step']:.0f} |")
         else:
             print(f"| {r['engine']} ({r['sim_freq']} Hz physics, {r['control_freq']} Hz control) "
-                  f"| {r['env_sim_per_wall']:.2f} | | | | |")
+                  f"| {r['env_sim_per_wall']:.2f} | | | | | | | |")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(rows, f, indent=1)
+        from resbench.results.records import write_json_atomic
+        write_json_atomic(args.json, rows)
 
 
 if __name__ == "__main__":
