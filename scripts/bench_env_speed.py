@@ -20,7 +20,8 @@ scripted demonstration, approach and insertion into the hole, one whole 12 s epi
 and ManiSkill3's CPU ``PegInsertionSide-v1`` (its own physics rate) for reference.
 
     python scripts/bench_env_speed.py [--motion demo|hold] [--seconds 12] [--repeats 5]
-                                      [--engines pybullet sapien] [--no-maniskill] [--json FILE]
+                                      [--engines pybullet sapien] [--no-maniskill]
+                                      [--breakdown] [--json FILE]
 """
 
 from __future__ import annotations
@@ -90,6 +91,75 @@ def episode_actions(env, motion: str, n: int) -> list:
     from resbench.tasks.demos.block_insertion import demonstrate
     poses = demonstrate(env.task.config, np.random.default_rng(0))[1:]
     return [np.asarray(poses[min(k, len(poses) - 1)], dtype=np.float64) for k in range(n)]
+
+
+def breakdown(backend: str, steps: int = 20_000, decisions: int = 2_000) -> dict:
+    """Where the env's time goes beyond the replay's (µs): each call of the 1 kHz loop timed by
+    ``perf_counter`` inside the loop (as the engine's ``torque_loop`` makes them, after a physics
+    step: ``state`` the joint read, ``to_arrays`` PyBullet's tuples to arrays, ``law`` the
+    controller's compiled torque, ``send`` the torque to the engine, ``step`` the physics; the
+    timer adds ≈ 0.1 µs a call), and the 10 Hz work of one policy step (``apply_action``,
+    ``evaluate``, ``reward``, ``observe``; called back to back, so warmer than in an episode)."""
+    from resbench.tasks.env import TaskEnv
+    env = TaskEnv("block-insertion", backend)
+    obs, _ = env.reset(seed=0)
+    hold = np.asarray(obs[:7], dtype=np.float64)
+    for _ in range(3):
+        env.step(hold)
+    task, engine, robot = env.task, env.engine, env.task.robot
+    law, clock = robot._torque, time.perf_counter
+    parts: dict[str, float] = {}
+    if backend == "sapien":
+        handle = engine._arts[robot.name].handle
+        get_q, get_qd, set_qf, step = handle.get_qpos, handle.get_qvel, handle.set_qf, \
+            engine._system.step
+        out = law.float32_out
+        t = np.zeros(4)
+        for _ in range(steps):
+            t0 = clock()
+            q, qd = get_q(), get_qd()
+            t1 = clock()
+            law(q, qd)
+            t2 = clock()
+            set_qf(out)
+            t3 = clock()
+            step()
+            t[:] += (t1 - t0, t2 - t1, t3 - t2, clock() - t3)
+        parts.update(zip(("state", "law", "send", "step"), 1e6 * t / steps))
+    elif backend == "pybullet":
+        import pybullet as p
+        from operator import itemgetter
+        art, cid = engine._arts[robot.name], engine._cid
+        uid, idx, mode = art.uid, art.joint_indices, p.TORQUE_CONTROL
+        first, second = itemgetter(0), itemgetter(1)
+        t = np.zeros(5)
+        for _ in range(steps):
+            t0 = clock()
+            states = p.getJointStates(uid, idx, physicsClientId=cid)
+            t1 = clock()
+            q, qd = np.array(list(map(first, states))), np.array(list(map(second, states)))
+            t2 = clock()
+            tau = law(q, qd)
+            t3 = clock()
+            p.setJointMotorControlArray(uid, idx, mode, forces=tau.tolist(), physicsClientId=cid)
+            t4 = clock()
+            p.stepSimulation(physicsClientId=cid)
+            t[:] += (t1 - t0, t2 - t1, t3 - t2, t4 - t3, clock() - t4)
+        parts.update(zip(("state", "to_arrays", "law", "send", "step"), 1e6 * t / steps))
+    else:
+        raise ValueError(f"no breakdown for engine {backend!r}")
+    env.reset(seed=0)
+    info = task.evaluate(engine, 1)
+    for name, fn in (("apply_action", lambda: task.apply_action(engine, hold)),
+                     ("evaluate", lambda: task.evaluate(engine, 1)),
+                     ("reward", lambda: task.reward(engine, info)),
+                     ("observe", lambda: task.observe(engine, 1))):
+        t0 = clock()
+        for _ in range(decisions):
+            fn()
+        parts[f"policy_step.{name}"] = 1e6 * (clock() - t0) / decisions
+    env.close()
+    return {"engine": backend, "us": parts}
 
 
 def bench_env(backend: str, seconds: float, repeats: int, motion: str = "demo") -> dict:
@@ -195,6 +265,8 @@ def main() -> None:
                     help="rounds of one env, one raw and one replay block each (default 5)")
     ap.add_argument("--engines", nargs="+", default=["pybullet", "sapien"])
     ap.add_argument("--no-maniskill", action="store_true")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="also time each call of the 1 kHz loop and the 10 Hz work (µs)")
     ap.add_argument("--json", help="also write the results here (atomically)")
     args = ap.parse_args()
     rows = [bench_env(e, args.seconds, args.repeats, args.motion) for e in args.engines]
@@ -221,6 +293,17 @@ def main() -> None:
         else:
             print(f"| {r['engine']} ({r['sim_freq']} Hz physics, {r['control_freq']} Hz control) "
                   f"| {r['env_sim_per_wall']:.2f} | | | | | | | |")
+    if args.breakdown:
+        for e in args.engines:
+            b = breakdown(e)
+            rows.append(b)
+            loop = {k: v for k, v in b["us"].items() if not k.startswith("policy_step.")}
+            tenhz = {k[len("policy_step."):]: v for k, v in b["us"].items()
+                     if k.startswith("policy_step.")}
+            print(f"{e}, µs per 1 kHz step: " + ", ".join(f"{k} {v:.1f}" for k, v in loop.items())
+                  + "; per policy step (10 Hz): " + ", ".join(f"{k} {v:.0f}"
+                                                            for k, v in tenhz.items())
+                  + f" (total {sum(tenhz.values()):.0f})")
     if args.json:
         from resbench.results.records import write_json_atomic
         write_json_atomic(args.json, rows)
