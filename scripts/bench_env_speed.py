@@ -198,11 +198,13 @@ def bench_env(backend: str, seconds: float, repeats: int, motion: str = "demo") 
     sent = record_torques(env, lambda: [env.step(a) for a in actions])
     if len(sent) != steps:
         raise RuntimeError(f"recorded {len(sent)} torques for {steps} physics steps")
-    q_env = env.engine.get_joint_state(env.task.robot.name)[0]
+    name = env.task.robot.name
+    end_env = np.concatenate(env.engine.get_joint_state(name))
     replay = replay_loop(env, sent)
     env.reset(seed=0)
     replay()
-    drift = float(np.abs(env.engine.get_joint_state(env.task.robot.name)[0] - q_env).max())
+    # the replay's end state against the env's (joint positions and velocities): 0 = the same
+    drift = float(np.abs(np.concatenate(env.engine.get_joint_state(name)) - end_env).max())
 
     def time_replay() -> float:
         env.reset(seed=0)
@@ -222,7 +224,7 @@ def bench_env(backend: str, seconds: float, repeats: int, motion: str = "demo") 
     best_env, best_raw = min(envs), min(raws)
     return {"engine": backend, "motion": motion, "sim_s": sim_time, "rounds": repeats,
             "ratio_replay": float(np.median(paired_replay)),
-            "replay_max_joint_difference_rad": drift,
+            "replay_max_joint_state_difference": drift,
             "ratio_replay_min": float(paired_replay.min()),
             "ratio_replay_max": float(paired_replay.max()),
             "replay_us_per_physics_step": 1e6 * min(replays) / steps,
