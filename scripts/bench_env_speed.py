@@ -38,10 +38,11 @@ def record_torques(env, run) -> list:
     robot = env.task.robot
     torque, sent = robot._torque, []
     out = getattr(torque, "float32_out", None)
+    sends_float32 = out is not None and env.engine.name == "sapien"
 
     def recording(q, qd):
         tau = torque(q, qd)
-        sent.append(out.copy() if out is not None and env.engine.name == "sapien" else tau.copy())
+        sent.append(out.copy() if sends_float32 else tau.copy())
         return tau
     if out is not None:
         recording.float32_out = out
@@ -128,10 +129,10 @@ def breakdown(backend: str, steps: int = 20_000, decisions: int = 2_000) -> dict
         parts.update(zip(("state", "law", "send", "step"), 1e6 * t / steps))
     elif backend == "pybullet":
         import pybullet as p
-        from operator import itemgetter
+        # the engine's own item getters, as its ``torque_loop`` uses them
+        from resbench.tasks.sim.pybullet_engine import _FIRST as first, _SECOND as second
         art, cid = engine._arts[robot.name], engine._cid
         uid, idx, mode = art.uid, art.joint_indices, p.TORQUE_CONTROL
-        first, second = itemgetter(0), itemgetter(1)
         t = np.zeros(5)
         for _ in range(steps):
             t0 = clock()
