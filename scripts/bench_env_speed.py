@@ -10,12 +10,17 @@ scripted demonstration, approach and insertion into the hole, one whole 12 s epi
   controller sent, recorded in an untimed pass: the env's own trajectory (checked: the same
   joint positions at the end), so the same contacts and solver work, without the controller,
   the state reads or the task code — the like-for-like reference;
+- ``replay_read``: the replay, reading the joint state each step with the call the env's loop
+  uses (SAPIEN ``get_qpos`` + ``get_qvel``, PyBullet ``getJointStates``), the result unused: the
+  least engine I/O any feedback torque loop makes through the engine's Python API, so env /
+  replay_read is what the controller's law and the task's code cost beyond it;
 - ``raw``: the same scene stepped with ``engine.step()`` only, the controller's first torque
   held constant by the engine (this script's reference before ``replay``). Without feedback the
   arm falls within about 2 s and lies on the ground, a different scene state whose physics
   costs more (PyBullet ≈ 43 against ≈ 23 µs a step), so ``ratio`` flatters the env over long
   blocks; kept to compare with the earlier tables;
-- ``ratio_replay`` = env / replay speed (the target ≥ 0.80), ``ratio`` = env / raw: each the
+- ``ratio_replay`` = env / replay speed (the target ≥ 0.80), ``ratio_replay_read`` = env /
+  replay_read, ``ratio`` = env / raw: each the
   median over ``--repeats`` rounds of the ratio of blocks timed back to back (``bench_env``);
 and ManiSkill3's CPU ``PegInsertionSide-v1`` (its own physics rate) for reference.
 
@@ -55,18 +60,29 @@ def record_torques(env, run) -> list:
     return sent
 
 
-def replay_loop(env, sent: list):
-    """``replay()``: one engine step per torque in ``sent``, by the engine's own calls only."""
+def replay_loop(env, sent: list, read: bool = False):
+    """``replay()``: one engine step per torque in ``sent``, by the engine's own calls only;
+    with ``read`` each step also reads the joint state with the call the env's loop uses
+    (SAPIEN ``get_qpos`` + ``get_qvel``, PyBullet ``getJointStates``), its result unused: the
+    least engine I/O any feedback torque loop through the engine's Python API makes."""
     engine, name = env.engine, env.task.robot.name
     if engine.name == "sapien":
-        set_qf = engine._arts[name].handle.set_qf
+        h = engine._arts[name].handle
+        set_qf, get_q, get_qd = h.set_qf, h.get_qpos, h.get_qvel
 
         def replay():
             step = engine._system.step   # a reset may move the scene into a new PhysX system
             for tau in sent:
                 set_qf(tau)
                 step()
-        return replay
+
+        def replay_read():
+            step = engine._system.step
+            for tau in sent:
+                get_q(), get_qd()
+                set_qf(tau)
+                step()
+        return replay_read if read else replay
     if engine.name == "pybullet":
         import pybullet as p
         art, cid = engine._arts[name], engine._cid
@@ -78,7 +94,14 @@ def replay_loop(env, sent: list):
             for f in forces:
                 send(uid, idx, mode, forces=f, physicsClientId=cid)
                 advance(physicsClientId=cid)
-        return replay
+
+        def replay_read():
+            get = p.getJointStates
+            for f in forces:
+                get(uid, idx, physicsClientId=cid)
+                send(uid, idx, mode, forces=f, physicsClientId=cid)
+                advance(physicsClientId=cid)
+        return replay_read if read else replay
     raise ValueError(f"no replay loop for engine {engine.name!r}")
 
 
@@ -207,21 +230,29 @@ def bench_env(backend: str, seconds: float, repeats: int, motion: str = "demo") 
     # the replay's end state against the env's (joint positions and velocities): 0 = the same
     drift = float(np.abs(np.concatenate(env.engine.get_joint_state(name)) - end_env).max())
 
-    def time_replay() -> float:
-        env.reset(seed=0)
-        t = time.perf_counter()
-        replay()
-        return time.perf_counter() - t
+    replay_read = replay_loop(env, sent, read=True)
 
-    time_env(), time_raw(), time_replay()  # warm-up (compiled kernels, caches), not counted
-    envs, raws, replays = [], [], []
+    def timer(fn):
+        def timed() -> float:
+            env.reset(seed=0)
+            t = time.perf_counter()
+            fn()
+            return time.perf_counter() - t
+        return timed
+    time_replay, time_replay_read = timer(replay), timer(replay_read)
+
+    for fn in (time_env, time_raw, time_replay, time_replay_read):
+        fn()  # warm-up (compiled kernels, caches), not counted
+    envs, raws, replays, replays_read = [], [], [], []
     for r in range(repeats):
-        order = [(envs, time_env), (raws, time_raw), (replays, time_replay)]
+        order = [(envs, time_env), (raws, time_raw), (replays, time_replay),
+                 (replays_read, time_replay_read)]
         for out, fn in (order if r % 2 == 0 else order[::-1]):
             out.append(fn())
     env.close()
     paired = np.array(raws) / np.array(envs)
     paired_replay = np.array(replays) / np.array(envs)
+    paired_read = np.array(replays_read) / np.array(envs)
     best_env, best_raw = min(envs), min(raws)
     return {"engine": backend, "motion": motion, "sim_s": sim_time, "rounds": repeats,
             "ratio_replay": float(np.median(paired_replay)),
@@ -229,6 +260,10 @@ def bench_env(backend: str, seconds: float, repeats: int, motion: str = "demo") 
             "ratio_replay_min": float(paired_replay.min()),
             "ratio_replay_max": float(paired_replay.max()),
             "replay_us_per_physics_step": 1e6 * min(replays) / steps,
+            "ratio_replay_read": float(np.median(paired_read)),
+            "ratio_replay_read_min": float(paired_read.min()),
+            "ratio_replay_read_max": float(paired_read.max()),
+            "replay_read_us_per_physics_step": 1e6 * min(replays_read) / steps,
             "env_sim_per_wall": sim_time / best_env, "raw_sim_per_wall": sim_time / best_raw,
             "ratio": float(np.median(paired)), "ratio_best": best_raw / best_env,
             "ratio_min": float(paired.min()), "ratio_max": float(paired.max()),
@@ -281,21 +316,25 @@ def main() -> None:
     print(f"motion {args.motion}, {args.seconds:g} simulated s per block, {args.repeats} rounds")
     print("| engine | env sim-s / wall-s | raw sim-s / wall-s | env / raw, paired median [range] "
           "| best env / best raw | env / replay, paired median [range] | env µs/step "
-          "| raw µs/step | replay µs/step |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "| raw µs/step | replay µs/step | env / replay with the state read, paired median "
+          "[range] | replay with the read µs/step |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         if "error" in r:
-            print(f"| {r['engine']} | error: {r['error']} | | | | | | | |")
+            print(f"| {r['engine']} | error: {r['error']} | | | | | | | | | |")
         elif "raw_sim_per_wall" in r:
             print(f"| {r['engine']} | {r['env_sim_per_wall']:.2f} | {r['raw_sim_per_wall']:.2f} | "
                   f"{100 * r['ratio']:.0f}% [{100 * r['ratio_min']:.0f}, {100 * r['ratio_max']:.0f}] | "
                   f"{100 * r['ratio_best']:.0f}% | {100 * r['ratio_replay']:.0f}% "
                   f"[{100 * r['ratio_replay_min']:.0f}, {100 * r['ratio_replay_max']:.0f}] | "
                   f"{r['env_us_per_physics_step']:.0f} | {r['raw_us_per_physics_step']:.0f} | "
-                  f"{r['replay_us_per_physics_step']:.0f} |")
+                  f"{r['replay_us_per_physics_step']:.0f} | {100 * r['ratio_replay_read']:.0f}% "
+                  f"[{100 * r['ratio_replay_read_min']:.0f}, "
+                  f"{100 * r['ratio_replay_read_max']:.0f}] | "
+                  f"{r['replay_read_us_per_physics_step']:.0f} |")
         else:
             print(f"| {r['engine']} ({r['sim_freq']} Hz physics, {r['control_freq']} Hz control) "
-                  f"| {r['env_sim_per_wall']:.2f} | | | | | | | |")
+                  f"| {r['env_sim_per_wall']:.2f} | | | | | | | | | |")
     if args.breakdown:
         for e in args.engines:
             b = breakdown(e)

@@ -40,6 +40,12 @@ def test_replay_follows_the_env_trajectory(backend):
         q, qd = env.engine.get_joint_state(name)
         np.testing.assert_array_equal(q, q_env)
         np.testing.assert_array_equal(qd, qd_env)
+        # reading the state each step (the replay_read reference) leaves the physics as it is
+        env.reset(seed=0)
+        bench.replay_loop(env, sent, read=True)()
+        q, qd = env.engine.get_joint_state(name)
+        np.testing.assert_array_equal(q, q_env)
+        np.testing.assert_array_equal(qd, qd_env)
         # and the held torque, the older reference, does not follow it (the arm falls)
         env.reset(seed=0)
         env.task.control(env.engine)
