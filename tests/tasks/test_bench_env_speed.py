@@ -4,28 +4,16 @@ env's own trajectory, so the env / replay ratio compares the same physics."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from resbench.tasks.env import TaskEnv
 from resbench.tasks.sim import ENGINES
 
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "bench_env_speed.py"
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("bench_env_speed", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
 
 @pytest.mark.parametrize("backend", ENGINES)
-def test_replay_follows_the_env_trajectory(backend):
-    bench = _script()
+def test_replay_follows_the_env_trajectory(backend, script):
+    bench = script("bench_env_speed")
     env = TaskEnv("block-insertion", backend)
     try:
         actions = bench.episode_actions(env, "demo", 5)

@@ -3,26 +3,14 @@ library: the engine built under the patch uses it, and the library's count comes
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import resbench.tasks.sim.sapien_engine as se
 from resbench.tasks.block_insertion import ROBOT
 from resbench.tasks.env import TaskEnv
 
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "solver_iterations.py"
 
-
-def _script():
-    spec = importlib.util.spec_from_file_location("solver_iterations", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_patched_count_reaches_the_engine_and_is_put_back():
-    script, library = _script(), se.SOLVER_POSITION_ITERATIONS
-    old = script.set_iterations("sapien", 4)
+def test_patched_count_reaches_the_engine_and_is_put_back(script):
+    si, library = script("solver_iterations"), se.SOLVER_POSITION_ITERATIONS
+    old = si.set_iterations("sapien", 4)
     try:
         env = TaskEnv("block-insertion", "sapien")
         try:
@@ -30,17 +18,17 @@ def test_patched_count_reaches_the_engine_and_is_put_back():
         finally:
             env.close()
     finally:
-        script.set_iterations("sapien", old)
+        si.set_iterations("sapien", old)
     assert old == library and se.SOLVER_POSITION_ITERATIONS == library
 
 
-def test_measure_reports_the_episodes_and_restores_the_count():
-    script, library = _script(), se.SOLVER_POSITION_ITERATIONS
-    ref = script.measure("sapien", library, episodes=1, gain=0.5, start=60, rounds=0)
-    res = script.measure("sapien", 4, episodes=1, gain=0.5, start=60, rounds=0)
+def test_measure_reports_the_episodes_and_restores_the_count(script):
+    si, library = script("solver_iterations"), se.SOLVER_POSITION_ITERATIONS
+    ref = si.measure("sapien", library, episodes=1, gain=0.5, start=60, rounds=0)
+    res = si.measure("sapien", 4, episodes=1, gain=0.5, start=60, rounds=0)
     assert se.SOLVER_POSITION_ITERATIONS == library
-    row = script.summary(ref, res)
+    row = si.summary(ref, res)
     assert row["iterations"] == 4 and row["scripted_residual"]["episodes"] == 1
     # another count is other physics: the same reset ends elsewhere (not bit for bit)
     assert row["scripted_residual"]["tip_end_distance_to_reference_mm_max"] > 0
-    assert script.summary(ref, ref)["scripted_residual"]["tip_end_distance_to_reference_mm_max"] == 0
+    assert si.summary(ref, ref)["scripted_residual"]["tip_end_distance_to_reference_mm_max"] == 0
