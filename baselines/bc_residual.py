@@ -80,13 +80,19 @@ class ResidualVecEnv(VecEnv):
     def step(self, actions: torch.Tensor):
         u = actions.detach().cpu().numpy()
         residual = self.scale * np.tanh(u)
-        a = self._obs["prior_action"].numpy() + residual
+        prior = self._obs["prior_action"].numpy()
+        a = prior + residual
+        executed = residual
         if self.low is not None or self.high is not None:
             a = np.clip(a, self.low, self.high)
+            # the residual the clipped action carries out: where prior + residual passes a
+            # bound, only the part up to it (the rest moves nothing, so it earns no bonus)
+            executed = np.clip(residual, None if self.low is None else self.low - prior,
+                               None if self.high is None else self.high - prior)
         sigma = self._obs["sigma"].numpy()[:, 0]
         obs, rewards, dones, extras = self.inner.step(torch.from_numpy(a.astype(np.float32)))
         if self.reward_coef:
-            bonus = self.reward_coef * uncertainty_bonus(sigma, residual)
+            bonus = self.reward_coef * uncertainty_bonus(sigma, executed)
             rewards = rewards + torch.from_numpy(bonus.astype(np.float32))
             self.bonus_sum += float(bonus.sum())
         if self.success_bonus:

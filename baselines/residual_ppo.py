@@ -317,6 +317,17 @@ def train_curve(episodes: list[dict], n_iter: int, per_iter: int, parts: int = 1
     return out
 
 
+def checkpoint_iterations(budget: int, interval: int, count: int, per_iter: int,
+                          n_iter: int) -> list[int]:
+    """The iterations of the scored checkpoints: for the env-step targets budget − k · interval,
+    k = 0 .. count − 1, the last iteration not past each (the final iteration ``n_iter`` for k =
+    0). Targets before the run's start are left out, and targets in the same iteration count
+    once, so a budget under ``count − 1`` intervals scores fewer checkpoints, never the untrained
+    policy in place of a missing one."""
+    targets = (budget - k * interval for k in range(count))
+    return sorted({t // per_iter for t in targets if t >= 0} | {n_iter})[-count:]
+
+
 def _schedule(budgets: list[int], max_points: int) -> list[int]:
     """At most ``max_points`` of ``budgets``, evenly spaced, the first included."""
     if len(budgets) <= max_points:
@@ -364,8 +375,8 @@ class ResidualPpoMethod(Method):
         curve_at: dict[int, list[int]] = {}
         for b in _schedule(list(ctx.curve_budgets), c.max_curve_points):
             curve_at.setdefault(min(b * T // per_iter, n_iter), []).append(b)
-        ckpt_at = sorted({max(budget - k * c.checkpoint_interval_steps, 0) // per_iter
-                          for k in range(c.score_checkpoints)} | {n_iter})[-c.score_checkpoints:]
+        ckpt_at = checkpoint_iterations(budget, c.checkpoint_interval_steps, c.score_checkpoints,
+                                        per_iter, n_iter)
         curve, checkpoints, evals = [], [], {}
         train_eps: list[dict] = []
         t_update = t_eval = 0.0

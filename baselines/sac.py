@@ -12,13 +12,14 @@ Per training episode (reset seeds ``ctx.seeds(0, ·)``), per gated decision of t
    zero residual with small noise (``init_mean_scale``, ``init_log_std``: the method starts as
    the ProMP, Silver et al. 2018); with ``random_warmup``, instead uniform in [-1, 1]^dim
    (dim = the number of ``residual_axes``, 3 by default) from a seeded generator while the
-   buffer holds fewer than ``learning_starts`` decisions (SB3's warm-up);
+   buffer holds fewer than ``learning_starts`` transitions (SB3's warm-up);
 2. ``ResidualEnv.step(u)`` → the k ≥ 1 base rewards up to the next decision;
 3. the transition ``(s, u, Σ_{i<k} γⁱ rᵢ, s', done, γᵏ)`` goes into ``SmdpReplayBuffer``, whose
    per-transition discount γᵏ SB3's ``SAC.train`` uses in its target
    ``y = r + (1 − done) γᵏ (min_j Q̄_j(s', a') − α log π(a'|s'))`` (SMDP Q-learning; k = 1 for
    every decision of the ``always`` and ``variance`` gates);
-4. once the buffer holds ``learning_starts`` decisions, every ``train_freq`` decisions:
+4. once the buffer holds ``learning_starts`` transitions (and at least one), every
+   ``train_freq`` decisions:
    ``SAC.train(gradient_steps, batch_size)`` (incremental updates; update-to-data ratio
    ``gradient_steps / train_freq``); for the first ``actor_burn_in`` decisions of it only the
    critics learn (critic burn-in, Silver et al. 2018; 0 by default).
@@ -176,11 +177,12 @@ class SacConfig:
     batch_size: int = 256
     """Minibatch size of one gradient step."""
     learning_starts: int = 200
-    """Warm-up: decisions collected before the first update (with the initial residual, or
-    uniform random ones when ``random_warmup``)."""
+    """Warm-up: transitions in the buffer before the first update (with the initial residual,
+    or uniform random ones when ``random_warmup``); one per decision, the last n − 1 of an
+    episode added when it ends with ``n_step`` > 1."""
     actor_burn_in: int = 0
-    """Critic burn-in (Silver et al., "Residual Policy Learning", 2018): for this many decisions
-    after ``learning_starts`` only the critics learn; the actor, α and their optimizers are held
+    """Critic burn-in (Silver et al., "Residual Policy Learning", 2018): for this many stored
+    transitions after ``learning_starts`` only the critics learn; the actor, α and their optimizers are held
     as they are, so the residual stays at its near-zero start until Q has seen the states the
     nominal visits. 0 = no burn-in (the actor learns from the first update on)."""
     random_warmup: bool = False
@@ -265,8 +267,11 @@ class SacConfig:
     than the last actor on 16, lower on 11 (+0.016 on average; ``results/README.md``, the
     block-insertion study with γ 0.9)."""
     ema_tau: float = 0.005
-    """``test_actor = "ema"``: θ̄ ← θ̄ + τ (θ − θ̄) after every gradient step (SB3's Polyak rate
-    of the target critics)."""
+    """``test_actor = "ema"``: the rate τ of θ̄ ← θ̄ + τ (θ − θ̄) per gradient step (SB3's Polyak
+    rate of the target critics), applied once after each update's ``gradient_steps`` steps as
+    θ̄ ← θ̄ + τ' (θ − θ̄), τ' = 1 − (1 − τ)^gradient_steps: the same as after every step at one
+    gradient step per update (the default); with more, θ̄ moves towards the update's last
+    weights only."""
     select_window: int = 10
     """``test_actor = "best-window"``: training episodes per window (the protocol's curve
     interval)."""
@@ -508,7 +513,10 @@ class _Counters:
     episodes: int = 0
     """Training episodes done."""
     decisions: int = 0
-    """Gated decisions taken (transitions added)."""
+    """Gated decisions taken."""
+    stored: int = 0
+    """Transitions added to the buffer: the decisions, less (with ``n_step`` > 1) the last
+    n − 1 of the running episode, which are held back until n have built up or it ends."""
     base_steps: int = 0
     """Base env steps of training episodes."""
     no_decision_episodes: int = 0
@@ -717,7 +725,7 @@ class ResidualSacMethod(Method):
             done = False
             while not done:
                 t0 = clock()
-                if c.random_warmup and counters.decisions < c.learning_starts:
+                if c.random_warmup and counters.stored < c.learning_starts:
                     u = explore.uniform(-1.0, 1.0, len(c.axes)).astype(np.float32)
                 else:
                     u = model.policy.predict(obs, deterministic=False)[0]
@@ -732,12 +740,13 @@ class ResidualSacMethod(Method):
                 for tr in n_step_transitions(pending, next_obs, done, c.n_step):
                     buffer.add(tr[0][None], tr[3][None], tr[1][None], np.array([tr[2]]),
                                np.array([tr[4]]), [{"discount": tr[5]}])
+                    counters.stored += 1
                 counters.decisions += 1
                 model.num_timesteps += 1
-                if counters.decisions >= c.learning_starts and \
+                if counters.stored >= max(c.learning_starts, 1) and \
                         counters.decisions % c.train_freq == 0:
                     t0 = clock()
-                    burn_in = counters.decisions < c.learning_starts + c.actor_burn_in
+                    burn_in = counters.stored < c.learning_starts + c.actor_burn_in
                     with _actor_held(model) if burn_in else nullcontext():
                         model.train(gradient_steps=c.gradient_steps, batch_size=c.batch_size)
                     if selection is not None:

@@ -442,7 +442,10 @@ def cmd_study(args) -> int:
                                       workers=max(2, args.workers), progress=Progress())
         say(f"checkpoints: {t['evaluations']} scored on the whole evaluation set in "
             f"{t['wall_s']:.0f} s")
-    root, md = studies.write_outputs(study, args.backend, args.out)
+    # the table of this run's budget (the study's own unless --budget-steps asked for another)
+    budget = args.budget_steps if args.budget_steps is not None \
+        else studies.run_budget_steps(study, None)
+    root, md = studies.write_outputs(study, args.backend, args.out, budget_steps=budget)
     print(md)
     say(f"table and figure in {root}")
     return EXIT_OK

@@ -212,7 +212,7 @@ def _episode_steps(task: str) -> int:
     return make_task(task)[1].max_episode_steps
 
 
-def _budget_steps(study: Study, budget_steps: int | None) -> int | None:
+def run_budget_steps(study: Study, budget_steps: int | None) -> int | None:
     """Env steps per run asked for (``budget_steps``, else the study's); None when the study's
     budget is in training episodes and no steps were asked for."""
     if budget_steps is not None:
@@ -222,7 +222,7 @@ def _budget_steps(study: Study, budget_steps: int | None) -> int | None:
 
 def _train_episodes(study: Study, task: str, budget_steps: int | None,
                     episode_steps: Callable[[str], int]) -> int:
-    budget = _budget_steps(study, budget_steps)
+    budget = run_budget_steps(study, budget_steps)
     if budget is None:
         return study.train_episodes
     return math.ceil(budget / episode_steps(task))
@@ -269,7 +269,7 @@ def run_study(study: Study, backend: str, out: Path | str, executor, *,
         from resbench.tasks.registry import resolve
         resolve_task = lambda t: resolve(t).id  # noqa: E731
     timing = {"study": study.name, "backend": backend, "seeds": list(seeds),
-              "budget_steps": _budget_steps(study, budget_steps), "sweeps": []}
+              "budget_steps": run_budget_steps(study, budget_steps), "sweeps": []}
     t_all = time.perf_counter()
     cells = []
     for labels, spec in study_sweeps(study, backend, seeds, budget_steps, episode_steps):
@@ -354,13 +354,32 @@ def share_identical_cells(cells: Sequence, root: Path, out: Path, *, reuse_stale
     return shared
 
 
-def arm_records(arm: Arm, backend: str, records: list[dict]) -> list[dict]:
-    """The records of ``arm`` on ``backend`` (its method and method overrides), by seed."""
+def _records_of_arm(arm: Arm, backend: str, records: list[dict]) -> list[dict]:
+    """Every record of ``arm`` on ``backend`` (its method and method overrides), whatever its
+    budget, by seed."""
     want = {"method": arm.method_overrides} if arm.method_overrides else {}
     return sorted((r for r in records if r["cell"]["backend"] == backend
                    and r["cell"]["method"] == arm.method and r["cell"]["task"] == arm.task
                    and r["cell"].get("overrides", {}) == want),
                   key=lambda r: r["cell"]["seed"])
+
+
+def arm_records(arm: Arm, backend: str, records: list[dict],
+                train_episodes: int | None = None) -> list[dict]:
+    """The records of ``arm`` on ``backend`` (its method and method overrides), by seed; with
+    ``train_episodes``, those of that budget only (a study run with ``--budget-steps`` beside
+    the full one leaves both in its folder). Two records of one seed raise ``ValueError``: a
+    score over them would count that seed twice."""
+    recs = [r for r in _records_of_arm(arm, backend, records)
+            if train_episodes is None or r["cell"]["train_episodes"] == train_episodes]
+    seeds = [r["cell"]["seed"] for r in recs]
+    twice = sorted({s for s in seeds if seeds.count(s) > 1})
+    if twice:
+        budgets = sorted({r["cell"]["train_episodes"] for r in recs if r["cell"]["seed"] in twice})
+        raise ValueError(f"{arm.label} on {backend}: more than one record of seed(s) {twice} "
+                         f"(training episodes {budgets}); score one budget at a time "
+                         f"(--budget-steps), or move the other records out of the study's folder")
+    return recs
 
 
 # ----------------------------------------------------------------------------- scoring
@@ -485,7 +504,7 @@ def score_checkpoints(study: Study, backend: str, out: Path | str, workers: int 
     done_before: set[str] = set()            # entries taken whole (shared, or scored before)
     sources: dict = {}                       # source studies' scores, read once
     for arm in study.arms:
-        for rec in arm_records(arm, backend, records):
+        for rec in _records_of_arm(arm, backend, records):
             entry = _shared_scores(rec, backend, out, sources)
             if entry is not None:            # the same run, scored by the study it came from
                 scores[_record_key(rec)] = entry
@@ -583,9 +602,15 @@ def _mean_train_curve(recs: list[dict]) -> list[dict] | None:
 
 
 def study_table(study: Study, backend: str, out: Path | str, rng_seed: int = 0,
-                reps: int = 2000, confidence: float = 0.95) -> tuple[list[dict], list[str]]:
-    """One row per arm that has records on ``backend``: ``(rows, notes)``; notes name the
-    records left out (failed or unreadable) and arms without records."""
+                reps: int = 2000, confidence: float = 0.95, budget_steps: int | None = None,
+                episode_steps: Callable[[str], int] = _episode_steps,
+                ) -> tuple[list[dict], list[str]]:
+    """One row per arm that has records on ``backend`` of one budget: ``(rows, notes)``; notes
+    name the records left out (failed or unreadable, or of another budget) and arms without
+    records. The budget: ``budget_steps`` env steps where given (training episodes as
+    ``run_study`` makes them, with ``episode_steps``); else the study's own where it is in
+    training episodes (block insertion's 50); else the largest an arm's records have (the CLI
+    passes the run's budget, so its table is of the run it made)."""
     root = Path(out) / study.name
     rows, notes, scores = [], [], {}
     if not root.is_dir():
@@ -594,9 +619,21 @@ def study_table(study: Study, backend: str, out: Path | str, rng_seed: int = 0,
     notes += [f"left out {p}: {why}" for p, why in skipped]
     full = load_checkpoint_scores(study, backend, out)
     for arm in study.arms:
-        recs = arm_records(arm, backend, records)
+        every = _records_of_arm(arm, backend, records)
+        if budget_steps is not None or study.train_episodes is not None:
+            n_train = _train_episodes(study, arm.task, budget_steps, episode_steps)
+        else:
+            n_train = max((r["cell"]["train_episodes"] for r in every), default=None)
+        recs = arm_records(arm, backend, records, n_train) if every else []
+        others = [r for r in every if r["cell"]["train_episodes"] != n_train]
+        if others:
+            budgets = sorted({r["cell"]["train_episodes"] for r in others})
+            notes.append(f"{arm.label}: left out {len(others)} records of another budget "
+                         f"(training episodes {budgets}, this table's {n_train}; "
+                         f"--budget-steps tables them)")
         if not recs:
-            notes.append(f"{arm.label}: no records on {backend}")
+            notes.append(f"{arm.label}: no records on {backend}" if not every else
+                         f"{arm.label}: no records on {backend} of {n_train} training episodes")
             continue
         x = np.array([_score(r, full) for r in recs])[:, None]
         on_full = sum(_record_key(r) in full for r in recs)
@@ -727,12 +764,14 @@ def plot_study(study: Study, rows: list[dict], path: Path | str) -> Path:
     return path
 
 
-def write_outputs(study: Study, backend: str, out: Path | str) -> tuple[Path, str]:
-    """Table (md, json, csv) and figure of ``study`` on ``backend`` under ``out/NAME``."""
+def write_outputs(study: Study, backend: str, out: Path | str,
+                  budget_steps: int | None = None) -> tuple[Path, str]:
+    """Table (md, json, csv) and figure of ``study`` on ``backend`` under ``out/NAME``, of the
+    records of one budget (``study_table``'s ``budget_steps``)."""
     import csv
     import io
 
-    rows, notes = study_table(study, backend, out)
+    rows, notes = study_table(study, backend, out, budget_steps=budget_steps)
     root = Path(out) / study.name
     root.mkdir(parents=True, exist_ok=True)
     md = to_markdown(study, rows, notes)
@@ -936,7 +975,8 @@ def run_transfer(out: Path | str, workers: int = 2, seeds: Sequence[int] | None 
     for arm in gates.arms:
         for backend in trains:
             other = next(b for b in gates.backends if b != backend)
-            for rec in arm_records(arm, backend, records):
+            n_train = _train_episodes(gates, arm.task, None, _episode_steps)
+            for rec in arm_records(arm, backend, records, n_train):
                 if rec["cell"]["seed"] not in seeds:
                     continue
                 ckpt = rec["extra"].get("checkpoint")
@@ -970,7 +1010,9 @@ def transfer_table(out: Path | str, rng_seed: int = 0, reps: int = 2000) -> tupl
         for train in base.backends:
             for ev in base.backends:
                 if train == ev:
-                    recs = arm_records(base.arm(method), train, own)
+                    arm = base.arm(method)
+                    recs = arm_records(arm, train, own,
+                                       _train_episodes(base, arm.task, None, _episode_steps))
                 else:
                     recs = [r for r in cross if r["cell"]["method"] == f"{method}@{train}"
                             and r["cell"]["backend"] == ev]

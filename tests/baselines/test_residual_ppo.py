@@ -18,8 +18,8 @@ from toy_envs import PointMass, point_wrist, toy_reach  # noqa: E402
 from resbench.baselines.base import evaluate  # noqa: E402
 from resbench.baselines.methods import POLICY_LOADERS, resolve_method  # noqa: E402
 from resbench.baselines.residual_ppo import (ResidualPolicy, ResidualPpoConfig,  # noqa: E402
-                                             ResidualVecEnv, UncertaintyLossPPO, make_runner,
-                                             train_cfg)
+                                             ResidualVecEnv, UncertaintyLossPPO,
+                                             checkpoint_iterations, make_runner, train_cfg)
 from resbench.baselines.uncertainty import DemoUncertainty  # noqa: E402
 from resbench.baselines.vec_env import TaskVecEnv  # noqa: E402
 from resbench.cell import Cell, resolve_cell  # noqa: E402
@@ -64,7 +64,10 @@ def test_composition_executes_the_prior_plus_the_bounded_residual():
     x1 = x0 + 0.25 * a
     np.testing.assert_allclose(obs1["policy"][:, 0].numpy(), x1, atol=1e-6)
     g = obs["policy"][:, 1].numpy()
-    expected = -np.abs(x1 - g) + 2.0 * np.abs(x0) * np.abs(a_res)   # r + α σ(s) ‖a_res‖
+    # r + α σ(s) ‖a_res‖ with the residual executed: env 1's is cut at the bound, 1 − 0.5
+    executed = a - 0.5
+    assert executed[1] == 0.5 and executed[0] == pytest.approx(a_res[0])
+    expected = -np.abs(x1 - g) + 2.0 * np.abs(x0) * np.abs(executed)
     np.testing.assert_allclose(rew.numpy(), expected, atol=1e-5)
     assert "time_outs" not in extras                   # the horizon is a true terminal here
     venv.close()
@@ -390,3 +393,14 @@ def test_train_curve_splits_the_training_episodes_by_iteration():
     assert out == [{"env_steps": 20, "episodes": 3, "success_rate": 1 / 3, "mean_return": 2.0},
                    {"env_steps": 40, "episodes": 1, "success_rate": 1.0, "mean_return": 5.0}]
     assert train_curve([], 4, 10, parts=2)[0]["success_rate"] is None
+
+
+def test_checkpoint_targets_before_the_start_are_left_out_not_scored_at_step_0():
+    """The study's 200k budget: checkpoints at 160k / 180k / 200k (512 steps an iteration); a
+    30k run with 20k intervals has targets 30k, 10k and −10k: two checkpoints, not the
+    untrained policy as a third (which the 30k records of ``results/uncertainty_30k`` averaged
+    in); targets in one iteration count once."""
+    assert checkpoint_iterations(199_680, 20_000, 3, 512, 390) == [311, 350, 390]
+    assert checkpoint_iterations(30_000, 20_000, 3, 512, 58) == [19, 58]
+    assert checkpoint_iterations(120, 80, 3, 40, 3) == [1, 3]
+    assert checkpoint_iterations(120, 10, 3, 40, 3) == [2, 3]

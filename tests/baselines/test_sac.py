@@ -575,3 +575,18 @@ def test_the_residual_acts_on_its_axes_only_and_its_saved_policy_replays(tmp_pat
         final_eval(trained, ctx)
     with pytest.raises(ValueError, match="residual_axes must be one of pose, position, lateral"):
         tiny_config(residual_axes="xyz")
+
+
+@pytest.mark.parametrize("n_step, learning_starts, held_back", [(2, 0, 1), (3, 1, 2)])
+def test_updates_wait_for_stored_transitions_with_n_step_returns(n_step, learning_starts,
+                                                                 held_back):
+    """With n-step returns the buffer trails an episode's decisions by n − 1 until it ends, so
+    the first update waits for ``learning_starts`` *stored* transitions (counting decisions, it
+    sampled an empty buffer and failed), and never samples an empty one. Always on, one update
+    per decision: in the first episode n = 3 waiting for one transition skips two decisions,
+    n = 2 waiting for none skips the one whose transition is held back."""
+    ctx = fake_context(2, seed=0, curve_every=2)
+    r = ResidualSacMethod(tiny_config(gate="always", n_step=n_step, batch_size=4,
+                                      learning_starts=learning_starts)).train(ctx)
+    assert r.extra["decisions"] > 2 * n_step
+    assert r.extra["gradient_steps"] == r.extra["decisions"] - held_back

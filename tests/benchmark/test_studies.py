@@ -119,6 +119,31 @@ def test_failed_cells_are_left_out_and_said(tmp_path):
     assert notes[1:] == ["boom: no records on pybullet"]
 
 
+def test_a_table_scores_one_budget_and_says_which_records_it_left_out(tmp_path):
+    """A quick run (``--budget-steps 20``) beside the full one leaves both budgets' records in
+    the study's folder: each table is of one budget, each seed once, the others named."""
+    kw = dict(cell_fn="fake_cells:scored_cell", resolver=fake_resolver,
+              resolve_task=lambda t: t, episode_steps=lambda t: 10)
+    studies.run_study(STUDY, "pybullet", tmp_path, LocalExecutor(1), budget_steps=20, **kw)
+    studies.run_study(STUDY, "pybullet", tmp_path, LocalExecutor(1), **kw)
+    for budget, episodes in ((None, 4), (40, 4), (20, 2)):
+        rows, notes = studies.study_table(STUDY, "pybullet", tmp_path, budget_steps=budget,
+                                          episode_steps=lambda t: 10)
+        assert [r["seeds"] for r in rows] == [[0, 1, 2]] * 2
+        assert {r["train_episodes"] for r in rows} == {episodes}
+        assert {r["env_steps"] for r in rows} == {10 * episodes}
+        other = 6 - episodes
+        assert notes == [f"{arm.label}: left out 3 records of another budget (training episodes "
+                         f"[{other}], this table's {episodes}; --budget-steps tables them)"
+                         for arm in STUDY.arms]
+    rows, notes = studies.study_table(STUDY, "pybullet", tmp_path, budget_steps=30,
+                                      episode_steps=lambda t: 10)
+    assert rows == [] and notes[-1] == "b 2: no records on pybullet of 3 training episodes"
+    records, _ = studies.load_cells(tmp_path / STUDY.name)
+    with pytest.raises(ValueError, match=r"seed\(s\) \[0, 1, 2\] \(training episodes \[2, 4\]\)"):
+        studies.arm_records(STUDY.arm("a"), "pybullet", records)      # both budgets: refused
+
+
 @pytest.mark.parametrize("name", sorted(studies.STUDIES))
 def test_every_registered_study_resolves_with_the_real_registries(name):
     study = studies.STUDIES[name]
