@@ -368,10 +368,11 @@ def arm_records(arm: Arm, backend: str, records: list[dict],
                 train_episodes: int | None = None) -> list[dict]:
     """The records of ``arm`` on ``backend`` (its method and method overrides), by seed; with
     ``train_episodes``, those of that budget only (a study run with ``--budget-steps`` beside
-    the full one leaves both in its folder). Two records of one seed raise ``ValueError``: a
-    score over them would count that seed twice."""
+    the full one leaves both in its folder) and those of 0 training episodes: a method that does
+    not learn (``promp``) runs with 0 whatever the study's budget. Two records of one seed raise
+    ``ValueError``: a score over them would count that seed twice."""
     recs = [r for r in _records_of_arm(arm, backend, records)
-            if train_episodes is None or r["cell"]["train_episodes"] == train_episodes]
+            if train_episodes is None or r["cell"]["train_episodes"] in (train_episodes, 0)]
     seeds = [r["cell"]["seed"] for r in recs]
     twice = sorted({s for s in seeds if seeds.count(s) > 1})
     if twice:
@@ -625,7 +626,7 @@ def study_table(study: Study, backend: str, out: Path | str, rng_seed: int = 0,
         else:
             n_train = max((r["cell"]["train_episodes"] for r in every), default=None)
         recs = arm_records(arm, backend, records, n_train) if every else []
-        others = [r for r in every if r["cell"]["train_episodes"] != n_train]
+        others = [r for r in every if r["cell"]["train_episodes"] not in (n_train, 0)]
         if others:
             budgets = sorted({r["cell"]["train_episodes"] for r in others})
             notes.append(f"{arm.label}: left out {len(others)} records of another budget "

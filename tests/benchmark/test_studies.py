@@ -144,6 +144,30 @@ def test_a_table_scores_one_budget_and_says_which_records_it_left_out(tmp_path):
         studies.arm_records(STUDY.arm("a"), "pybullet", records)      # both budgets: refused
 
 
+def test_a_fixed_methods_records_are_in_every_budgets_table(tmp_path):
+    """A method that does not learn (``promp``) runs with 0 training episodes whatever the
+    study's budget (``resolve_cell``): its records belong in the table of every budget."""
+    import dataclasses
+
+    def resolver(cell, task_config=None):
+        if cell.method == "fixed":
+            cell = dataclasses.replace(cell, train_episodes=0)
+        return fake_resolver(cell, task_config)
+
+    study = studies.Study("fx", "x", published_finding="-",
+                          arms=(studies.Arm("f", "t", "fixed", {"level": 0.1}),
+                                studies.Arm("a", "t", "m", {"level": 0.2})),
+                          baseline="f", seeds=(0, 1), budget_steps=40)
+    studies.run_study(study, "pybullet", tmp_path, LocalExecutor(1),
+                      cell_fn="fake_cells:scored_cell", resolver=resolver,
+                      resolve_task=lambda t: t, episode_steps=lambda t: 10)
+    for budget in (None, 40):
+        rows, notes = studies.study_table(study, "pybullet", tmp_path, budget_steps=budget,
+                                          episode_steps=lambda t: 10)
+        assert [(r["arm"], r["train_episodes"], r["seeds"]) for r in rows] == [
+            ("f", 0, [0, 1]), ("a", 4, [0, 1])] and notes == []
+
+
 @pytest.mark.parametrize("name", sorted(studies.STUDIES))
 def test_every_registered_study_resolves_with_the_real_registries(name):
     study = studies.STUDIES[name]
