@@ -21,8 +21,8 @@ Per training episode (reset seeds ``ctx.seeds(0, ·)``), per gated decision of t
 4. once the buffer holds ``learning_starts`` transitions (and at least one), every
    ``train_freq`` decisions:
    ``SAC.train(gradient_steps, batch_size)`` (incremental updates; update-to-data ratio
-   ``gradient_steps / train_freq``); for the first ``actor_burn_in`` decisions of it only the
-   critics learn (critic burn-in, Silver et al. 2018; 0 by default).
+   ``gradient_steps / train_freq``); for the first ``actor_burn_in`` stored transitions of it
+   only the critics learn (critic burn-in, Silver et al. 2018; 0 by default).
 
 The episode's end (phase 1, the task's last step, where success is judged) is treated as a true
 terminal (``done = 1``, no bootstrap): the phase is part of the observation, so the finite horizon
@@ -182,9 +182,10 @@ class SacConfig:
     episode added when it ends with ``n_step`` > 1."""
     actor_burn_in: int = 0
     """Critic burn-in (Silver et al., "Residual Policy Learning", 2018): for this many stored
-    transitions after ``learning_starts`` only the critics learn; the actor, α and their optimizers are held
-    as they are, so the residual stays at its near-zero start until Q has seen the states the
-    nominal visits. 0 = no burn-in (the actor learns from the first update on)."""
+    transitions after ``learning_starts`` only the critics learn; the actor, α and their
+    optimizers are held as they are, so the residual stays at its near-zero start until Q has
+    seen the states the nominal visits. 0 = no burn-in (the actor learns from the first update
+    on)."""
     random_warmup: bool = False
     """Act uniformly at random during the warm-up (SB3's default) instead of with the initial
     residual. Off by default: a uniform residual throws the set-point ±scale about at every step,
