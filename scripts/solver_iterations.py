@@ -22,42 +22,48 @@ constant before the env is built, so the library is not changed.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import time
 from pathlib import Path
 
 import numpy as np
 
-import importlib.util
 from resbench.baselines.nominal import NominalPolicy
 from resbench.baselines.promp import ProMP
-from resbench.tasks.block_insertion import ROBOT, TARGET, BlockInsertionConfig
-from resbench.tasks.demos.block_insertion import generate_demos
+from resbench.tasks.block_insertion import ROBOT, TARGET
 from resbench.tasks.env import TaskEnv
 
 
+def _sibling(name: str):
+    """The module ``scripts/<name>.py`` beside this one (the scripts are not a package)."""
+    path = Path(__file__).resolve().parent / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+scripted = _sibling("scripted_residual")
+
+
 def run_episode(env, nominal, seed: int, gain: float, start: int) -> dict:
-    """One episode; ``gain`` 0 is the ProMP alone. Contact extremes are read every policy step."""
-    obs, _ = env.reset(seed=seed)
-    poses = nominal.reset(obs)
-    u = np.zeros(3)
-    min_sep, max_force = np.inf, 0.0
-    t0 = time.perf_counter()
-    for k in range(env.task.max_episode_steps):
-        a = poses[k].copy()
-        if gain and k >= start:
-            err = obs[:3] - poses[k - 1][:3]
-            u[:2] = np.clip(u[:2] - gain * err[:2], -0.025, 0.025)
-            a[:3] += u
-        obs, _, _, _, info = env.step(a)
+    """One episode of ``scripted_residual.run_episode`` (``gain`` 0: the ProMP alone), with the
+    contact extremes between the arm and the target read after every policy step."""
+    extremes = {"sep": np.inf, "force": 0.0}
+
+    def read_contacts() -> None:
         for c in env.engine.contacts(ROBOT, TARGET):
-            min_sep = min(min_sep, c.separation)
-            max_force = max(max_force, c.normal_force)
+            extremes["sep"] = min(extremes["sep"], c.separation)
+            extremes["force"] = max(extremes["force"], c.normal_force)
+    t0 = time.perf_counter()
+    obs, info = scripted.run_episode(env, nominal, seed, gain, start, read_contacts)
     wall = time.perf_counter() - t0
+    min_sep = extremes["sep"]
     return {"seed": seed, "success": bool(info["success"]), "lateral_mm": info["lateral_mm"],
             "depth_mm": info["depth_mm"], "tip": obs[:3].astype(float).tolist(),
             "min_separation_mm": 1e3 * min_sep if np.isfinite(min_sep) else None,
-            "max_normal_force_n": max_force, "wall_s": wall,
+            "max_normal_force_n": extremes["force"], "wall_s": wall,
             "steps": env.task.max_episode_steps}
 
 
@@ -76,21 +82,14 @@ def set_iterations(backend: str, iterations: int) -> int:
     return old
 
 
-def _bench_env():
-    path = Path(__file__).resolve().parent / "bench_env_speed.py"
-    spec = importlib.util.spec_from_file_location("bench_env_speed", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.bench_env
-
-
 def measure(backend: str, iterations: int, episodes: int, gain: float, start: int,
-            rounds: int) -> dict:
-    """The episodes (and, with ``rounds``, the timing) at ``iterations``; the engine module's
-    constant is put back afterwards."""
+            rounds: int, promp: ProMP | None = None) -> dict:
+    """The episodes (and, with ``rounds``, the timing) at ``iterations``, with ``promp``
+    (default: ``scripted_residual.fit_promp()``); the engine module's constant is put back
+    afterwards."""
+    promp = scripted.fit_promp() if promp is None else promp
     old = set_iterations(backend, iterations)
     try:
-        promp = ProMP.fit(list(generate_demos(BlockInsertionConfig(), 20, 0)))
         env = TaskEnv("block-insertion", backend)
         nominal = NominalPolicy(promp, env.task.max_episode_steps)
         out = {"backend": backend, "iterations": iterations}
@@ -98,7 +97,7 @@ def measure(backend: str, iterations: int, episodes: int, gain: float, start: in
             out[name] = [run_episode(env, nominal, 1000 + i, g, start) for i in range(episodes)]
         env.close()
         if rounds:
-            speed = _bench_env()(backend, 12.0, rounds)
+            speed = _sibling("bench_env_speed").bench_env(backend, 12.0, rounds)
             out["speed"] = {k: speed[k] for k in ("env_us_per_physics_step",
                                                   "replay_us_per_physics_step", "ratio_replay")}
     finally:
@@ -111,17 +110,15 @@ def summary(ref: dict, res: dict) -> dict:
     for name in ("promp", "scripted_residual"):
         eps, ref_eps = res[name], ref[name]
         seps = [e["min_separation_mm"] for e in eps if e["min_separation_mm"] is not None]
+        tip_mm = [1e3 * np.linalg.norm(np.subtract(e["tip"], r["tip"]))
+                  for e, r in zip(eps, ref_eps)]
         s[name] = {
             "success_rate": float(np.mean([e["success"] for e in eps])),
             "same_outcome_as_reference": int(sum(e["success"] == r["success"]
                                                  for e, r in zip(eps, ref_eps))),
             "episodes": len(eps),
-            "tip_end_distance_to_reference_mm_median": float(np.median(
-                [1e3 * np.linalg.norm(np.subtract(e["tip"], r["tip"]))
-                 for e, r in zip(eps, ref_eps)])),
-            "tip_end_distance_to_reference_mm_max": float(np.max(
-                [1e3 * np.linalg.norm(np.subtract(e["tip"], r["tip"]))
-                 for e, r in zip(eps, ref_eps)])),
+            "tip_end_distance_to_reference_mm_median": float(np.median(tip_mm)),
+            "tip_end_distance_to_reference_mm_max": float(np.max(tip_mm)),
             "deepest_penetration_mm": float(min(seps)) if seps else None,
             "median_episode_deepest_penetration_mm": float(np.median(seps)) if seps else None,
             "max_normal_force_n": float(max(e["max_normal_force_n"] for e in eps)),
@@ -152,7 +149,8 @@ def main() -> None:
         ap.error(f"--iterations {args.iterations}: each count must be at least 1")
     if args.episodes < 1:
         ap.error(f"--episodes {args.episodes} must be at least 1")
-    results = [measure(args.backend, n, args.episodes, args.gain, args.start, args.rounds)
+    promp = scripted.fit_promp()
+    results = [measure(args.backend, n, args.episodes, args.gain, args.start, args.rounds, promp)
                for n in args.iterations]
     rows = [summary(results[0], r) for r in results]
     for row in rows:
