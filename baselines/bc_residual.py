@@ -51,6 +51,12 @@ class ResidualVecEnv(VecEnv):
                     "uncertainty_reward_coef": self.reward_coef}
         self.bonus_sum = 0.0
         """Σ over steps and envs of the reward term α σ ‖a_res‖ (diagnostic)."""
+        self.clip_counts: dict | None = {"env_steps": 0, "clipped_steps": 0,
+                                         "bonus_unclipped_sum": 0.0}
+        """Diagnostics of the action's clip: env steps taken, those where the clip cut the
+        residual (some component of prior + residual past a bound), and Σ α σ ‖·‖ of the residual
+        before the clip (the bonus as it was paid before the fix that pays it on the executed
+        residual); None after resuming a run whose saved state predates these counts."""
         self._obs = self._augment(inner.get_observations())
 
     @property
@@ -95,6 +101,12 @@ class ResidualVecEnv(VecEnv):
             bonus = self.reward_coef * uncertainty_bonus(sigma, executed)
             rewards = rewards + torch.from_numpy(bonus.astype(np.float32))
             self.bonus_sum += float(bonus.sum())
+        if self.clip_counts is not None:
+            self.clip_counts["env_steps"] += len(u)
+            self.clip_counts["clipped_steps"] += int((executed != residual).any(axis=1).sum())
+            if self.reward_coef:
+                self.clip_counts["bonus_unclipped_sum"] += float(
+                    (self.reward_coef * uncertainty_bonus(sigma, residual)).sum())
         if self.success_bonus:
             rewards = rewards + self.success_bonus * extras["successes"].to(rewards.dtype)
         if not self.bootstrap_time_outs:

@@ -471,7 +471,7 @@ class ResidualPpoMethod(Method):
             "final_learning_rate": runner.alg.learning_rate,
             "final_action_std": runner.alg.get_policy().distribution.std_param.detach()
             .mean().item(),
-            "uncertainty_bonus_sum": venv.bonus_sum,
+            "uncertainty_bonus_sum": venv.bonus_sum, "action_clip": venv.clip_counts,
             "sigma_points": sigma.n_points, "prior": prior_out.extra,
             "resumed_from_iteration": resumed_from,
         }
@@ -496,7 +496,8 @@ def save_resume(directory: Path, identity: dict, runner: OnPolicyRunner, inner: 
     write_state(directory, RESUME_TENSORS.removesuffix(".safetensors"), tensors,
                 {"format": _RESUME_FORMAT, "identity": identity, "loop": loop,
                  "learning_rate": alg.learning_rate, "optimizer": optim,
-                 "env": inner.state(), "bonus_sum": venv.bonus_sum}, RESUME_JSON)
+                 "env": inner.state(), "bonus_sum": venv.bonus_sum,
+                 "clip_counts": venv.clip_counts}, RESUME_JSON)
 
 
 def load_resume(directory: Path, identity: dict, runner: OnPolicyRunner, inner: TaskVecEnv,
@@ -519,6 +520,7 @@ def load_resume(directory: Path, identity: dict, runner: OnPolicyRunner, inner: 
     alg.learning_rate = meta["learning_rate"]
     inner.restore(meta["env"])
     venv.bonus_sum = meta["bonus_sum"]
+    venv.clip_counts = meta.get("clip_counts")      # None: saved before the counts existed
     venv.resync()
     torch.set_rng_state(tensors["rng.torch"])
     return meta["loop"]

@@ -70,6 +70,13 @@ def test_composition_executes_the_prior_plus_the_bounded_residual():
     expected = -np.abs(x1 - g) + 2.0 * np.abs(x0) * np.abs(executed)
     np.testing.assert_allclose(rew.numpy(), expected, atol=1e-5)
     assert "time_outs" not in extras                   # the horizon is a true terminal here
+    # the clip's diagnostics: 2 env steps, env 1's residual cut; the bonus before the clip
+    counts = venv.clip_counts
+    assert (counts["env_steps"], counts["clipped_steps"]) == (2, 1)
+    assert counts["bonus_unclipped_sum"] == pytest.approx(
+        float(np.sum(2.0 * np.abs(x0) * np.abs(a_res))), rel=1e-5)
+    assert venv.bonus_sum == pytest.approx(float(np.sum(2.0 * np.abs(x0) * np.abs(executed))),
+                                           rel=1e-5)
     venv.close()
 
 
@@ -232,6 +239,8 @@ def test_the_methods_run_end_to_end(toy, tmp_path, method):
         np.mean([k["success_rate"] for k in x["checkpoints"]]))
     assert x["sim_time_s"] > 0 and x["learn_time_s"] > 0 and x["train_episodes_completed"] > 0
     assert (x["uncertainty_bonus_sum"] > 0) == (method == "uncertainty-reward-ppo")
+    assert x["action_clip"]["env_steps"] == 120
+    assert (x["action_clip"]["bonus_unclipped_sum"] >= x["uncertainty_bonus_sum"] - 1e-9)
     # the final score ran over the run's worker process; one env in turn gives the same episodes
     assert x["eval_workers"] == 1
     rc = resolve_cell(cell)
@@ -284,7 +293,7 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(toy, tmp_path, monkeyp
     for key in ("success_rate", "curve"):
         assert again[key] == whole[key]
     for key in ("score_last_checkpoints", "train_episodes_completed", "train_success_rate",
-                "train_curve", "final_learning_rate", "final_action_std"):
+                "train_curve", "final_learning_rate", "final_action_std", "action_clip"):
         assert again["extra"][key] == whole["extra"][key], key
     assert [k["success_rate"] for k in again["extra"]["checkpoints"]] == \
         [k["success_rate"] for k in whole["extra"]["checkpoints"]]
