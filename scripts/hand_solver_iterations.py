@@ -21,9 +21,9 @@ in turn, so the counts are compared side by side on one machine; the best round 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -37,17 +37,9 @@ METRICS = ("max_tip_error", "coverage", "tip_error")
 """End-of-episode info entries kept per episode (those the task reports)."""
 
 
-def _sibling(name: str):
-    """The module ``scripts/<name>.py`` beside this one (the scripts are not a package)."""
-    path = Path(__file__).resolve().parent / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-measure_hand = _sibling("measure_hand_task")
-set_iterations = _sibling("solver_iterations").set_iterations
+sys.path.insert(0, str(Path(__file__).resolve().parent))   # the scripts beside this one
+import measure_hand_task as measure_hand  # noqa: E402
+from solver_iterations import set_iterations  # noqa: E402
 
 
 def build(task: str, backend: str, iterations: int):
