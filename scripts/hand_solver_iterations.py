@@ -21,7 +21,6 @@ in turn, so the counts are compared side by side on one machine; the best round 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -30,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from resbench.protocol import Protocol
+from resbench.results.records import write_json_atomic
 from resbench.tasks.env import TaskEnv
 from resbench.tasks.registry import load_entry_point, resolve
 
@@ -134,10 +134,7 @@ def main() -> None:
     for env, _ in envs.values():
         env.close()
     if a.json:
-        path = Path(a.json)
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(json.dumps(result, indent=1))
-        os.replace(tmp, path)
+        write_json_atomic(a.json, result)
 
 
 if __name__ == "__main__":

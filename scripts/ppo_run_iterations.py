@@ -135,9 +135,8 @@ def main() -> None:
           f"{r['wall_time_s']:.0f} s), sim {p['sim_time_s']:.0f} s (record "
           f"{r['sim_time_s']:.0f} s)")
     if a.json:
-        tmp_json = a.json.with_name(f".{a.json.name}.tmp")
-        tmp_json.write_text(json.dumps(res, indent=1))
-        os.replace(tmp_json, a.json)
+        from resbench.results.records import write_json_atomic
+        write_json_atomic(a.json, res)
 
 
 if __name__ == "__main__":
