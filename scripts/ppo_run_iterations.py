@@ -32,28 +32,21 @@ from pathlib import Path
 PATCH_ENV = "RESBENCH_SCRIPT_SOLVER_ITERATIONS"
 """``<backend>:<count>``, read by the child's ``sitecustomize``."""
 
+SCRIPTS = Path(__file__).resolve().parent
+sys.path.insert(0, str(SCRIPTS))   # the scripts beside this one
+from solver_iterations import get_iterations  # noqa: E402
+
 SITECUSTOMIZE = f'''import os
 _v = os.environ.get("{PATCH_ENV}")
 if _v:
+    from solver_iterations import set_iterations   # the scripts folder is on PYTHONPATH
     _backend, _count = _v.split(":")
-    if _backend == "sapien":
-        import resbench.tasks.sim.sapien_engine as _m
-        _m.SOLVER_POSITION_ITERATIONS = int(_count)
-    else:
-        import resbench.tasks.sim.pybullet_engine as _m
-        _m.SOLVER_ITERATIONS = int(_count)
+    set_iterations(_backend, int(_count))
 '''
+"""The child's ``sitecustomize``; its ``PYTHONPATH`` also holds the scripts folder."""
 
 KEPT = ("env_steps", "iterations", "wall_time_s", "sim_time_s", "learn_time_s", "eval_time_s",
         "env_steps_per_s", "train_success_rate", "score_last_checkpoints")
-
-
-def current_iterations(backend: str) -> int:
-    if backend == "sapien":
-        import resbench.tasks.sim.sapien_engine as m
-        return m.SOLVER_POSITION_ITERATIONS
-    import resbench.tasks.sim.pybullet_engine as m
-    return m.SOLVER_ITERATIONS
 
 
 def summary(rec: dict) -> dict:
@@ -81,8 +74,8 @@ def child(record: Path, iterations: int, work: Path, train_episodes: int | None)
         cell = dataclasses.replace(cell, train_episodes=train_episodes)
     ctx = multiprocessing.get_context("spawn")
     with ctx.Pool(1) as pool:
-        seen = pool.apply(current_iterations, (cell.backend,))
-    if seen != iterations or current_iterations(cell.backend) != iterations:
+        seen = pool.apply(get_iterations, (cell.backend,))
+    if seen != iterations or get_iterations(cell.backend) != iterations:
         raise SystemExit(f"the patch did not reach the processes: {seen} iterations in a "
                          f"spawned process, {iterations} asked for")
     out = run_cell(cell, work_dir=work)
@@ -115,7 +108,7 @@ def main() -> None:
         env = {**os.environ, PATCH_ENV: f"{backend}:{a.iterations}",
                "RESBENCH_CACHE": str(tmp / "cache"),
                "PYTHONPATH": os.pathsep.join(
-                   [str(tmp / "site")] + ([os.environ["PYTHONPATH"]]
+                   [str(tmp / "site"), str(SCRIPTS)] + ([os.environ["PYTHONPATH"]]
                                           if os.environ.get("PYTHONPATH") else []))}
         proc = subprocess.run([sys.executable, __file__, str(a.record), "--iterations",
                                str(a.iterations), "--child-work", str(tmp / "work")]

@@ -67,16 +67,26 @@ def run_episode(env, nominal, seed: int, gain: float, start: int) -> dict:
             "steps": env.task.max_episode_steps}
 
 
-def set_iterations(backend: str, iterations: int) -> int:
-    """Patch the engine module's constant (read when an engine is built); returns the old one."""
+def _constant(backend: str):
+    """The engine module and the name of its iteration constant (read when an engine is built)."""
     if backend == "sapien":
         import resbench.tasks.sim.sapien_engine as module
-        name = "SOLVER_POSITION_ITERATIONS"
-    elif backend == "pybullet":
+        return module, "SOLVER_POSITION_ITERATIONS"
+    if backend == "pybullet":
         import resbench.tasks.sim.pybullet_engine as module
-        name = "SOLVER_ITERATIONS"
-    else:
-        raise ValueError(f"unknown backend {backend!r}: use sapien or pybullet")
+        return module, "SOLVER_ITERATIONS"
+    raise ValueError(f"unknown backend {backend!r}: use sapien or pybullet")
+
+
+def get_iterations(backend: str) -> int:
+    """The iteration count an engine of ``backend`` is built with now."""
+    module, name = _constant(backend)
+    return getattr(module, name)
+
+
+def set_iterations(backend: str, iterations: int) -> int:
+    """Patch the engine module's constant (read when an engine is built); returns the old one."""
+    module, name = _constant(backend)
     old = getattr(module, name)
     setattr(module, name, iterations)
     return old

@@ -37,13 +37,13 @@ def test_sitecustomize_patch_reaches_a_spawned_process(script, tmp_path):
             "import ppo_run_iterations as pr\n"
             "if __name__ == '__main__':\n"
             "    with mp.get_context('spawn').Pool(1) as pool:\n"
-            "        print(pr.current_iterations('sapien'), "
-            "pool.apply(pr.current_iterations, ('sapien',)))")
+            "        print(pr.get_iterations('sapien'), "
+            "pool.apply(pr.get_iterations, ('sapien',)))")
     scripts = os.path.dirname(pr.__file__)
 
     def run(patch: str | None) -> str:
         env = {k: v for k, v in os.environ.items() if k != pr.PATCH_ENV}
-        env["PYTHONPATH"] = str(tmp_path)
+        env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), scripts])   # as the script sets it
         if patch:
             env[pr.PATCH_ENV] = patch
         return subprocess.run([sys.executable, "-c", code, scripts], env=env, text=True,
