@@ -55,8 +55,8 @@ from safetensors.torch import load as load_tensors
 from safetensors.torch import save as save_tensors
 
 from resbench.baselines.base import Policy
-from resbench.tasks.atomic import atomic_write
-from resbench.tasks.config import ConfigError, apply_overrides, to_dict
+from resbench.core.atomic import atomic_write
+from resbench.core.config import ConfigError, apply_overrides, to_dict
 
 POLICY_CLASS = "bc"
 """``policy_class`` in a BC checkpoint's ``policy.json``."""

@@ -40,8 +40,8 @@ import numpy as np
 from resbench.baselines.base import Method, RunContext, Trained
 from resbench.baselines.bc import (POLICY_CLASS, POLICY_JSON, BcConfig, bc_checkpoint_info,
                                    load_bc, save_bc, train_bc)
-from resbench.tasks.atomic import atomic_write
-from resbench.tasks.config import to_dict
+from resbench.core.atomic import atomic_write
+from resbench.core.config import to_dict
 from resbench.tasks.demos.consistency import CONSISTENCY_SELECTIONS, pool_map
 from resbench.tasks.demos.dataset import SELECTIONS, load_dataset, select_episodes
 

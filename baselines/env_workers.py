@@ -163,7 +163,7 @@ def _ref(fn, what: str) -> str:
     """``"module:qualname"`` of a module-level function (a worker imports it by that name)."""
     name = f"{getattr(fn, '__module__', None)}:{getattr(fn, '__qualname__', '')}"
     try:
-        from resbench.tasks.registry import load_entry_point
+        from resbench.core.entry_points import load_entry_point
         ok = "<" not in name and load_entry_point(name) is fn
     except (ImportError, ValueError):
         ok = False
@@ -198,7 +198,7 @@ def _payload(make_env: EnvFactory, n: int, wrist_of: WristFn | None,
 
 def _unpack(payload: str) -> tuple[EnvFactory, int, WristFn | None, bool]:
     from resbench.tasks.env import EnvSpec
-    from resbench.tasks.registry import load_entry_point
+    from resbench.core.entry_points import load_entry_point
     d = json.loads(payload)
     env = d["env"]
     make_env = EnvSpec.from_json(env["spec"]) if "spec" in env else \

@@ -10,8 +10,8 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass, field
 
-from resbench.tasks.config import apply_overrides
-from resbench.tasks.registry import load_entry_point
+from resbench.core.config import apply_overrides
+from resbench.core.entry_points import load_entry_point
 
 
 class UnknownMethodError(KeyError):

@@ -52,7 +52,7 @@ from typing import Sequence
 
 import numpy as np
 import scipy.linalg
-from resbench.tasks.atomic import atomic_write
+from resbench.core.atomic import atomic_write
 from resbench.tasks.geometry import (
     quat_conj,
     quat_exp,

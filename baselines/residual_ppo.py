@@ -108,8 +108,8 @@ from resbench.baselines.uncertainty import DemoUncertainty
 from resbench.baselines.torch_state import optimizer_from, optimizer_to, read_state, write_state
 from resbench.baselines.uncertainty_ppo import UncertaintyLossPPO
 from resbench.baselines.vec_env import EnvBatch, TaskVecEnv, WorkerPool
-from resbench.tasks.atomic import atomic_write
-from resbench.tasks.config import apply_overrides, to_dict
+from resbench.core.atomic import atomic_write
+from resbench.core.config import apply_overrides, to_dict
 from resbench.tasks.demos.dataset import load_dataset
 
 __all__ = ["ResidualPolicy", "ResidualPpoConfig", "ResidualPpoMethod", "ResidualVecEnv",

@@ -98,8 +98,8 @@ from resbench.baselines.residual import (
     FEATURE_DIM, ResidualComposer, ResidualEnv, ResidualScale, make_gate, residual_policy)
 from resbench.baselines.torch_state import (
     optimizer_from, optimizer_to, read_state, tensors_path, write_state)
-from resbench.tasks.config import to_dict
-from resbench.tasks.atomic import atomic_write
+from resbench.core.config import to_dict
+from resbench.core.atomic import atomic_write
 
 CHECKPOINT_JSON = "residual_sac.json"
 CHECKPOINT_TENSORS = "residual_sac.safetensors"
@@ -1006,7 +1006,7 @@ def load_policy(work_dir: Path, demos: Callable[[int, int], np.ndarray],
     if meta.get("max_episode_steps") != max_episode_steps:
         raise ValueError(f"the policy in {work_dir} was trained with {meta.get('max_episode_steps')}"
                          f"-step episodes; the evaluation task has {max_episode_steps}")
-    from resbench.tasks.config import apply_overrides
+    from resbench.core.config import apply_overrides
     config = meta.get("config")
     if isinstance(config, dict):
         # a policy saved before ``test_policy`` existed was scored with its mean action, one

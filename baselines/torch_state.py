@@ -11,7 +11,7 @@ import torch
 from safetensors.torch import load as load_tensors
 from safetensors.torch import save as save_tensors
 
-from resbench.tasks.atomic import atomic_write
+from resbench.core.atomic import atomic_write
 
 
 def optimizer_to(prefix: str, opt: torch.optim.Optimizer, tensors: dict) -> dict:

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 
 from resbench.protocol import Protocol, ProtocolError, check_root_seed
 from resbench.results.hashing import short_hash
-from resbench.tasks.config import ConfigError, apply_overrides, to_dict
+from resbench.core.config import ConfigError, apply_overrides, to_dict
 
 OVERRIDE_SECTIONS = ("task", "method", "protocol")
 """Sections of ``--set SECTION.FIELD=VALUE`` and of a sweep's ``[overrides.SECTION]``."""

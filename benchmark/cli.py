@@ -302,7 +302,8 @@ def _teacher_demos(args, spec, task_overrides: dict | None) -> int:
 def cmd_demos(args) -> int:
     from resbench.datasets import demo_metadata, save_demos
     from resbench.tasks.env import make_task
-    from resbench.tasks.registry import load_entry_point, resolve
+    from resbench.core.entry_points import load_entry_point
+    from resbench.tasks.registry import resolve
     from resbench.tasks.sim import check_engine_name
     overrides = parse_set(args.set)
     if set(overrides) - {"task"}:
@@ -390,7 +391,7 @@ def cmd_study(args) -> int:
                              f"{args.out}` (or the block-insertion study) first") from None
         dest = Path(args.out) / "transfer"
         dest.mkdir(parents=True, exist_ok=True)
-        from resbench.tasks.atomic import atomic_write
+        from resbench.core.atomic import atomic_write
         with atomic_write(dest / "table.md") as f:
             f.write(md)
         with atomic_write(dest / "table.json") as f:
@@ -593,7 +594,7 @@ def main(argv: list[str] | None = None) -> int:
     from resbench.protocol import ProtocolError
     from resbench.results.records import RecordError
     from resbench.results.tables import TableError
-    from resbench.tasks.config import ConfigError
+    from resbench.core.config import ConfigError
     from resbench.tasks.registry import UnknownTaskError
     from resbench.tasks.sim import UnknownEngineError
     usage = (UnknownTaskError, UnknownMethodError, UnknownEngineError, ConfigError, UsageError,

@@ -25,9 +25,10 @@ from typing import Callable
 import numpy as np
 from resbench.results.hashing import short_hash
 from resbench.results.records import write_json_atomic
-from resbench.tasks.atomic import atomic_write
-from resbench.tasks.config import to_dict
-from resbench.tasks.registry import TaskSpec, load_entry_point
+from resbench.core.atomic import atomic_write
+from resbench.core.config import to_dict
+from resbench.core.entry_points import load_entry_point
+from resbench.tasks.registry import TaskSpec
 
 
 def _cache_root() -> Path:

@@ -151,14 +151,14 @@ def load(ref: PolicyRef, rc: ResolvedCell, make_env: Callable) -> Callable:
     if ref.kind == "checkpoint":
         from resbench.baselines.methods import POLICY_LOADERS
         from resbench.datasets import demos_for
-        from resbench.tasks.registry import load_entry_point
+        from resbench.core.entry_points import load_entry_point
         spec, cfg = build_task_config(rc)
         meta = json.loads((Path(ref.ref) / "policy.json").read_text())
         train_cfg = meta.get("task_config")
         # The ProMP is refitted from the training task's demonstrations (engine-independent).
         demo_cfg = cfg
         if train_cfg is not None:
-            from resbench.tasks.config import apply_overrides
+            from resbench.core.config import apply_overrides
             demo_cfg = apply_overrides(type(cfg)(), train_cfg, "trained task config")
         loader = load_entry_point(POLICY_LOADERS[ref.identity["policy_class"]])
         try:

@@ -28,8 +28,9 @@ import typing
 from typing import Any
 
 from resbench.baselines.methods import UnknownMethodError, methods, resolve_method
-from resbench.tasks.config import apply_overrides, to_dict
-from resbench.tasks.registry import UnknownTaskError, aliases, load_entry_point, registry, resolve
+from resbench.core.config import apply_overrides, to_dict
+from resbench.core.entry_points import load_entry_point
+from resbench.tasks.registry import UnknownTaskError, aliases, registry, resolve
 
 _SECTION_RE = re.compile(r"^\*\*(?P<title>[^*\n]+?)[.:]?\*\*[.:]?", re.MULTILINE)
 _HEADING_RE = re.compile(r"^.+\n[-=~]{3,}\s*$", re.MULTILINE)

@@ -3,8 +3,8 @@
 ``code_identity()`` is stored in every record::
 
     {"resbench": "0.1.0",               # package version
-     "source_hash": "…16 hex…",         # SHA-256 over the .py files of resbench, resbench.tasks
-                                        # and resbench.baselines (path + bytes)
+     "source_hash": "…16 hex…",         # SHA-256 over the .py files of resbench, resbench.core,
+                                        # resbench.tasks and resbench.baselines (path + bytes)
      "git_commit": "…" | null,          # commit of the checkout, if there is one
      "git_dirty": true | false | null,  # uncommitted changes to tracked files (null: unknown)
      "versions": {package: version}}    # python, engines and the libraries that shape results
@@ -30,7 +30,7 @@ from resbench import __version__
 
 _VERSIONED = ("numpy", "scipy", "gymnasium", "pybullet", "sapien", "pin", "torch",
               "stable-baselines3", "rsl-rl-lib", "mani-skill", "scikit-learn")
-_PACKAGES = ("resbench", "resbench.tasks", "resbench.baselines")
+_PACKAGES = ("resbench", "resbench.core", "resbench.tasks", "resbench.baselines")
 """The packages whose source makes a record (the leaderboard only reads records)."""
 
 

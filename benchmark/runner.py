@@ -24,9 +24,10 @@ from resbench.cell import Cell, ResolvedCell, resolve_cell
 from resbench.datasets import demos_for, teacher_dataset_for
 from resbench.provenance import code_identity
 from resbench.results.records import SCHEMA, now_utc, validate_record, write_json_atomic
-from resbench.tasks.config import apply_overrides, to_dict
+from resbench.core.config import apply_overrides, to_dict
 from resbench.tasks.env import EnvSpec, TaskEnv
-from resbench.tasks.registry import TaskSpec, load_entry_point
+from resbench.core.entry_points import load_entry_point
+from resbench.tasks.registry import TaskSpec
 from resbench.tasks.sim import engine_version
 
 Progress = Callable[[int, int, str], None]

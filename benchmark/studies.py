@@ -72,7 +72,7 @@ import numpy as np
 
 from resbench.results import stats
 from resbench.results.tables import _f, load_cells
-from resbench.tasks.atomic import atomic_write
+from resbench.core.atomic import atomic_write
 
 DEFAULT_SEEDS = (0, 1, 2)
 DEFAULT_BUDGET_STEPS = 200_000

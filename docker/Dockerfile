@@ -53,6 +53,7 @@ RUN TORCH_INDEX_URL=${TORCH_INDEX_URL} bash scripts/install.sh runtime --lock re
 # 2. The package (setup.cfg's package_dir folders), without dependencies, then `pip check`.
 COPY setup.cfg pyproject.toml README.md ./
 COPY benchmark/ benchmark/
+COPY core/ core/
 COPY tasks/ tasks/
 COPY baselines/ baselines/
 COPY leaderboard/ leaderboard/

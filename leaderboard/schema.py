@@ -449,7 +449,7 @@ class Submission(_Model):
 
 def export_schema(path: Path | str = SCHEMA_PATH) -> Path:
     """Write ``Submission.model_json_schema()`` to ``path`` (sorted keys, one trailing newline)."""
-    from resbench.tasks.atomic import atomic_write
+    from resbench.core.atomic import atomic_write
     text = json.dumps(Submission.model_json_schema(), indent=2, sort_keys=True,
                       ensure_ascii=False) + "\n"
     with atomic_write(path) as f:

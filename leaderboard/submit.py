@@ -40,7 +40,7 @@ from resbench.leaderboard.schema import (ARTIFACT_SUFFIXES, FILE_NAME_PATTERN, M
 from resbench.leaderboard.validate import (MAX_SIDECAR_BYTES, accepted_policy_specs,
                                            read_json_file, safetensors_problem)
 from resbench.results.records import RecordError, spec_difference, validate_record
-from resbench.tasks.atomic import atomic_write
+from resbench.core.atomic import atomic_write
 
 _FILE_NAME_RE = re.compile(FILE_NAME_PATTERN)
 

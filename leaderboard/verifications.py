@@ -42,7 +42,7 @@ from pydantic_core import PydanticCustomError
 from resbench.args import UsageError
 from resbench.leaderboard.problems import error_problems
 from resbench.leaderboard.schema import Description, Rate, RootSeed, Sha256, check_text
-from resbench.tasks.atomic import atomic_write
+from resbench.core.atomic import atomic_write
 
 MAX_HIDDEN_EPISODES = 10 ** 7
 MAX_VERIFICATIONS_BYTES = 10 * 2 ** 20

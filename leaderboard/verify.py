@@ -109,7 +109,7 @@ def verify_submission(path: Path | str, secret: bytes, hidden_sets: int = 2,
     from resbench.cell import Cell, ResolvedCell
     from resbench.datasets import demos_for
     from resbench.runner import build_task_config, make_env_factory
-    from resbench.tasks.registry import load_entry_point
+    from resbench.core.entry_points import load_entry_point
 
     path = Path(path)
     if not 1 <= hidden_sets <= 20:

@@ -51,7 +51,7 @@ def bench(task: str, backend: str, episodes: int, workers: int, repeats: int,
     from resbench.baselines.base import evaluate, evaluate_batched
     from resbench.baselines.env_workers import WorkerPool
     from resbench.protocol import Protocol
-    from resbench.tasks.config import to_dict
+    from resbench.core.config import to_dict
     from resbench.tasks.env import EnvSpec, make_task
 
     seeds = Protocol().eval_seeds(100)[:episodes]

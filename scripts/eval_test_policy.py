@@ -28,7 +28,7 @@ from pathlib import Path
 from resbench.baselines.sac import TEST_ACTORS, actor_file
 from resbench.cli import main as benchmark
 from resbench.results.records import load_record
-from resbench.tasks.atomic import atomic_write
+from resbench.core.atomic import atomic_write
 
 
 def main() -> None:

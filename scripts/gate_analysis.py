@@ -135,7 +135,7 @@ def main(argv=None) -> int:
         print(f"| {r['engine']} | (both) | gates agree on {r['agreement']:.0%} of steps; "
               f"{who} success {r[key]:.0%} | | | |")
     if a.json:
-        from resbench.tasks.atomic import atomic_write
+        from resbench.core.atomic import atomic_write
         with atomic_write(a.json) as f:   # the same JSON as before (NaN where a gate never opens)
             json.dump(res, f, indent=1)
     return 0

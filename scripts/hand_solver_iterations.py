@@ -31,7 +31,8 @@ import numpy as np
 from resbench.protocol import Protocol
 from resbench.results.records import write_json_atomic
 from resbench.tasks.env import TaskEnv
-from resbench.tasks.registry import load_entry_point, resolve
+from resbench.core.entry_points import load_entry_point
+from resbench.tasks.registry import resolve
 
 METRICS = ("max_tip_error", "coverage", "tip_error")
 """End-of-episode info entries kept per episode (those the task reports)."""

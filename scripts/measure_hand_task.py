@@ -21,7 +21,8 @@ import numpy as np
 
 from resbench.protocol import Protocol
 from resbench.tasks.env import TaskEnv
-from resbench.tasks.registry import load_entry_point, resolve
+from resbench.core.entry_points import load_entry_point
+from resbench.tasks.registry import resolve
 from resbench.tasks.sim.base import RenderUnavailable
 
 NOISES = (0.0, 0.005, 0.01, 0.02)

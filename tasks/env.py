@@ -11,7 +11,7 @@ import numpy as np
 
 from resbench.tasks.registry import TaskSpec, resolve
 from resbench.tasks.base import Task
-from resbench.tasks.config import apply_overrides
+from resbench.core.config import apply_overrides
 from resbench.tasks.sim import ENGINES, make_engine
 
 
@@ -36,7 +36,7 @@ class EnvSpec:
     backend: str
 
     def __call__(self) -> "TaskEnv":
-        from resbench.tasks.registry import load_entry_point
+        from resbench.core.entry_points import load_entry_point
         cls = load_entry_point(self.entry_point)
         cfg = apply_overrides(cls.config_class(), self.config,
                               f"{self.entry_point} env spec config")

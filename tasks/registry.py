@@ -2,8 +2,8 @@
 
 - Ids are versioned, ``<name>-v<version>`` (one regex, ``TASK_ID_RE``); a bare ``<name>`` is an
   alias of the highest registered version.
-- Entry points are ``"module:attr"`` strings, imported only when a task is made, so listing the
-  registry imports no physics engine.
+- Entry points are ``"module:attr"`` strings, imported only when a task is made
+  (``resbench.core.entry_points``), so listing the registry imports no physics engine.
 - A failed lookup raises ``UnknownTaskError`` with close names (``difflib.get_close_matches``).
 - ``TaskSpec`` round-trips through JSON (``to_json`` / ``from_json``).
 """
@@ -11,11 +11,11 @@
 from __future__ import annotations
 
 import difflib
-import importlib
 import json
 import re
 from dataclasses import asdict, dataclass, field
-from typing import Any
+
+from resbench.core.entry_points import load_entry_point
 
 TASK_ID_RE = re.compile(r"^(?P<name>[a-z][a-z0-9]*(?:-[a-z0-9]+)*)-v(?P<version>[0-9]+)$")
 
@@ -101,16 +101,6 @@ class TaskSpec:
 
     def load_class(self) -> type:
         return load_entry_point(self.entry_point)
-
-
-def load_entry_point(entry_point: str) -> Any:
-    """Import ``"module:attr"`` and return the attribute."""
-    mod_name, _, attr = entry_point.partition(":")
-    module = importlib.import_module(mod_name)
-    try:
-        return getattr(module, attr)
-    except AttributeError:
-        raise ImportError(f"entry point {entry_point!r}: module {mod_name} has no {attr!r}") from None
 
 
 registry: dict[str, TaskSpec] = {}

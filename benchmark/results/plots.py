@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Iterable
 
 import numpy as np
-from resbench.tasks.atomic import atomic_write
+from resbench.core.atomic import atomic_write
 
 from resbench.results import stats
 from resbench.results.tables import group_records

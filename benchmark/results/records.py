@@ -43,7 +43,7 @@ from resbench.cell import Cell, CellError, ResolvedCell
 from resbench.protocol import ProtocolError
 from resbench.provenance import code_difference, code_identity, same_code
 from resbench.results.hashing import canonical_json, short_hash  # noqa: F401 (re-exported)
-from resbench.tasks.atomic import atomic_write
+from resbench.core.atomic import atomic_write
 
 SCHEMA = "resbench.record/2"
 RECORD_NAME_RE = re.compile(r"^seed\d+-[0-9a-f]{12}\.json$")

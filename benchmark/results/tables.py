@@ -42,7 +42,7 @@ from resbench.results import stats
 from resbench.results.hashing import short_hash
 from resbench.results.records import RecordError, iter_records, load_record, write_json_atomic
 from resbench.results.records import spec_difference
-from resbench.tasks.atomic import atomic_write
+from resbench.core.atomic import atomic_write
 
 TABLE_SCHEMA = "resbench.score_table/2"
 

@@ -34,7 +34,7 @@ from resbench.runner import work_dir_for
 from resbench.sweeps.plan import Resolver, plan_cells, resolve_all, sweep_resolver
 from resbench.sweeps.progress import Progress
 from resbench.sweeps.spec import SweepError, SweepSpec
-from resbench.tasks.atomic import TEMP_PREFIX, TEMP_SUFFIX
+from resbench.core.atomic import TEMP_PREFIX, TEMP_SUFFIX
 
 LOCK_NAME = ".sweep.lock"
 """Lock file in the output directory; one sweep at a time writes there."""

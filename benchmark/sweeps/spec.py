@@ -28,7 +28,7 @@ from typing import Callable
 
 from resbench.args import UsageError, parse_seeds
 from resbench.cell import Cell, check_sections
-from resbench.tasks.config import ConfigError
+from resbench.core.config import ConfigError
 
 
 class SweepError(UsageError):

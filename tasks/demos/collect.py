@@ -50,7 +50,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from resbench.tasks.config import to_dict
+from resbench.core.config import to_dict
 from resbench.tasks.demos.dataset import (DatasetError, DatasetWriter, EpisodeData,
                                           load_dataset, partial_dir, sidecar_path)
 from resbench.tasks.demos.teacher import Teacher, check_strategy
@@ -120,7 +120,7 @@ def no_teacher_error(spec) -> CollectionError:
 def teacher_factory(spec) -> Callable:
     """The teacher factory ``f(task) -> Teacher`` of task ``spec`` (a ``TaskSpec``);
     ``CollectionError`` if the task has none."""
-    from resbench.tasks.registry import load_entry_point
+    from resbench.core.entry_points import load_entry_point
     if not spec.teacher_entry_point:
         raise no_teacher_error(spec)
     return load_entry_point(spec.teacher_entry_point)

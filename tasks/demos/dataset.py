@@ -38,7 +38,7 @@ place. While a collection runs, its state is a directory ``<name>.h5.partial/``:
 - ``shard_<j>.h5``: ``commit_every`` consecutive episodes, each shard written whole to a temp
   file, fsynced and renamed (``_atomic_h5``), never touched again;
 - ``index.json``: the partial sidecar (the layout above plus ``"shards": [{"file", "episodes"}]``),
-  rewritten atomically (``resbench.tasks.atomic.atomic_write``) *after* each new shard is durable.
+  rewritten atomically (``resbench.core.atomic.atomic_write``) *after* each new shard is durable.
 
 Invariant: **the (partial or final) sidecar lists exactly the complete episodes.** Every episode
 the index lists lies in a shard that was fsynced before the index named it; a shard the index
@@ -77,7 +77,7 @@ from typing import Any, Callable, Iterator, Sequence
 import h5py
 import numpy as np
 
-from resbench.tasks.atomic import atomic_path, atomic_write, fsync_path
+from resbench.core.atomic import atomic_path, atomic_write, fsync_path
 
 FORMAT = "resbench.demos/1"
 """``format`` of the HDF5 file's root attrs, the sidecar and the partial index."""
@@ -246,7 +246,7 @@ def _read_episode(g: h5py.Group) -> EpisodeData:
 @contextlib.contextmanager
 def _atomic_h5(path: Path) -> Iterator[h5py.File]:
     """An HDF5 file written on a temp file beside ``path`` and renamed over it when complete
-    (``resbench.tasks.atomic.atomic_path``)."""
+    (``resbench.core.atomic.atomic_path``)."""
     with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
         f.attrs["format"] = FORMAT
         yield f

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from resbench.baselines.bc import BcConfig, load_bc, train_bc
-from resbench.tasks.config import ConfigError, apply_overrides
+from resbench.core.config import ConfigError, apply_overrides
 
 SMALL = BcConfig(hidden_sizes=(64, 64), batch_size=64, epochs=40, learning_rate=3e-3,
                  val_fraction=0.2)

@@ -21,7 +21,7 @@ from resbench.cli import main  # noqa: E402
 from resbench.protocol import Protocol  # noqa: E402
 from resbench.results.records import load_record  # noqa: E402
 from resbench.runner import make_env_factory, run_cell, score_policy  # noqa: E402
-from resbench.tasks.config import ConfigError, apply_overrides  # noqa: E402
+from resbench.core.config import ConfigError, apply_overrides  # noqa: E402
 from resbench.tasks.demos.dataset import load_dataset  # noqa: E402
 
 BACKEND = "sapien"   # the faster engine on this two-link toy

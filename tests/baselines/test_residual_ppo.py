@@ -24,7 +24,7 @@ from resbench.baselines.uncertainty import DemoUncertainty  # noqa: E402
 from resbench.baselines.vec_env import TaskVecEnv  # noqa: E402
 from resbench.cell import Cell, resolve_cell  # noqa: E402
 from resbench.runner import make_env_factory, run_cell  # noqa: E402
-from resbench.tasks.registry import load_entry_point  # noqa: E402
+from resbench.core.entry_points import load_entry_point  # noqa: E402
 
 torch.set_num_threads(1)
 LOW, HIGH = np.array([-1.0], np.float32), np.array([1.0], np.float32)

@@ -131,7 +131,7 @@ def test_workers_get_their_env_factory_as_json_never_pickled():
     import json
 
     from resbench.baselines.env_workers import _payload, _unpack, task_wrist
-    from resbench.tasks.config import to_dict
+    from resbench.core.config import to_dict
     from resbench.tasks.env import EnvSpec, make_task
 
     spec_, task = make_task("trigger-lever-v1")
@@ -222,7 +222,7 @@ def test_batched_evaluation_gives_the_outcomes_of_one_env_evaluating_the_seeds_i
     (so an episode must not depend on the episodes its env ran before)."""
     from resbench.baselines.base import evaluate, evaluate_batched
     from resbench.baselines.env_workers import EnvBatch, WorkerPool
-    from resbench.tasks.config import to_dict
+    from resbench.core.config import to_dict
     from resbench.tasks.env import EnvSpec, make_task
 
     spec_, task = make_task("test-tube-rack-v1")     # its return differs from seed to seed

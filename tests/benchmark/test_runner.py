@@ -9,7 +9,7 @@ from resbench.cell import Cell, CellError, resolve_cell
 from resbench.protocol import EVAL, Protocol, episode_seed
 from resbench.results.records import validate_record
 from resbench.runner import run_cell
-from resbench.tasks.config import ConfigError
+from resbench.core.config import ConfigError
 
 SHORT = {"task": {"episode_seconds": 1.0},
          "protocol": {"eval_episodes": 3, "curve_episodes": 2, "curve_every": 1}}

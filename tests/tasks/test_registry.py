@@ -5,7 +5,7 @@ import sys
 import pytest
 
 from resbench.tasks import registry
-from resbench.tasks.config import ConfigError, apply_overrides
+from resbench.core.config import ConfigError, apply_overrides
 from resbench.tasks.registry import (RegistrationError, TaskSpec, UnknownTaskError, aliases,
                                      resolve)
 from resbench.tasks.block_insertion import BlockInsertionConfig

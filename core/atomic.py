@@ -1,7 +1,7 @@
 """Atomic file writes: a reader sees the old file or the whole new one, never a partial one.
 
-Lives in the lowest layer (``resbench.tasks``) because every package writes results, datasets or
-checkpoints; all of them use this one function.
+Lives in ``resbench.core``, which every layer imports, because every package writes results,
+datasets or checkpoints; all of them use this one function.
 """
 
 from __future__ import annotations
