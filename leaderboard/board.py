@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from resbench.args import UsageError
+from resbench.leaderboard import render
 from resbench.leaderboard.problems import safe_text
 from resbench.leaderboard.schema import Submission
 from resbench.leaderboard.validate import validate_file
@@ -207,15 +208,6 @@ def score_rows(entries: list[Entry], verifications: dict[str, VerificationEntry]
     return rows
 
 
-def curve_series(sub: Submission) -> tuple[list[int], list[float]]:
-    """IQM across seeds of the success rate at each curve point (the union of the seeds'
-    points; each uses the seeds that have it). A fixed method has one point, at its budget."""
-    xs = sorted({c.train_episodes for s in sub.seeds for c in s.curve})
-    ys = [stats.iqm([c.success_rate for s in sub.seeds for c in s.curve if c.train_episodes == x])
-          for x in xs]
-    return xs, ys
-
-
 def _check_out(out: Path, submissions_dir: Path) -> None:
     sd = submissions_dir.resolve()
     if out.resolve() == sd or out.resolve() in sd.parents:
@@ -232,7 +224,6 @@ def build_board(submissions_dir: Path | str, out_dir: Path | str,
                 reps: int = BOOTSTRAP_REPS) -> Path:
     """Build the static site of SUBMISSIONS_DIR in ``out_dir`` (module docstring); returns
     ``out_dir``. ``verifications``: a verification file or ``None``."""
-    from resbench.leaderboard.render import render_html, write_curves
     root, out = Path(submissions_dir), Path(out_dir)
     _check_out(out, root)
     ver = load_verifications(verifications) if verifications is not None else {}
@@ -243,7 +234,7 @@ def build_board(submissions_dir: Path | str, out_dir: Path | str,
     parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
     try:
-        curves = write_curves(entries, rows, tmp)
+        curves = render.write_curves(entries, rows, tmp)
         board = {
             "schema": BOARD_SCHEMA,
             "built": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
@@ -256,7 +247,7 @@ def build_board(submissions_dir: Path | str, out_dir: Path | str,
         }
         (tmp / "board.json").write_text(json.dumps(board, indent=1, allow_nan=False,
                                                    ensure_ascii=False) + "\n", encoding="utf-8")
-        (tmp / "index.html").write_text(render_html(board), encoding="utf-8")
+        (tmp / "index.html").write_text(render.render_html(board), encoding="utf-8")
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o777 & ~umask)

@@ -25,6 +25,9 @@ import html
 import re
 from pathlib import Path
 
+from resbench.leaderboard.schema import Submission
+from resbench.results import stats
+
 COLUMNS = ("rank", "method", "iqm", "poi", "engine", "verified", "date", "links")
 _HEADERS = {"rank": "Rank", "method": "Method", "iqm": "IQM [95% CI]", "poi": "P(&gt; promp)",
             "engine": "Engine", "verified": "Verified", "date": "Date", "links": "Links"}
@@ -207,13 +210,21 @@ def render_html(board: dict) -> str:
         + "".join(parts) + f"<script>{_SCRIPT}</script></body></html>\n")
 
 
+def curve_series(sub: Submission) -> tuple[list[int], list[float]]:
+    """IQM across seeds of the success rate at each curve point (the union of the seeds'
+    points; each uses the seeds that have it). A fixed method has one point, at its budget."""
+    xs = sorted({c.train_episodes for s in sub.seeds for c in s.curve})
+    ys = [stats.iqm([c.success_rate for s in sub.seeds for c in s.curve if c.train_episodes == x])
+          for x in xs]
+    return xs, ys
+
+
 def write_curves(entries: list, rows: list, site: Path) -> dict[str, str]:
     """Draw ``site/curves/<task>.png`` per task; returns task → relative path."""
     from matplotlib import colormaps, rc_context
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from resbench.leaderboard.board import curve_series
     by_file = {e.file: e for e in entries}
     out: dict[str, str] = {}
     for task in sorted({r.task for r in rows}):

@@ -11,9 +11,8 @@ import pytest
 from pydantic import ValidationError
 
 from resbench.leaderboard import schema
-from resbench.leaderboard.consistency import spec_hash
 from resbench.leaderboard.problems import error_problems, json_path
-from resbench.leaderboard.schema import MIN_SEEDS, Submission, export_schema
+from resbench.leaderboard.schema import MIN_SEEDS, Submission, export_schema, spec_hash
 from resbench.leaderboard.submit import build_submission
 
 
