@@ -8,7 +8,7 @@ frame; between two actions the env runs 100 steps of 1 kHz torque control (Carte
 block's 0.5 kg nor the joints' friction, so with the benchmark's low gains a nominal trajectory
 tracks with millimetre-to-centimetre error — the error a residual policy has to learn to correct.
 The arm, its controller, the controller's model and the plant's joint friction are one robot
-object, ``make_robot("panda")`` (:class:`resbench.tasks.control.arm.PandaRobot`).
+object, ``make_robot("panda")`` (:class:`resbench.tasks.robots.panda.PandaRobot`).
 
 Frames. The *target frame* has its origin at the centre of the hole's mouth (top face of the
 target block), z up, x and y along the block's edges. The *tip frame* is the robot link
@@ -60,12 +60,12 @@ import gymnasium as gym
 import numpy as np
 
 from resbench.tasks.base import RatedTask
-from resbench.tasks.control.arm import PANDA_READY, PandaRobot
-from resbench.tasks.control.impedance import ImpedanceGains, JointFriction
+from resbench.tasks.control.friction import JointFriction
+from resbench.tasks.control.impedance import ImpedanceGains
 from resbench.tasks.geometry import (
     Pose, quat_angle, quat_conj, quat_exp, quat_mul, quat_normalize, quat_rotate, yaw_quat)
 from resbench.tasks.robots import make_robot
-from resbench.tasks.robots.panda import HeldBlock
+from resbench.tasks.robots.panda import PANDA_READY, HeldBlock, PandaRobot
 from resbench.tasks.sim.base import Camera, Engine
 
 ROBOT = "panda"

@@ -136,6 +136,15 @@ def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return quat_to_matrix(q) @ np.asarray(v, dtype=float)
 
 
+def axis_rotation(axis: int, angle: float) -> np.ndarray:
+    """Rotation matrix (3, 3) by ``angle`` radians about the x (0), y (1) or z (2) axis."""
+    c, s = math.cos(angle), math.sin(angle)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    m = np.eye(3)
+    m[i, i], m[i, j], m[j, i], m[j, j] = c, -s, s, c
+    return m
+
+
 def yaw_quat(yaw: float) -> np.ndarray:
     """Rotation by ``yaw`` radians about +z."""
     return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])

@@ -15,9 +15,9 @@ import gymnasium as gym
 import numpy as np
 
 from resbench.tasks.base import RatedTask
-from resbench.tasks.control.hand import HandRobot
 from resbench.tasks.geometry import Pose
 from resbench.tasks.robots import make_robot
+from resbench.tasks.robots.hand import HandRobot
 from resbench.tasks.sim.base import Engine
 
 

@@ -13,7 +13,7 @@ contact). The hand moves the lever through contact and friction only: nothing at
 Frames. The *lever frame* has its origin on the table under the hinge, z up, y along the hinge,
 the bar on its z axis at θ = 0. θ > 0 tilts the bar's top towards −x (the hinge axis is −y).
 The hand's mount frame is the world frame yawed by 90° (so the fingers never point along the
-mount's x axis, where the wrist's Euler angles are singular; ``resbench.tasks.robots.hands``).
+mount's x axis, where the wrist's Euler angles are singular; ``resbench.tasks.robots.hand_specs``).
 
 **Randomizations** (every draw from the env's seeded generator):
 - lever on the table: x ∈ ``lever_x``, y ∈ ``lever_y`` (m), yaw ∈ ``lever_yaw_deg``;

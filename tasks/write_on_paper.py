@@ -31,7 +31,7 @@ Frames. The *paper frame* has its origin at the centre of the paper's top surfac
 mount frame is the world frame yawed by ``MOUNT_YAW`` (−30°), so that the fingers, horizontal
 and pointing between −160° and −75° of world yaw in this task's start poses and grasps, stay
 ≥ 45° away from the mount's ±x axis (−30° / 150°), where the wrist's Euler angles are singular
-(``resbench.tasks.robots.hands``).
+(``resbench.tasks.robots.hand_specs``).
 
 **Randomizations** (every draw from the env's seeded generator):
 - holder (and the marker standing in it, upright) on the table: x ∈ ``holder_x``,

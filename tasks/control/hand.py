@@ -1,140 +1,51 @@
 """Joint position control of a floating-wrist hand on the engines' implicit joint drives.
 
 The policy gives position targets for the six wrist joints and the hand's *actuated* finger
-joints (``HandSpec.finger_joints``); the controller turns them into targets for every movable
-joint and hands those to the engine's drives (``Engine.set_joint_drive_targets``), whose SI
-gains come from the :class:`~resbench.tasks.robots.hands.HandSpec` (one place, mapped to each
-engine by the engine module):
+joints; the law turns them into targets for every movable joint, which the engine's drives
+track (``Engine.set_joint_drive_targets``) with the SI gains of the hand's spec
+(``resbench.tasks.robots.hand_specs.HandSpec``, mapped to each engine by the engine module):
 
 - mimic followers (Inspire's PIP and thumb joints) get ``q_f* = m q_l* + o`` from their
   leader's target, on both engines (PyBullet has no mimic joints; SAPIEN's are not built, so
-  the coupling is the same on both): a coupled joint follows through its own drive;
+  the coupling is the same on both): a coupled joint follows through its own drive
+  (:func:`joint_targets`);
 - ``wrist_z`` gets the feed-forward ``m g`` of the whole hand (it carries every moving link
   while the mount is upright), so the wrist drive's stiffness does not have to hold the hand up;
-  the other joints' gravity load stays with their drives.
+  the other joints' gravity load stays with their drives (:func:`wrist_feedforward`).
 
-A :class:`HandRobot` bundles the hand's URDF, this controller and its model (the spec), picked
-by name by a task (``HandRobot("allegro")``), as ManiSkill's agents bundle theirs.
+The robot object that applies this law is ``resbench.tasks.robots.hand.HandRobot``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from resbench.tasks.geometry import Pose, quat_rotate
-from resbench.tasks.robots.hands import (
-    HandSpec, hand_joint_names, hand_mass, hand_spec, hand_urdf, wrist_pose_from_q,
-    wrist_q_from_pose)
-from resbench.tasks.sim.base import Engine
-
 GRAVITY = 9.81
+"""m/s², the engines' default gravity (along −z of the world)."""
+
+WRIST_Z = 2
+"""Index of ``wrist_z`` in the joint vector (wrist x, y, z, roll, pitch, yaw, then fingers)."""
 
 
-class HandRobot:
-    """A floating-wrist hand: URDF (derived once), joint-target controller, joint bookkeeping.
+def joint_targets(action: np.ndarray, n_joints: int, leader_cols: np.ndarray,
+                  mimic: list[tuple[int, int, float, float]]) -> np.ndarray:
+    """All-joint drive targets (n_joints,) from an action (6 + len(leader_cols),).
 
-    Args:
-        hand: hand name (``"allegro"`` | ``"inspire"``).
-        name: articulation name in the engine.
-        mount: world pose of the wrist joints' mount frame (``load_urdf``'s base pose); the
-            wrist targets of an action are in this frame. Its z axis must be the world's (the
-            feed-forward on ``wrist_z`` assumes it). Pick it so that the fingers never point
-            along its x axis, where the wrist's Euler angles are singular (``hands``).
+    ``action[:6]`` are the wrist targets (joints 0-5), ``action[6:]`` the actuated finger
+    joints at positions ``leader_cols`` of the joint vector; each ``(f, l, m, o)`` of ``mimic``
+    (joint positions) sets the follower ``q*[f] = m q*[l] + o`` from its leader's target.
     """
-
-    def __init__(self, hand: str = "allegro", name: str = "hand", mount: Pose | None = None):
-        self.spec: HandSpec = hand_spec(hand)
-        self.name = name
-        self.mount = Pose.identity() if mount is None else mount
-        up = quat_rotate(self.mount.q, np.array([0.0, 0.0, 1.0]))
-        if abs(float(up[2]) - 1.0) > 1e-9:
-            raise ValueError(f"the hand's mount frame must keep the world's z axis up; its z "
-                             f"axis is {up.round(3).tolist()}")
-        self.joint_names = hand_joint_names(self.spec)
-        self.n_joints = len(self.joint_names)
-        self.n_actions = 6 + len(self.spec.finger_joints)
-        self.mass = hand_mass(self.spec)
-        self._kp, self._kd, self._limit = self.spec.drive_gains()
-        col = {j: i for i, j in enumerate(self.spec.all_finger_joints)}
-        self._leader_cols = np.array([6 + col[j] for j in self.spec.finger_joints], dtype=int)
-        self._mimic = [(6 + col[f], 6 + col[l], m, o) for f, l, m, o in self.spec.mimic]
-        self._low, self._high = _urdf_limits(hand_urdf(self.spec), self.joint_names)
-
-    # -- build ---------------------------------------------------------------------------------
-    def build(self, engine: Engine, self_collision: bool = False) -> None:
-        """Load the hand at the world origin (mount frame = world) and turn its drives on."""
-        engine.load_urdf(self.name, hand_urdf(self.spec), self.mount, fixed_base=True,
-                         self_collision=self_collision)
-        got = engine.joint_names(self.name)
-        if got != self.joint_names:
-            raise RuntimeError(f"engine joint order {got} differs from the hand's {self.joint_names}")
-        engine.set_joint_drives(self.name, self._kp, self._kd, self._limit)
-        tau = np.zeros(self.n_joints)
-        tau[2] = self.mass * GRAVITY          # wrist_z carries the whole hand
-        engine.set_joint_torques(self.name, tau)
-
-    # -- actions <-> joint targets ---------------------------------------------------------------
-    def action_limits(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(low, high)`` of an action: wrist x, y, z (m), roll, pitch, yaw (rad), then the
-        actuated finger joints (rad), from the URDF's joint limits."""
-        cols = np.concatenate([np.arange(6), self._leader_cols])
-        return self._low[cols].copy(), self._high[cols].copy()
-
-    def targets(self, action: np.ndarray) -> np.ndarray:
-        """All-joint drive targets (n_joints,) from an action (n_actions,)."""
-        q = np.zeros(self.n_joints)
-        q[:6] = action[:6]
-        q[self._leader_cols] = action[6:]
-        for f, l, m, o in self._mimic:
-            q[f] = m * q[l] + o
-        return q
-
-    def apply(self, engine: Engine, action: np.ndarray) -> None:
-        """Send an action's targets to the engine's drives (held until the next action)."""
-        engine.set_joint_drive_targets(self.name, self.targets(action))
-
-    @property
-    def hold_q_indices(self) -> tuple[int, ...]:
-        """Positions in the joint vector of the action's entries (wrist 6, actuated fingers):
-        ``q[hold_q_indices]`` is the action that holds the hand where it is."""
-        return tuple(int(i) for i in np.concatenate([np.arange(6), self._leader_cols]))
-
-    def rest_action(self, wrist_q) -> np.ndarray:
-        """The action holding the wrist at ``wrist_q`` (6,) with the fingers at rest."""
-        return np.concatenate([np.asarray(wrist_q, dtype=float), self.spec.rest_finger_q])
-
-    def reset(self, engine: Engine, wrist_q, finger_q=None) -> None:
-        """Teleport to ``wrist_q`` (6,) with fingers at ``finger_q`` (actuated, default rest),
-        zero velocity, drives targeting that configuration."""
-        finger = self.spec.rest_finger_q if finger_q is None else finger_q
-        action = np.concatenate([np.asarray(wrist_q, dtype=float), finger])
-        q = self.targets(action)
-        engine.set_joint_state(self.name, q, np.zeros(self.n_joints))
-        engine.set_joint_drive_targets(self.name, q)
-
-    # -- state ---------------------------------------------------------------------------------
-    def wrist_pose(self, engine: Engine) -> Pose:
-        """World pose of the palm frame (read from the engine)."""
-        return engine.get_link_pose(self.name, self.spec.palm_link)
-
-    def wrist_pose_of_action(self, action: np.ndarray) -> Pose:
-        """World palm pose an action's wrist targets ask for (eq. 1 of ``hands``)."""
-        return self.mount * wrist_pose_from_q(action[:6])
-
-    def wrist_q(self, palm_world: Pose, q_ref=None) -> np.ndarray:
-        """Wrist joint targets (6,) that put the palm at world pose ``palm_world``, the Euler
-        solution nearest ``q_ref`` (6,) (continuous target sequences)."""
-        return wrist_q_from_pose(self.mount.inv() * palm_world, q_ref)
+    q = np.zeros(n_joints)
+    q[:6] = action[:6]
+    q[leader_cols] = action[6:]
+    for f, l, m, o in mimic:
+        q[f] = m * q[l] + o
+    return q
 
 
-def _urdf_limits(path, joints: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    """``(lower, upper)`` of ``joints`` from the URDF's ``<limit>`` tags."""
-    import xml.etree.ElementTree as ET
-
-    by_name = {j.get("name"): j for j in ET.parse(str(path)).getroot().findall("joint")}
-    low, high = [], []
-    for name in joints:
-        lim = by_name[name].find("limit")
-        low.append(float(lim.get("lower")))
-        high.append(float(lim.get("upper")))
-    return np.array(low), np.array(high)
+def wrist_feedforward(mass: float, n_joints: int) -> np.ndarray:
+    """Constant joint forces (n_joints,): ``m g`` on ``wrist_z`` (N, the hand's weight carried
+    while the mount is upright), 0 elsewhere."""
+    tau = np.zeros(n_joints)
+    tau[WRIST_Z] = mass * GRAVITY
+    return tau

@@ -34,9 +34,6 @@ from resbench.tasks.control.kernels import (arm_torque, impedance_friction_torqu
 from resbench.tasks.geometry import Pose, quat_to_matrix
 from resbench.tasks.robots.model import RobotModel
 
-# Franka Emika Panda joint torque limits (N·m), from the robot's datasheet.
-PANDA_TORQUE_LIMITS = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
-
 
 @dataclass(frozen=True)
 class ImpedanceGains:
@@ -75,10 +72,12 @@ class CartesianImpedanceController:
 
     Usage: ``set_target(pose, q)`` at the policy rate (10 Hz), ``torque(q, qd)`` at 1 kHz.
     The null-space posture ``posture`` is read by ``set_target`` (set it before).
+    ``torque_limits`` (n,) N·m are the robot's joint torque limits; every torque is clipped to
+    them.
     """
 
-    def __init__(self, model: RobotModel, gains: ImpedanceGains = ImpedanceGains(),
-                 torque_limits=PANDA_TORQUE_LIMITS, posture: np.ndarray | None = None):
+    def __init__(self, model: RobotModel, gains: ImpedanceGains = ImpedanceGains(), *,
+                 torque_limits, posture: np.ndarray | None = None):
         self.model = model
         self.gains = gains
         self.tau_max = np.asarray(torque_limits, dtype=float)
@@ -211,31 +210,3 @@ class ChainModel:
     def packed(self) -> np.ndarray:
         """The chain as ``kernels.arm_torque`` reads it (``kernels.pack_chain``)."""
         return pack_chain(self.P, self.F, self.mass, self.lever, self.gravity)
-
-
-@dataclass(frozen=True)
-class JointFriction:
-    """Friction of the plant's joints, applied by the robot on every engine alike, never
-    modelled by the controller: τ_f = −b q̇ − f_c tanh(q̇ / v_s), integrated linearly implicitly
-    in q̇ (``resbench.tasks.control.arm.PlantJointFriction``).
-
-    Values are of the order identified for the Panda (Gaz et al., "Dynamic Identification of the
-    Franka Emika Panda Robot", RA-L 2019, report Coulomb terms of ≈ 0.2–0.7 N·m per joint).
-    """
-
-    viscous: tuple[float, ...] = (0.1, 0.1, 0.1, 0.1, 0.05, 0.05, 0.05)
-    """b, N·m·s/rad, per joint."""
-    coulomb: tuple[float, ...] = (0.5, 0.5, 0.5, 0.5, 0.2, 0.2, 0.2)
-    """f_c, N·m, per joint."""
-    stribeck_velocity: float = 0.01
-    """v_s, rad/s: smoothing of the Coulomb term around zero velocity."""
-
-    def __post_init__(self) -> None:
-        for name in ("viscous", "coulomb"):
-            v = getattr(self, name)
-            if len(v) != 7 or any(not x >= 0 for x in v):
-                raise ValueError(f"joint_friction.{name} = {list(v)!r} must list 7 numbers >= 0 "
-                                 f"(one per Panda joint)")
-        if not self.stribeck_velocity > 0:
-            raise ValueError(f"joint_friction.stribeck_velocity = {self.stribeck_velocity!r} "
-                             f"must be > 0")

@@ -3,7 +3,7 @@
 The 1 kHz loop runs 100 times per policy step. In numpy every small operation costs about a
 microsecond of Python dispatch, and the law plus the friction took ~20 of them (measured
 ≈ 40 µs per step, as much as PyBullet's physics step of the scene). The formulas here are
-exactly those of :mod:`resbench.tasks.control.impedance` and :mod:`resbench.tasks.control.arm`
+exactly those of :mod:`resbench.tasks.control.impedance` and :mod:`resbench.tasks.control.friction`
 (their docstrings), written as loops and compiled once per machine (``cache=True``: the
 compiled code is cached beside this file). The model's terms (the frame's pose and Jacobian,
 g(q)) are pinocchio's: either from pinocchio's calls at every step, or — for a serial chain of

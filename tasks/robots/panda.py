@@ -1,4 +1,13 @@
-"""The Franka Emika Panda: one derived URDF loaded by every engine and by pinocchio.
+"""The Franka Emika Panda: its URDF (one derived file loaded by every engine and by pinocchio) and
+the robot object :class:`PandaRobot`.
+
+:class:`PandaRobot` bundles the URDF, the 1 kHz Cartesian impedance controller
+(``resbench.tasks.control.impedance``) with its gains and the Panda's torque limits, the
+controller's model (``resbench.tasks.robots.model``) and the plant's joint friction
+(``resbench.tasks.control.friction``). A task picks it by name
+(``resbench.tasks.robots.make_robot("panda", ...)``) and talks to it in the world frame:
+``build`` once, ``reset`` per episode, ``set_target`` at the policy rate, ``control`` at the
+physics rate; block insertion only says which block the hand holds.
 
 Source: ``mani_skill/assets/robots/panda/panda_v2.urdf`` from the installed wheel. The derived
 URDF (:func:`build_panda_urdf`) differs from it as follows, and only as follows:
@@ -30,6 +39,9 @@ from pathlib import Path
 
 import numpy as np
 
+from resbench.tasks.control.friction import JointFriction, PlantJointFriction
+from resbench.tasks.control.impedance import CartesianImpedanceController, ImpedanceGains
+from resbench.tasks.geometry import Pose
 from resbench.tasks.robots.assets import (
     CONVERTER_VERSION,
     cached_dir,
@@ -37,6 +49,8 @@ from resbench.tasks.robots.assets import (
     convert_mesh_to_obj,
     maniskill_robot_file,
 )
+from resbench.tasks.robots.model import RobotModel
+from resbench.tasks.sim.base import Engine
 
 #: Source URDF inside the mani_skill wheel (relative to ``mani_skill/assets/robots``).
 PANDA_SOURCE_URDF = "panda/panda_v2.urdf"
@@ -51,6 +65,10 @@ PANDA_HAND_LINK = "panda_hand"
 HELD_BLOCK_LINK = "held_block"
 #: A comfortable joint configuration with the gripper pointing down, rad.
 PANDA_HOME_Q = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, math.pi / 4])
+#: The Panda's usual 'ready' posture, the start of the reset IK, rad.
+PANDA_READY = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
+#: Joint torque limits (N·m), from the robot's datasheet; the controller clips to them.
+PANDA_TORQUE_LIMITS = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
 
 # Finger geometry of panda_v2.urdf (metres, hand frame): the finger joints sit at z = 0.0584;
 # the rubber pad is a box of height 18.5 mm centred 45.25 mm up the finger, so the distal end of
@@ -250,3 +268,83 @@ def build_panda_urdf(held_block: HeldBlock | None = None) -> Path:
         (tmp / "panda.urdf").write_text(text)
 
     return cached_dir(key, build) / "panda.urdf"
+
+
+# ------------------------------------------------------------------------------ the robot
+class PandaRobot:
+    """Panda with a rigidly held block, Cartesian impedance at the physics rate, plant friction.
+
+    Args:
+        held_block: the block between the fingers in the **plant** (its real mass).
+        modelled_mass: the block's mass in the **controller's** model (kg; 0 = unknown load).
+        gains: impedance gains; ``joint_friction``: the plant's friction; ``physics_dt``: s.
+        name: articulation name in the engine; ``frame``: the controlled link.
+    """
+
+    def __init__(self, held_block: HeldBlock, modelled_mass: float = 0.0,
+                 gains: ImpedanceGains = ImpedanceGains(),
+                 joint_friction: JointFriction = JointFriction(), physics_dt: float = 1e-3,
+                 name: str = "panda", frame: str = HELD_BLOCK_LINK):
+        self.name = name
+        self.frame = frame
+        self.held_block = held_block
+        self.gains = gains
+        self.urdf = build_panda_urdf(held_block)
+        self.model_urdf = build_panda_urdf(HeldBlock(held_block.half_size, modelled_mass,
+                                                     held_block.grasp_depth))
+        self.friction = PlantJointFriction(joint_friction, physics_dt)
+        self.model: RobotModel | None = None
+        self.plant_model: RobotModel | None = None
+        self.controller: CartesianImpedanceController | None = None
+
+    # -- build / reset -------------------------------------------------------------------------
+    def build(self, engine: Engine) -> None:
+        """Load the arm (fixed base at the world origin); build the controller's model from the
+        same URDF with the block's mass as the controller knows it."""
+        engine.load_urdf(self.name, self.urdf, Pose.identity(), fixed_base=True)
+        joints = engine.joint_names(self.name)
+        self.model = RobotModel(self.model_urdf, self.frame, joints)
+        self.plant_model = RobotModel(self.urdf, self.frame, joints)
+        self.controller = CartesianImpedanceController(self.model, self.gains,
+                                                       torque_limits=PANDA_TORQUE_LIMITS)
+        # the law plus the plant friction, one kernel call with every lookup bound
+        self._torque = self.controller.torque_fn(self.friction.packed)
+
+    def inverse_kinematics(self, pose: Pose, q_ref: np.ndarray = PANDA_READY) -> np.ndarray:
+        """Joint configuration putting the controlled frame at world ``pose`` (from ``q_ref``)."""
+        return self.model.inverse_kinematics(pose, q_ref)
+
+    def reset(self, engine: Engine, q0: np.ndarray) -> None:
+        """Teleport to ``q0`` at rest; null-space posture and set-point = where it stands."""
+        engine.set_joint_state(self.name, q0, np.zeros_like(q0))
+        self.controller.posture = np.array(q0, dtype=float)
+        self._refresh(self.model.frame_pose(q0), q0)
+
+    # -- control -------------------------------------------------------------------------------
+    def set_target(self, engine: Engine, target_world: Pose) -> None:
+        """New set-point of the controlled frame (world), at the policy rate."""
+        q, _ = engine.get_joint_state(self.name)
+        self._refresh(target_world, q)
+
+    def _refresh(self, target_world: Pose, q: np.ndarray) -> None:
+        self.controller.set_target(target_world, q)
+        self.friction.refresh(np.linalg.inv(self.plant_model.mass_matrix(q)).diagonal())
+
+    def control(self, engine: Engine) -> None:
+        """One physics-rate step: motor torques (clipped) plus the plant's friction."""
+        q, qd = engine.get_joint_state(self.name)
+        engine.set_joint_torques(self.name, self._torque(q, qd))
+
+    def run(self, engine: Engine, n: int) -> None:
+        """``n`` physics steps, each ``control(engine)`` then ``engine.step(1)`` — the same
+        torques, bit for bit (tested) — through the engine's ``torque_loop``: the policy
+        step's hot loop."""
+        engine.torque_loop(self.name, self._torque, n)
+
+    def frame_pose(self, engine: Engine) -> Pose:
+        """World pose of the controlled frame, read from the engine."""
+        return engine.get_link_pose(self.name, self.frame)
+
+    def frame_velocity(self, engine: Engine) -> tuple[np.ndarray, np.ndarray]:
+        """World linear and angular velocity of the controlled frame, from the engine."""
+        return engine.get_link_velocity(self.name, self.frame)

@@ -11,19 +11,17 @@ import pytest
 
 from resbench.tasks.geometry import Pose, matrix_to_quat, quat_angle
 from resbench.tasks.robots import assets
-from resbench.tasks.robots.hands import (
+from resbench.tasks.robots.hand_specs import (
     HANDS,
-    WORLD_MOUNT_LINK,
     WRIST_JOINTS,
     HandSpec,
     UnknownHandError,
     hand_joint_names,
-    hand_mass,
     hand_spec,
-    hand_urdf,
     wrist_pose_from_q,
     wrist_q_from_pose,
 )
+from resbench.tasks.robots.hand_urdf import WORLD_MOUNT_LINK, hand_mass, hand_urdf
 from resbench.tasks.sim import ENGINES, make_engine
 from resbench.tasks.sim.base import urdf_movable_joints
 
@@ -160,7 +158,7 @@ def test_cache_is_reused(hand, monkeypatch):
     def no_rebuild(*a, **k):
         raise AssertionError("the derived URDF was rebuilt although it is cached")
 
-    monkeypatch.setattr("resbench.tasks.robots.hands._derive_urdf", no_rebuild)
+    monkeypatch.setattr("resbench.tasks.robots.hand_urdf._derive_urdf", no_rebuild)
     assert hand_urdf(hand_spec(hand)) == first
     assert first.stat().st_mtime_ns == mtime
     assert first.parent.parent == assets.cache_root()

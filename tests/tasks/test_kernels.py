@@ -1,17 +1,17 @@
-"""The compiled 1 kHz kernels equal the numpy form of their formulas (``impedance``, ``arm``
+"""The compiled 1 kHz kernels equal the numpy form of their formulas (``impedance``, ``friction``
 docstrings), and ``log3`` equals pinocchio's, on random states of the real Panda model."""
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from resbench.tasks.control.arm import PANDA_READY, PlantJointFriction
-from resbench.tasks.control.impedance import (
-    CartesianImpedanceController, ImpedanceGains, JointFriction)
+from resbench.tasks.control.friction import JointFriction, PlantJointFriction
+from resbench.tasks.control.impedance import CartesianImpedanceController, ImpedanceGains
 from resbench.tasks.control.kernels import log3
 from resbench.tasks.geometry import Pose, quat_normalize, quat_to_matrix
 from resbench.tasks.robots.model import RobotModel
-from resbench.tasks.robots.panda import PANDA_ARM_JOINTS, HeldBlock, build_panda_urdf
+from resbench.tasks.robots.panda import (PANDA_ARM_JOINTS, PANDA_READY, PANDA_TORQUE_LIMITS,
+                                         HeldBlock, build_panda_urdf)
 
 
 def _rotation(rng, angle=None):
@@ -59,7 +59,8 @@ def _reference_torque(c: CartesianImpedanceController, q, qd):
 def test_impedance_kernel_equals_the_law(model):
     rng = np.random.default_rng(0)
     c = CartesianImpedanceController(model, ImpedanceGains(translational_stiffness=800.0,
-                                                           nullspace_stiffness=5.0))
+                                                           nullspace_stiffness=5.0),
+                                     torque_limits=PANDA_TORQUE_LIMITS)
     clipped = 0
     for _ in range(200):
         q0 = PANDA_READY + rng.uniform(-0.4, 0.4, 7)
@@ -164,9 +165,8 @@ def test_fused_torque_equals_the_pinocchio_calls_and_takes_float32(model, monkey
     widened, and ``float32_out`` is its result as float32. A frame off the last joint is not a
     chain: the pinocchio form is used."""
     from resbench.tasks.control import impedance
-    from resbench.tasks.control.arm import PlantJointFriction
 
-    c = CartesianImpedanceController(model)
+    c = CartesianImpedanceController(model, torque_limits=PANDA_TORQUE_LIMITS)
     c.posture = PANDA_READY.copy()
     c.set_target(Pose(model.frame_pose(PANDA_READY).p + 0.02, np.array([0.0, 1.0, 0.0, 0.0])),
                  PANDA_READY)

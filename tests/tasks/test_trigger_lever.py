@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from resbench.tasks.control.hand import HandRobot
+from resbench.tasks.robots.hand import HandRobot
 from resbench.tasks.demos.trigger_lever import TriggerLeverTeacher
 from resbench.tasks.env import TaskEnv
 from resbench.tasks.sim import ENGINES, make_engine
