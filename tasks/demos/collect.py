@@ -15,7 +15,9 @@ and records o_0..o_T, the *executed* actions ã_t, rewards, gymnasium's flags, t
 ``task.wrist_position(engine)`` (a task hook, (3,) world frame, metres) at o_0..o_T, and the
 episode's seed, strategy, noise, return, length and final ``info["success"]``. ``clip`` applies
 the action space's bounds where they are finite (a Box with ±inf bounds leaves ã_t = a_t + ε_t):
-an env never executes, and a dataset never records, an action outside its space.
+an env never executes, and a dataset never records, an action outside its space — the
+noise-free label ``teacher_actions`` is ``clip(a_t, low, high)`` too (a teacher may command a
+joint past its limit, as test-tube-rack's thumb synergy does: 1.4 rad against 1.396).
 
 Randomness
 ----------
@@ -57,12 +59,12 @@ from resbench.tasks.demos.teacher import Teacher, check_strategy
 
 COLLECTOR = "resbench.tasks.demos.collect"
 """``collector.collector`` of a dataset written here."""
-COLLECTOR_VERSION = 3
+COLLECTOR_VERSION = 4
 """Bump when what an episode holds for given seeds changes (the loop, the rng derivation, the
 engines' reset semantics): a dataset of another version is then another collection (never
 resumed or reused). 3: SAPIEN resets into a fresh PhysX scene, so on SAPIEN an episode after the
 first of a collection is now the one a freshly built env gives (it used to depend on the
-episodes before it)."""
+episodes before it). 4: the noise-free labels are clipped to the action space."""
 TEACHER_VERSION_ATTR = "TEACHER_VERSION"
 """A teacher factory's module may define this integer, bumped when its demonstrations change;
 it is part of ``collector`` (default 0), so a changed teacher never reuses a cached dataset."""
@@ -232,7 +234,7 @@ def run_episode(env, teacher: Teacher, seed: int, noise: float,
         observations.append(np.asarray(obs))
         wrists.append(_wrist(task, engine))
         actions.append(executed)
-        clean.append(a)
+        clean.append(np.clip(a, low, high))      # the label, inside the space as executed
         rewards.append(r)
         terminated.append(term)
         truncated.append(trunc)

@@ -13,7 +13,7 @@ from resbench.cli import main
 from resbench.datasets import teacher_dataset_for, teacher_seeds
 from resbench.protocol import Protocol
 from resbench.tasks.demos.collect import (CollectionError, collect_dataset, dataset_info,
-                                          episode_rngs)
+                                          episode_rngs, run_episode)
 from resbench.tasks.demos.dataset import DatasetError, load_dataset, partial_dir
 from resbench.tasks.env import TaskEnv
 from resbench.tasks.registry import TaskSpec, resolve
@@ -248,3 +248,28 @@ def test_benchmark_demos_bad_inputs_exit_2_with_one_line(toy, tmp_path, capsys, 
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and fragment in err[0], err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_labels_stay_inside_the_action_space_when_the_teacher_commands_past_it(toy):
+    """A teacher may command a joint past its limit (test-tube-rack's thumb: 1.4 rad against
+    1.396); the dataset records the label clipped to the space, as the executed action is."""
+    env = TaskEnv("toy-reach", BACKEND)
+    try:
+        inner = toy_reach.make_teacher(env.task)
+        high = np.asarray(env.action_space.high, np.float64)
+
+        class Overshoot:
+            strategies = inner.strategies
+
+            def reset(self, env, strategy, rng):
+                inner.reset(env, strategy, rng)
+
+            def act(self, env, step):
+                return high + 0.5
+
+        ep = run_episode(env, Overshoot(), seed=1, noise=0.0)
+    finally:
+        env.close()
+    assert np.isfinite(high).all()
+    np.testing.assert_array_equal(ep.teacher_actions, np.broadcast_to(high, ep.actions.shape))
+    np.testing.assert_array_equal(ep.actions, ep.teacher_actions)
