@@ -76,7 +76,8 @@ marker and the holder, ``paper_friction`` (0.5) on the paper (the marker–paper
 collision shape is the convex hull of a 32-sided cylinder; no hand self-collision (the grasps
 flex the index, middle and ring fingers in parallel planes and keep the thumb clear of them, so
 no two hand links need to meet, and the marker is held between the palm and the fingers, not
-between touching links; it also keeps SAPIEN ≈ 40 % faster, ``FACTS.md``); holder, paper and
+between touching links; SAPIEN also steps this scene ≈ 40 % faster without the hand's
+self-collision than with it, as measured when the task was written); holder, paper and
 table static. At every reset the marker is lifted far from everything for one physics step
 before it is placed in the holder, so that no contact state of the previous episode carries
 into this one (without that step, gymnasium's same-seed determinism check failed on

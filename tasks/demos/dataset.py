@@ -1,4 +1,5 @@
-"""Demonstration datasets in the robomimic / ManiSkill trajectory layout, written crash-safely.
+"""Demonstration datasets in ManiSkill's trajectory layout (``traj_<i>`` groups, JSON sidecar; not
+robomimic's ``data/demo_<k>``), written crash-safely.
 
 Layout
 ------
