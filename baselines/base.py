@@ -31,6 +31,21 @@ Policy = Callable[[np.ndarray, int], np.ndarray]
 a stateful policy resets itself)."""
 
 
+def check_episode_steps(meta: dict, max_episode_steps: int, work_dir: Path | str,
+                        missing_ok: bool = False) -> None:
+    """A saved policy's loaders' one check of its episode length: ``ValueError`` if the policy
+    in ``work_dir``, whose ``policy.json`` is ``meta``, was trained for another number of steps
+    per episode than ``max_episode_steps`` (the evaluation task config's ``episode_steps``),
+    since its observation's phase t / T would mean something else. With ``missing_ok`` a
+    ``meta`` without ``max_episode_steps`` passes (BC's loader)."""
+    trained = meta.get("max_episode_steps")
+    if trained is None and missing_ok:
+        return
+    if trained != max_episode_steps:
+        raise ValueError(f"the policy in {work_dir} was trained with {trained}-step episodes; "
+                         f"the evaluation task has {max_episode_steps}")
+
+
 @dataclass(frozen=True)
 class EpisodeOutcome:
     """The result of one evaluation episode."""

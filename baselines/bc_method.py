@@ -37,7 +37,7 @@ from typing import Callable, Literal
 
 import numpy as np
 
-from resbench.baselines.base import Method, RunContext, Trained
+from resbench.baselines.base import Method, RunContext, Trained, check_episode_steps
 from resbench.baselines.bc import (POLICY_CLASS, POLICY_JSON, BcConfig, bc_checkpoint_info,
                                    load_bc, save_bc, train_bc)
 from resbench.core.atomic import atomic_write
@@ -276,9 +276,6 @@ def load_policy(work_dir: Path, demos: Callable[[int, int], np.ndarray],
     """
     policy = load_bc(work_dir)
     meta = bc_checkpoint_info(work_dir)
-    trained_steps = meta.get("max_episode_steps")
-    if trained_steps is not None and trained_steps != max_episode_steps:
-        raise ValueError(f"the policy in {work_dir} was trained with {trained_steps}-step "
-                         f"episodes; the evaluation task has {max_episode_steps}")
+    check_episode_steps(meta, max_episode_steps, work_dir, missing_ok=True)
     return policy.as_policy(), {"class": POLICY_CLASS, "seed": meta.get("seed"),
                                 "config": meta["config"], "dataset_id": meta.get("dataset_id")}

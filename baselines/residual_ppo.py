@@ -100,7 +100,8 @@ from safetensors.torch import load as load_tensors
 from safetensors.torch import save as save_tensors
 from tensordict import TensorDict
 
-from resbench.baselines.base import Method, RunContext, Trained, curve_point, evaluate_batched
+from resbench.baselines.base import (Method, RunContext, Trained, check_episode_steps, curve_point,
+                                     evaluate_batched)
 from resbench.baselines.bc import BcPolicy, load_bc, save_bc
 from resbench.baselines.bc_method import DART_PRIOR, BcMethod, BcMethodConfig
 from resbench.baselines.bc_residual import ResidualPolicy, ResidualVecEnv, action_bounds
@@ -568,10 +569,7 @@ def load_policy(work_dir: Path, demos: Callable[[int, int], np.ndarray] | None,
         raise ValueError(f"{work_dir / POLICY_JSON}: not a {POLICY_CLASS} policy")
     if hashlib.sha256(blob).hexdigest() != meta.get("tensors_sha256"):
         raise ValueError(f"{work_dir / POLICY_TENSORS} does not match {POLICY_JSON}")
-    if meta.get("max_episode_steps") != max_episode_steps:
-        raise ValueError(f"the policy in {work_dir} was trained with "
-                         f"{meta.get('max_episode_steps')}-step episodes; the evaluation task "
-                         f"has {max_episode_steps}")
+    check_episode_steps(meta, max_episode_steps, work_dir)
     cfg = apply_overrides(ResidualPpoConfig(), meta["config"], f"{work_dir / POLICY_JSON}")
     prior = load_bc(work_dir / "prior")
     obs = TensorDict({"policy": torch.zeros(1, meta["obs_dim"])}, batch_size=[1])

@@ -91,7 +91,7 @@ from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
-from resbench.baselines.base import Method, RunContext, Trained
+from resbench.baselines.base import Method, RunContext, Trained, check_episode_steps
 from resbench.baselines.nominal import DemoConfig, fit_promp
 from resbench.baselines.promp import ProMPConfig
 from resbench.baselines.residual import (
@@ -1003,9 +1003,7 @@ def load_policy(work_dir: Path, demos: Callable[[int, int], np.ndarray],
             from None
     if not isinstance(meta, dict) or meta.get("policy_class") != "residual-sac":
         raise ValueError(f"{jpath}: not a residual-sac policy")
-    if meta.get("max_episode_steps") != max_episode_steps:
-        raise ValueError(f"the policy in {work_dir} was trained with {meta.get('max_episode_steps')}"
-                         f"-step episodes; the evaluation task has {max_episode_steps}")
+    check_episode_steps(meta, max_episode_steps, work_dir)
     from resbench.core.config import apply_overrides
     config = meta.get("config")
     if isinstance(config, dict):

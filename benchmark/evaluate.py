@@ -163,7 +163,7 @@ def load(ref: PolicyRef, rc: ResolvedCell, make_env: Callable) -> Callable:
         loader = load_entry_point(POLICY_LOADERS[ref.identity["policy_class"]])
         try:
             policy, _ = loader(Path(ref.ref), lambda n, s: demos_for(spec, demo_cfg, n, s),
-                               spec.load_class()(cfg).max_episode_steps)
+                               cfg.episode_steps)
         except ValueError as e:
             raise PolicyError(f"--policy {ref.ref}: {e}") from None
         return policy

@@ -141,7 +141,6 @@ def run_cell(cell: ResolvedCell | Cell, work_dir: Path | None = None,
     method = build_method(rc)
     make_env = make_env_factory(rc)
     protocol = rc.protocol_obj
-    probe = spec.load_class()(task_cfg)
     ctx = RunContext(
         make_env=make_env,
         demos=lambda n, seed: demos_for(spec, task_cfg, n, seed),
@@ -149,7 +148,7 @@ def run_cell(cell: ResolvedCell | Cell, work_dir: Path | None = None,
         train_seeds=protocol.train_seeds(rc.cell.seed, rc.cell.train_episodes),
         curve_budgets=protocol.curve_budgets(rc.cell.train_episodes),
         curve_seeds=protocol.curve_seeds(rc.cell.seed),
-        max_episode_steps=probe.max_episode_steps, work_dir=work_dir,
+        max_episode_steps=task_cfg.episode_steps, work_dir=work_dir,
         progress=progress or (lambda done, total, msg: None),
         teacher_dataset=make_teacher_dataset(rc, spec, task_cfg, progress))
     trained: Trained = method.train(ctx)

@@ -143,7 +143,7 @@ def verify_submission(path: Path | str, secret: bytes, hidden_sets: int = 2,
     loader = load_entry_point(POLICY_LOADERS[sub.artifact.policy_class])
     try:
         policy, _ = loader(folder, lambda n, s: demos_for(tspec, cfg, n, s),
-                           tspec.load_class()(cfg).max_episode_steps)
+                           cfg.episode_steps)
     except ValueError as e:
         raise VerifyError(f"{path}: the artifact does not load: {e}") from None
     protocol = rc.protocol_obj

@@ -23,11 +23,25 @@ import numpy as np
 from resbench.tasks.sim.base import Camera, Engine
 
 
+class RatedConfig:
+    """Base of a task config that gives its rates and its episode in seconds: the fields
+    ``policy_hz``, ``physics_hz`` (a multiple of it) and ``episode_seconds`` are the config's
+    own; the episode length in policy steps is derived here, once, for every task."""
+
+    @property
+    def episode_steps(self) -> int:
+        """Policy steps per episode: ``episode_seconds × policy_hz``, rounded. The one episode
+        length of a resolved task config: the env truncates there, and the runner, evaluation
+        and the learners' checkpoints read it from the config (no task needs to be built)."""
+        return int(round(self.episode_seconds * self.policy_hz))
+
+
 class Task(ABC):
     """One task: a scene, its randomisation, observations, reward and success conditions."""
 
     config_class: ClassVar[type]
-    """Dataclass of the task's configuration (defaults = the benchmark's settings)."""
+    """Dataclass of the task's configuration (defaults = the benchmark's settings). It has
+    ``episode_steps``, the policy steps per episode (a field, or derived: ``RatedConfig``)."""
 
     def __init__(self, config: Any):
         if not isinstance(config, self.config_class):
@@ -55,8 +69,9 @@ class Task(ABC):
         """Physics (and low-level control) time step, seconds."""
 
     @property
-    @abstractmethod
-    def max_episode_steps(self) -> int: ...
+    def max_episode_steps(self) -> int:
+        """Policy steps per episode: the config's ``episode_steps``."""
+        return self.config.episode_steps
 
     physics_solver: ClassVar[str | None] = None
     """Constraint solver the task's engine is created with (``resbench.tasks.sim.SOLVERS``);
@@ -120,8 +135,8 @@ class Task(ABC):
 
 
 class RatedTask(Task):
-    """A task whose config gives its rates: ``policy_hz``, ``physics_hz`` (a multiple of it)
-    and ``episode_steps`` (policy steps); the three timing properties come from them."""
+    """A task whose config gives its rates (a ``RatedConfig``): ``policy_hz`` and ``physics_hz``
+    (a multiple of it); the timing properties come from them."""
 
     @property
     def control_substeps(self) -> int:
@@ -130,7 +145,3 @@ class RatedTask(Task):
     @property
     def physics_dt(self) -> float:
         return 1.0 / self.config.physics_hz
-
-    @property
-    def max_episode_steps(self) -> int:
-        return self.config.episode_steps

@@ -59,7 +59,7 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 
-from resbench.tasks.base import RatedTask
+from resbench.tasks.base import RatedConfig, RatedTask
 from resbench.tasks.control.friction import JointFriction
 from resbench.tasks.control.impedance import ImpedanceGains
 from resbench.tasks.geometry import (
@@ -76,7 +76,7 @@ Q_GOAL = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 @dataclass(frozen=True)
-class BlockInsertionConfig:
+class BlockInsertionConfig(RatedConfig):
     """Configuration of ``block-insertion``; the defaults are the benchmark's."""
 
     peg_half_size: tuple[float, float, float] = (0.015, 0.015, 0.04)
@@ -165,10 +165,6 @@ class BlockInsertionConfig:
     @property
     def hole_half_side(self) -> float:
         return self.peg_half_size[0] + 0.5 * self.clearance
-
-    @property
-    def episode_steps(self) -> int:
-        return int(round(self.episode_seconds * self.policy_hz))
 
 
 @dataclass(frozen=True)

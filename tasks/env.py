@@ -15,13 +15,18 @@ from resbench.core.config import apply_overrides
 from resbench.tasks.sim import ENGINES, make_engine
 
 
+def make_task_config(task_id: str, overrides: dict | None = None) -> tuple[TaskSpec, Any]:
+    """Resolve ``task_id`` (id or alias) and its config: the task class's defaults, the spec's
+    config, then ``overrides``. No task is built (its ``episode_steps`` is the episode length)."""
+    spec = resolve(task_id)
+    cfg = apply_overrides(spec.load_class().config_class(), spec.config, f"{spec.id} spec config")
+    return spec, apply_overrides(cfg, overrides, "task")
+
+
 def make_task(task_id: str, overrides: dict | None = None) -> tuple[TaskSpec, Task]:
     """Resolve ``task_id`` (id or alias) and build its task with the spec's config + overrides."""
-    spec = resolve(task_id)
-    cls = spec.load_class()
-    cfg = apply_overrides(cls.config_class(), spec.config, f"{spec.id} spec config")
-    cfg = apply_overrides(cfg, overrides, "task")
-    return spec, cls(cfg)
+    spec, cfg = make_task_config(task_id, overrides)
+    return spec, spec.load_class()(cfg)
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,10 @@
 """What every floating-hand task shares: the hand, joint-position-target actions, the rates.
 
-A hand task's config has ``hand``, ``policy_hz``, ``physics_hz`` and an ``episode_steps``
-property; the task gives its mount frame and the size of its observation beyond the hand's
-joint positions and velocities (which come first, so ``hold_obs_indices`` — the observed
-positions of the action's joints — is the same for every hand task). The engines' joint drives
+A hand task's config is a ``RatedConfig`` (``policy_hz``, ``physics_hz``, ``episode_seconds``,
+hence ``episode_steps``) with a ``hand``; the task gives its mount frame and the size of its
+observation beyond the hand's joint positions and velocities (which come first, so
+``hold_obs_indices`` — the observed positions of the action's joints — is the same for every
+hand task). The engines' joint drives
 do the low-level control, so there is nothing to do at the physics rate.
 """
 

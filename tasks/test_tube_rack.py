@@ -89,6 +89,7 @@ from typing import Literal
 
 import numpy as np
 
+from resbench.tasks.base import RatedConfig
 from resbench.tasks.hand_task import HandTask, check_hand_config
 from resbench.tasks.geometry import Pose, quat_rotate, yaw_quat
 from resbench.tasks.robots.assets import cached_dir, content_hash
@@ -112,7 +113,7 @@ DIVERGED = 10.0
 
 
 @dataclass(frozen=True)
-class TestTubeRackConfig:
+class TestTubeRackConfig(RatedConfig):
     """Configuration of ``test-tube-rack``; the defaults are the benchmark's."""
 
     __test__ = False  # not a pytest test class
@@ -211,10 +212,6 @@ class TestTubeRackConfig:
                              f"(0 <= lift < carry < lower < end <= {self.episode_seconds})")
         check_hand_config(self, ("tube_x", "tube_y", "rack_x", "rack_y", "rack_yaw_deg", "start_dx",
                      "start_dy", "start_dz", "start_yaw_deg"))
-
-    @property
-    def episode_steps(self) -> int:
-        return int(round(self.episode_seconds * self.policy_hz))
 
     @property
     def hole_half_side(self) -> float:

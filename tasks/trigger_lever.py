@@ -54,6 +54,7 @@ from typing import Literal
 
 import numpy as np
 
+from resbench.tasks.base import RatedConfig
 from resbench.tasks.hand_task import HandTask, check_hand_config
 from resbench.tasks.geometry import Pose, yaw_quat
 from resbench.tasks.robots.assets import cached_dir, content_hash
@@ -67,7 +68,7 @@ MOUNT = Pose(np.zeros(3), yaw_quat(math.pi / 2))
 
 
 @dataclass(frozen=True)
-class TriggerLeverConfig:
+class TriggerLeverConfig(RatedConfig):
     """Configuration of ``trigger-lever``; the defaults are the benchmark's."""
 
     hand: Literal["allegro", "inspire"] = "allegro"
@@ -137,10 +138,6 @@ class TriggerLeverConfig:
                              f"{self.episode_seconds})")
         check_hand_config(self, ("lever_x", "lever_y", "lever_yaw_deg", "start_x", "start_y", "start_dz",
                      "start_yaw_deg"))
-
-    @property
-    def episode_steps(self) -> int:
-        return int(round(self.episode_seconds * self.policy_hz))
 
 
 def reference_angle(cfg: TriggerLeverConfig, t: float) -> tuple[float, float]:

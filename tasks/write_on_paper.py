@@ -92,6 +92,7 @@ from typing import Literal
 
 import numpy as np
 
+from resbench.tasks.base import RatedConfig
 from resbench.tasks.hand_task import HandTask, check_hand_config
 from resbench.tasks.geometry import Pose, quat_mul, quat_rotate, yaw_quat
 from resbench.tasks.robots.assets import cached_dir, content_hash
@@ -110,7 +111,7 @@ IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 @dataclass(frozen=True)
-class WriteOnPaperConfig:
+class WriteOnPaperConfig(RatedConfig):
     """Configuration of ``write-on-paper``; the defaults are the benchmark's."""
 
     hand: Literal["allegro"] = "allegro"
@@ -198,10 +199,6 @@ class WriteOnPaperConfig:
                              f"the episode (0 <= start < end <= {self.episode_seconds})")
         check_hand_config(self, ("holder_x", "holder_y", "pen_yaw_deg", "paper_dx", "paper_dy", "start_dx",
                      "start_dy", "start_z", "start_yaw_deg"))
-
-    @property
-    def episode_steps(self) -> int:
-        return int(round(self.episode_seconds * self.policy_hz))
 
     @property
     def stroke_length(self) -> float:

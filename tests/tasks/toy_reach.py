@@ -113,10 +113,6 @@ class ToyReachTask(Task):
     def physics_dt(self) -> float:
         return 1.0 / 240.0
 
-    @property
-    def max_episode_steps(self) -> int:
-        return self.config.episode_steps
-
     def build(self, engine) -> None:
         tmp = Path(tempfile.mkdtemp(prefix="toy-reach-"))
         try:
