@@ -81,8 +81,8 @@ The learner's action a_t ∈ [-1, 1]⁶ is a change of the residual: u_t = clip(
 ±1), r = ``residual_increment``, and u_t (not a_t) sets the set-point and the next features'
 u_{t−1} (reset to zero after a β = 0 step, as in the absolute mode). Holding a correction is the
 zero action and a proportional map a_t = −k e_t is the integral term itself, the form of
-``scripts/scripted_residual.py`` (u ← u − k e, 70–80 % on the variance gate). The semi-MDP is the
-same: u_{t−1} is in the state.
+``experiments/scripted_residual.py`` (u ← u − k e, 70–80 % on the variance gate). The semi-MDP is
+the same: u_{t−1} is in the state.
 
 Reference: [C22] J. Carvalho, D. Koert, M. Daniv, J. Peters, "Residual Robot Learning for
 Object-Centric Probabilistic Movement Primitives", arXiv:2203.03918, 2022.

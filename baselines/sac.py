@@ -152,8 +152,8 @@ class SacConfig:
     """Which components of the residual the learner acts on (its action has that many
     dimensions; the others stay 0): ``pose``, all six (Δp, Δω); ``position``, the translation Δp
     (3); ``lateral``, Δp's x and y in the target frame (2), the components the scripted integral
-    residual corrects (``scripts/scripted_residual.py``, 70–80 % on the variance gate, so the
-    task does not need a vertical residual).
+    residual corrects (``experiments/scripted_residual.py``, 70–80 % on the variance gate, so
+    the task does not need a vertical residual).
     ``position`` is the default (it was ``pose`` before): the controller tracks the orientation
     within ≈ 0.5° and the clearance is lateral, so the rotation components add exploration noise
     (tilt that jams the block) and nothing the task needs. On seeds 100–102 (never a study seed;
@@ -413,7 +413,7 @@ class ActorLossCritic(ContinuousCritic):
     under ``no_grad``) therefore runs with the weights' ``requires_grad`` off, which skips those
     products. Every value and every update is the same bits (tested); with Adam's ``foreach``
     step (``_build_model``), SB3's own update takes 1.10× as long idle (``python
-    scripts/bench_sac_update.py --widths 256 --sb3-update``: 14.7 against 13.4 ms)."""
+    experiments/bench_sac_update.py --widths 256 --sb3-update``: 14.7 against 13.4 ms)."""
 
     def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, ...]:
         if not (torch.is_grad_enabled() and actions.requires_grad):

@@ -579,6 +579,9 @@ def build_parser() -> argparse.ArgumentParser:
     from resbench.leaderboard.cli import add_leaderboard_parsers
     from resbench.leaderboard.verify import add_verify_args
     add_leaderboard_parsers(sub, verify_cmd=add_verify_args)
+
+    from resbench.bench.cli import add_parser as add_bench_parser
+    add_bench_parser(sub)
     return p
 
 

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Optional: a CPU Vulkan driver (Mesa lavapipe >= 24.3) so that SAPIEN can render headless
-# (videos on the sapien backend, and ManiSkill3's envs in scripts/bench_env_speed.py, whose URDF
+# (videos on the sapien backend, and ManiSkill3's envs in `benchmark bench env-speed`, whose URDF
 # loader needs a render device). Debian bookworm's own Mesa (22.3) is too old; bookworm-backports
 # has 25.x. Needs root. Physics never needs this.
 set -euo pipefail

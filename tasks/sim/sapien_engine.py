@@ -34,7 +34,7 @@ history changes the solver's results: after other episodes, a same-seed replay r
 physics step whose state and contacts (points, normals, separations) were bit-identical to the
 first run's, yet PhysX solved them to different forces (426/275/200/83 N against
 275/253/384/123 N on four hand-table points of ``write-on-paper-v1``;
-``scripts/sapien_replay_determinism.py --same-physx-scene``). Which of a few outcomes appears
+``experiments/sapien_replay_determinism.py --same-physx-scene``). Which of a few outcomes appears
 depends on the episodes run before; the likely mechanism is the order in which PhysX's pools
 hand out pair, island and constraint slots, and so the order in which its (not fully
 converged) solver sweeps the constraints. Hence :meth:`snapshot` and :meth:`restore` move every

@@ -623,11 +623,11 @@ def test_local_and_ray_give_identical_records(tmp_path):
         assert strip_times(a) == strip_times(b)
 
 
-@pytest.mark.parametrize("path", sorted((Path(__file__).parents[2] / "sweeps").glob("*.toml")),
-                         ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted((Path(__file__).parents[2] / "experiments" / "sweeps")
+                                        .glob("*.toml")), ids=lambda p: p.name)
 def test_every_sweep_file_of_the_repo_resolves(path):
-    """The sweep files under ``sweeps/`` parse and every cell resolves against the real task
-    and method registries (an override a config does not have is an error there)."""
+    """The sweep files under ``experiments/sweeps/`` parse and every cell resolves against the
+    real task and method registries (an override a config does not have is an error there)."""
     from resbench.tasks.registry import resolve
     cells = resolve_all(SweepSpec.from_toml(path), resolve_task=lambda t: resolve(t).id)
     assert cells
