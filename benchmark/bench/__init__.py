@@ -10,6 +10,7 @@
   budget.
 
 Each module holds the measurement and its printed table; ``cli`` holds the arguments and the
-handlers, and imports a module only when its command runs (``benchmark --help`` stays light).
+handlers, and imports a module when its command runs, so ``benchmark --help`` imports no torch
+and no engine.
 Every ``--json`` file is written atomically.
 """

@@ -1,5 +1,6 @@
-"""The arguments and handlers of ``benchmark bench …`` (``add_parser``; the measurements are in
-this package's modules, imported when their command runs)."""
+"""The arguments and handlers of ``benchmark bench …`` (``add_parser``). The measurements are in
+this package's modules, imported when their command runs (only ``ppo_cost``'s default task list is
+read while the parser is built); none imports torch or an engine before it measures."""
 
 from __future__ import annotations
 
