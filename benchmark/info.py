@@ -9,8 +9,8 @@ names ``--set task.gains.damping_ratio=...`` takes). Defaults are the *effective
 class's defaults with the registry spec's ``config`` overrides applied.
 
 Importing a task class imports pinocchio (the controller's model); importing a residual method's
-class imports torch and stable-baselines3 (its config lives in ``resbench.baselines.sac``). No
-physics engine is imported.
+class imports torch and stable-baselines3 (its config lives in ``resbench.baselines.sac.config``).
+No physics engine is imported.
 """
 
 from __future__ import annotations

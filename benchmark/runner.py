@@ -20,13 +20,13 @@ from typing import Callable
 
 from resbench.baselines.base import (Policy, RunContext, Trained, curve_point, evaluate,
                                      evaluate_batched)
+from resbench.baselines.methods import load_method_class
 from resbench.cell import Cell, ResolvedCell, resolve_cell
 from resbench.datasets import demos_for, teacher_dataset_for
 from resbench.provenance import code_identity
 from resbench.results.records import SCHEMA, now_utc, validate_record, write_json_atomic
 from resbench.core.config import apply_overrides, to_dict
 from resbench.tasks.env import EnvSpec, TaskEnv
-from resbench.core.entry_points import load_entry_point
 from resbench.tasks.registry import TaskSpec
 from resbench.tasks.sim import engine_version
 
@@ -55,8 +55,9 @@ def build_task_config(rc: ResolvedCell):
 
 
 def build_method(rc: ResolvedCell):
-    """The method instance with the resolved config (checked to round-trip)."""
-    cls = load_entry_point(rc.method["entry_point"])
+    """The method instance with the resolved config (checked to round-trip); a record's entry
+    point from before the baselines moved loads through ``MOVED_ENTRY_POINTS``."""
+    cls = load_method_class(rc.method["entry_point"])
     cfg = apply_overrides(cls.config_class(), rc.method["config"], "method")
     if to_dict(cfg) != rc.method["config"]:
         raise ValueError(f"the resolved method config of {rc.cell.key} does not round-trip")
@@ -101,7 +102,7 @@ def score_policy(rc: ResolvedCell, policy: Policy, curve: list[dict], extra: dic
     batched = workers >= 1 and getattr(policy, "stateless", False)
     extra = {**extra, "eval_workers": workers if batched else 0}
     if batched:
-        from resbench.baselines.env_workers import WorkerPool
+        from resbench.baselines.envs.batch import WorkerPool
         pool = WorkerPool(make_env, [1] * workers, wrist_of=None)
         try:
             outs = evaluate_batched(pool, policy, seeds, progress)

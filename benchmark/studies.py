@@ -797,7 +797,7 @@ def write_outputs(study: Study, backend: str, out: Path | str,
 
 # ----------------------------------------------------------------------------- consistency
 def _prior_config(arm: Arm):
-    from resbench.baselines.bc_method import DART_PRIOR, BcMethodConfig
+    from resbench.baselines.priors.bc_method import DART_PRIOR, BcMethodConfig
     return BcMethodConfig(**{**DART_PRIOR, **arm.method_overrides.get("prior", {})})
 
 
@@ -809,7 +809,7 @@ def consistency_analysis(backend: str, out: Path | str, dataset_path: Path | str
     (``BcMethod._select``, so the figure shows what the priors train on), and per subset its
     mean return, similarity and centred similarity beside the published similarity. Writes
     ``out/consistency/analysis-B.json`` and ``consistency-tsne-B.png``; returns the JSON."""
-    from resbench.baselines.bc_method import BcMethod
+    from resbench.baselines.priors.bc_method import BcMethod
     from resbench.datasets import teacher_dataset_for
     from resbench.tasks.demos.consistency import pool_map
     from resbench.tasks.demos.dataset import load_dataset

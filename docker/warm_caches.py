@@ -31,7 +31,7 @@ from collections.abc import Iterator
 
 def demo_configs(config: object) -> Iterator[object]:
     """Every ``DemoConfig`` inside a (nested) config dataclass."""
-    from resbench.baselines.nominal import DemoConfig
+    from resbench.baselines.priors.nominal import DemoConfig
 
     if isinstance(config, DemoConfig):
         yield config

@@ -19,11 +19,15 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from resbench.baselines.sac import sb3_own_update
+# SB3's own update, the reference the suite's update is tested against, lives with the tests
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "baselines"))
+from sac_reference import sb3_own_update  # noqa: E402
 
 SB3 = "SB3 update"
 
@@ -31,9 +35,10 @@ SB3 = "SB3 update"
 def build(width: int, layers: int):
     import torch
 
-    from resbench.baselines.sac import ResidualSacMethod, SacConfig
+    from resbench.baselines.sac.algorithm import build_model
+    from resbench.baselines.sac.config import SacConfig
     torch.set_num_threads(1)
-    model = ResidualSacMethod(SacConfig(net_arch=(width,) * layers))._build_model(0)
+    model = build_model(SacConfig(net_arch=(width,) * layers), 0)
     buf, rng = model.replay_buffer, np.random.default_rng(0)
     dim = model.observation_space.shape[0]
     for _ in range(2_000):

@@ -25,7 +25,8 @@ import shutil
 import sys
 from pathlib import Path
 
-from resbench.baselines.sac import TEST_ACTORS, actor_file
+from resbench.baselines.sac.checkpoint import actor_file
+from resbench.baselines.sac.config import TEST_ACTORS
 from resbench.cli import main as benchmark
 from resbench.results.records import load_record
 from resbench.core.atomic import atomic_write

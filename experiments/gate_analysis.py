@@ -1,7 +1,7 @@
 """Where the distance and variance gates open on block insertion, and what the tracking error is
 there: measured on ProMP-only rollouts (the state distribution a residual starts from).
 
-The gates are the methods' own (``resbench.baselines.residual.make_gate`` with the default
+The gates are the methods' own (``resbench.baselines.residual.gates.make_gate`` with the default
 ``SacConfig``: distance ``‖p_tip − hole mouth‖ ≤ 5 cm`` on the **observed** tip, variance
 ``∃ i: σ_i(phase) ≤ 3 mm`` on the ProMP's position std at the action's phase). Per engine, over
 the protocol's evaluation episodes of root seed 0 (``--episodes``, default 20), ProMP only:
@@ -33,9 +33,9 @@ import numpy as np
 
 def analyse(engine: str, episodes: int, policy_dir: str | None = None) -> dict:
     from resbench.baselines.base import RunContext
-    from resbench.baselines.nominal import NominalPolicy, fit_promp
-    from resbench.baselines.residual import make_gate
-    from resbench.baselines.sac import SacConfig
+    from resbench.baselines.priors.nominal import NominalPolicy, fit_promp
+    from resbench.baselines.residual.gates import make_gate
+    from resbench.baselines.sac.config import SacConfig
     from resbench.cell import Cell, resolve_cell
     from resbench.datasets import demos_for
     from resbench.runner import build_task_config, make_env_factory
@@ -53,12 +53,12 @@ def analyse(engine: str, episodes: int, policy_dir: str | None = None) -> dict:
     promp = fit_promp(ctx, c.demos, c.promp)
     gates = {g: make_gate(g, promp, T, radius=c.gate_radius, eps=c.gate_eps)
              for g in ("distance", "variance")}
-    from resbench.baselines.gates import GateInput
+    from resbench.baselines.residual.gates import GateInput
     nominal = NominalPolicy(promp, T)
     act = nominal
     if policy_dir is not None:
         from pathlib import Path
-        from resbench.baselines.sac import load_policy
+        from resbench.baselines.sac.checkpoint import load_policy
         act, _ = load_policy(Path(policy_dir), ctx.demos, T)
     seeds = rc.protocol_obj.eval_seeds(0)[:episodes]
     opens = {g: [] for g in gates}

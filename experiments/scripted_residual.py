@@ -16,8 +16,8 @@ from typing import Callable
 
 import numpy as np
 
-from resbench.baselines.nominal import NominalPolicy
-from resbench.baselines.promp import ProMP
+from resbench.baselines.priors.nominal import NominalPolicy
+from resbench.baselines.priors.promp import ProMP
 from resbench.tasks.block_insertion import BlockInsertionConfig
 from resbench.tasks.demos.block_insertion import generate_demos
 from resbench.tasks.env import TaskEnv

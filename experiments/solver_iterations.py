@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from resbench.baselines.nominal import NominalPolicy
-from resbench.baselines.promp import ProMP
+from resbench.baselines.priors.nominal import NominalPolicy
+from resbench.baselines.priors.promp import ProMP
 from resbench.tasks.block_insertion import ROBOT, TARGET
 from resbench.tasks.env import TaskEnv
 

@@ -81,7 +81,7 @@ class Task(ABC):
     """Observation entries that, taken as an action, hold the robot where it is (its observed
     joint positions for joint-position-target actions), one per action entry; None when the
     task has no such action (e.g. block insertion's pose set-points). Imitation priors fit
-    actions relative to it (``resbench.baselines.bc``)."""
+    actions relative to it (``resbench.baselines.priors.bc_policy``)."""
 
     def cameras(self) -> dict[str, Camera]:
         """Named cameras for ``render``."""
@@ -123,7 +123,7 @@ class Task(ABC):
         An optional bool ``"success_possible"`` says whether the episode can still succeed
         (False once a per-step bound of the success condition was broken, e.g. a tracking
         tolerance; absent means no such bound): a learner may end its training episodes there
-        (``resbench.baselines.env_workers.EnvBatch``'s ``end_lost``); evaluation never does.
+        (``resbench.baselines.envs.batch.EnvBatch``'s ``end_lost``); evaluation never does.
 
         Numeric entries are the task's metrics (records keep those of the last step); entries
         whose key starts with ``_`` are private values for the task's own ``reward`` and are

@@ -34,7 +34,7 @@ class EnvSpec:
     """A ``TaskEnv`` described as data: the task class's entry point (``"module:Class"``), its
     full task config (the ``to_dict`` form) and the engine. Calling it builds the env, so it is
     an env factory; ``to_json`` / ``from_json`` carry it to a worker process as text instead of
-    pickled code (``resbench.baselines.env_workers``)."""
+    pickled code (``resbench.baselines.envs.batch``)."""
 
     entry_point: str
     config: dict

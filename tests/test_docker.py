@@ -240,7 +240,7 @@ def test_warm_caches_finds_every_methods_demonstration_set():
     warm = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(warm)
     from resbench.baselines.methods import methods
-    from resbench.baselines.nominal import DemoConfig
+    from resbench.baselines.priors.nominal import DemoConfig
 
     found = {name: list(warm.demo_configs(m.build_config())) for name, m in methods.items()}
     assert found["promp"] == [DemoConfig()]

@@ -48,7 +48,7 @@ class WobblePolicy:
 def bench(task: str, backend: str, episodes: int, workers: int, repeats: int,
           count_startup: bool, envs_per_worker: int = 1, policy_dir: str | None = None) -> dict:
     from resbench.baselines.base import evaluate, evaluate_batched
-    from resbench.baselines.env_workers import WorkerPool
+    from resbench.baselines.envs.batch import WorkerPool
     from resbench.protocol import Protocol
     from resbench.core.config import to_dict
     from resbench.tasks.env import EnvSpec, make_task

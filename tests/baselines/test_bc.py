@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from resbench.baselines.bc import BcConfig, load_bc, train_bc
+from resbench.baselines.priors.bc_checkpoint import load_bc
+from resbench.baselines.priors.bc_policy import BcConfig
+from resbench.baselines.priors.bc_training import train_bc
 from resbench.core.config import ConfigError, apply_overrides
 
 SMALL = BcConfig(hidden_sizes=(64, 64), batch_size=64, epochs=40, learning_rate=3e-3,

@@ -14,7 +14,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tasks"))
 import toy_reach  # noqa: E402  (tests/tasks/toy_reach.py)
 
-from resbench.baselines.bc_method import BcMethodConfig, load_policy  # noqa: E402
+from resbench.baselines.priors.bc_method import BcMethodConfig, load_policy  # noqa: E402
 from resbench.baselines.methods import POLICY_LOADERS, resolve_method  # noqa: E402
 from resbench.cell import Cell, CellError, resolve_cell  # noqa: E402
 from resbench.cli import main  # noqa: E402
@@ -55,7 +55,7 @@ def trained(toy, tmp_path_factory):
 def test_bc_is_a_fixed_budget_method_with_a_saved_policy_class():
     spec = resolve_method("bc")
     assert not spec.learns and spec.summary
-    assert POLICY_LOADERS["bc"] == "resbench.baselines.bc_method:load_policy"
+    assert POLICY_LOADERS["bc"] == "resbench.baselines.priors.bc_method:load_policy"
 
 
 def test_bc_reaches_the_goal_on_held_out_episodes(trained):
@@ -186,8 +186,8 @@ def test_config_errors(overrides, message):
 
 
 def test_bc_dart_is_the_dart_prior_and_residual_ppo_starts_from_it():
-    from resbench.baselines.bc_method import DART_PRIOR, BcMethodConfig
-    from resbench.baselines.residual_ppo import ResidualPpoConfig
+    from resbench.baselines.ppo.config import ResidualPpoConfig
+    from resbench.baselines.priors.bc_method import DART_PRIOR, BcMethodConfig
 
     spec = resolve_method("bc-dart")
     assert spec.config == DART_PRIOR and not spec.learns

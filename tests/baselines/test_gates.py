@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.special import expit
 
-from resbench.baselines.gates import (
+from resbench.baselines.residual.gates import (
     GATES,
     AlwaysGate,
     DistanceGate,
@@ -14,7 +14,7 @@ from resbench.baselines.gates import (
     NoGate,
     VarianceGate,
 )
-from resbench.baselines.promp import ProMP, ProMPConfig
+from resbench.baselines.priors.promp import ProMP, ProMPConfig
 
 
 def inp(phase: float = 0.5, position=(0.0, 0.0, 0.0), step: int = 0) -> GateInput:

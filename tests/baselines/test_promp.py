@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.special import expit
 
-from resbench.baselines.promp import (
+from resbench.baselines.priors.promp import (
     N_DIMS,
     ProMP,
     ProMPConfig,

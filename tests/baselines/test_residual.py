@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 
 from resbench.baselines.base import RunContext, rollout
-from resbench.baselines.gates import AlwaysGate, DistanceGate, GateInput, NoGate, VarianceGate
-from resbench.baselines.promp import ProMP, ProMPConfig
-from resbench.baselines.residual import (
-    FEATURE_DIM, ResidualComposer, ResidualEnv, ResidualScale, compose, make_gate,
-    residual_policy)
+from resbench.baselines.priors.promp import ProMP, ProMPConfig
+from resbench.baselines.residual.gates import (
+    AlwaysGate, DistanceGate, GateInput, NoGate, VarianceGate, make_gate)
+from resbench.baselines.residual.promp_composition import (
+    FEATURE_DIM, ResidualComposer, ResidualScale, compose, residual_policy)
+from resbench.baselines.residual.semi_mdp import ResidualEnv
 from resbench.tasks.geometry import quat_angle, yaw_quat
 from resbench.protocol import Protocol
 

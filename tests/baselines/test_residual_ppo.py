@@ -17,11 +17,13 @@ from toy_envs import PointMass, point_wrist, toy_reach  # noqa: E402
 
 from resbench.baselines.base import evaluate  # noqa: E402
 from resbench.baselines.methods import POLICY_LOADERS, resolve_method  # noqa: E402
-from resbench.baselines.residual_ppo import (ResidualPolicy, ResidualPpoConfig,  # noqa: E402
-                                             ResidualVecEnv, UncertaintyLossPPO,
-                                             checkpoint_iterations, make_runner, train_cfg)
-from resbench.baselines.uncertainty import DemoUncertainty  # noqa: E402
-from resbench.baselines.vec_env import TaskVecEnv  # noqa: E402
+from resbench.baselines.envs.rsl_vec_env import TaskVecEnv  # noqa: E402
+from resbench.baselines.ppo.algorithm import UncertaintyLossPPO  # noqa: E402
+from resbench.baselines.ppo.config import ResidualPpoConfig  # noqa: E402
+from resbench.baselines.ppo.method import checkpoint_iterations  # noqa: E402
+from resbench.baselines.ppo.runner import make_runner, train_cfg  # noqa: E402
+from resbench.baselines.residual.bc_composition import ResidualPolicy, ResidualVecEnv  # noqa: E402
+from resbench.baselines.residual.uncertainty import DemoUncertainty  # noqa: E402
 from resbench.cell import Cell, resolve_cell  # noqa: E402
 from resbench.runner import make_env_factory, run_cell  # noqa: E402
 from resbench.core.entry_points import load_entry_point  # noqa: E402
@@ -113,7 +115,7 @@ def _run_one_iteration(algorithm_override: dict | None) -> dict[str, torch.Tenso
     tc = train_cfg(cfg, 1)
     if algorithm_override:
         tc["algorithm"].update(algorithm_override)
-    import resbench.baselines.residual_ppo as rp
+    import resbench.baselines.ppo.runner as rp
     orig = rp.train_cfg
     rp.train_cfg = lambda c, a: tc
     try:
@@ -134,7 +136,7 @@ def chain_state(runner) -> dict[str, torch.Tensor]:
 def test_the_subclass_with_lambda_zero_is_rsl_rl_ppo_bit_for_bit():
     """Fails if rsl_rl's PPO.update (the seam UncertaintyLossPPO overrides) changes."""
     base = _run_one_iteration(None)
-    ours = _run_one_iteration({"class_name": "resbench.baselines.uncertainty_ppo:UncertaintyLossPPO",
+    ours = _run_one_iteration({"class_name": "resbench.baselines.ppo.algorithm:UncertaintyLossPPO",
                                "uncertainty_coef": 0.0, "residual_scale": [1.0]})
     assert base.keys() == ours.keys()
     for k in base:
@@ -270,7 +272,7 @@ class _Stop(Exception):
 def test_a_killed_run_resumes_to_the_uninterrupted_result(toy, tmp_path, monkeypatch):
     """Resume states every iteration; a run stopped after its 4th update resumes from the
     state before it and ends with the same policy, curve and checkpoints, bit for bit."""
-    import resbench.baselines.residual_ppo as rp
+    import resbench.baselines.ppo.method as rp
     monkeypatch.setattr(rp, "RESUME_EVERY", 1)
     cell = Cell(task="toy-reach", method="uncertainty-loss-ppo", backend="pybullet", seed=3,
                 train_episodes=10, overrides={"method": PPO, "protocol": PROTOCOL})
@@ -395,7 +397,7 @@ def test_a_study_scores_its_checkpoints_on_the_whole_evaluation_set(toy, tmp_pat
 
 
 def test_train_curve_splits_the_training_episodes_by_iteration():
-    from resbench.baselines.residual_ppo import train_curve
+    from resbench.baselines.ppo.method import train_curve
     eps = [{"iteration": it, "success": ok, "return": r}
            for it, ok, r in ((0, False, 1.0), (1, True, 3.0), (1, False, 2.0), (3, True, 5.0))]
     out = train_curve(eps, n_iter=4, per_iter=10, parts=2)        # iterations 0-1 | 2-3

@@ -11,9 +11,12 @@ import torch
 from safetensors.torch import load_file
 
 from resbench.baselines.methods import resolve_method
-from resbench.baselines.promp import ProMPConfig
-from resbench.baselines.sac import (
-    CHECKPOINT_JSON, ResidualSacMethod, SacConfig, SmdpReplayBuffer, checkpoint_tensors)
+from resbench.baselines.priors.promp import ProMPConfig
+from resbench.baselines.sac.algorithm import build_model
+from resbench.baselines.sac.buffers import SmdpReplayBuffer
+from resbench.baselines.sac.checkpoint import CHECKPOINT_JSON, checkpoint_tensors
+from resbench.baselines.sac.config import SacConfig
+from resbench.baselines.sac.method import ResidualSacMethod
 
 from resbench.baselines.base import evaluate
 from test_residual import fake_context
@@ -145,7 +148,7 @@ def test_smdp_buffer_returns_per_transition_discounts():
 def test_n_step_transitions_chain_the_smdp_rewards_and_discounts():
     """Decisions with rewards R_j and discounts d_j = γ^{k_j} (k = 1, 3, 2, 1 base steps):
     3-step transitions, by hand."""
-    from resbench.baselines.sac import n_step_transitions
+    from resbench.baselines.sac.buffers import n_step_transitions
     g = 0.9
     R, d = [1.0, 2.0, 4.0, 8.0], [g, g ** 3, g ** 2, g]
     pending, out = [], []
@@ -193,8 +196,7 @@ def test_config_rejects_nonsense():
 @pytest.mark.parametrize("per_dim", [-1.0, -2.5])
 @pytest.mark.parametrize("axes, dim", [("pose", 6), ("position", 3), ("lateral", 2)])
 def test_the_entropy_target_reaches_sb3_per_action_dimension(per_dim, axes, dim):
-    model = ResidualSacMethod(SacConfig(target_entropy_per_dim=per_dim,
-                                        residual_axes=axes))._build_model(0)
+    model = build_model(SacConfig(target_entropy_per_dim=per_dim, residual_axes=axes), 0)
     assert model.action_space.shape == (dim,)
     assert model.target_entropy == dim * per_dim
 
@@ -229,7 +231,7 @@ def test_gate_none_gives_no_transitions_and_the_nominal():
 def test_the_incremental_residual_trains_and_its_saved_policy_replays(tmp_path):
     """``residual_mode = "incremental"`` end to end: training, the final evaluation and
     ``load_policy`` apply the same accumulated residual; the mode needs u_{t-1}."""
-    from resbench.baselines.sac import load_policy
+    from resbench.baselines.sac.checkpoint import load_policy
     cfg = tiny_config(learning_starts=5, residual_mode="incremental", residual_increment=0.2)
     assert cfg.increment == 0.2 and tiny_config().increment is None
     ctx = fake_context(3, seed=0, work_dir=tmp_path)
@@ -248,7 +250,7 @@ def test_the_incremental_residual_trains_and_its_saved_policy_replays(tmp_path):
 
 
 def test_load_policy_rebuilds_the_trained_policy_from_its_checkpoint(tmp_path):
-    from resbench.baselines.sac import load_policy
+    from resbench.baselines.sac.checkpoint import load_policy
     ctx = fake_context(3, seed=0, work_dir=tmp_path)
     trained = ResidualSacMethod(tiny_config(learning_starts=5)).train(ctx)
     assert trained.checkpoint == tmp_path and trained.extra["gradient_steps"] > 0
@@ -274,11 +276,11 @@ def test_regularized_critics_are_built_trained_and_resumed(tmp_path):
     generator, which the checkpoint restores)."""
     cfg = tiny_config(critic_dropout=0.01, critic_layer_norm=True, n_critics=3,
                       gradient_steps=4)
-    model = ResidualSacMethod(cfg)._build_model(0)
+    model = build_model(cfg, 0)
     kinds = [type(m).__name__ for m in model.critic.qf0]
     assert kinds == ["Linear", "Dropout", "LayerNorm", "ReLU"] * 2 + ["Linear"]
     assert len(model.critic.q_networks) == 3 and hasattr(model.critic, "qf2")
-    plain = ResidualSacMethod(tiny_config())._build_model(0)
+    plain = build_model(tiny_config(), 0)
     assert [type(m).__name__ for m in plain.critic.qf0] == ["Linear", "ReLU"] * 2 + ["Linear"]
 
     full = ResidualSacMethod(cfg).train(fake_context(6, seed=1, work_dir=tmp_path / "a"))
@@ -301,14 +303,14 @@ def test_regularized_critics_are_built_trained_and_resumed(tmp_path):
 def test_critic_burn_in_holds_the_actor_and_alpha_while_the_critics_learn():
     """``actor_burn_in``: through the burn-in SB3's update moves the critics only; the actor's
     weights, its Adam state and α are put back exactly; after it the actor learns."""
-    from resbench.baselines.sac import _actor_held
+    from resbench.baselines.sac.algorithm import actor_held
     model = _filled_model()
     model.train(gradient_steps=2, batch_size=32)      # the Adam states exist before the burn-in
     actor = {k: v.clone() for k, v in model.actor.state_dict().items()}
     critic = {k: v.clone() for k, v in model.critic.state_dict().items()}
     adam = model.actor.optimizer.state_dict()["state"][0]["exp_avg"].clone()
     alpha = model.log_ent_coef.detach().clone()
-    with _actor_held(model):
+    with actor_held(model):
         model.train(gradient_steps=3, batch_size=32)
     assert all(torch.equal(v, actor[k]) for k, v in model.actor.state_dict().items())
     assert torch.equal(model.actor.optimizer.state_dict()["state"][0]["exp_avg"], adam)
@@ -336,15 +338,15 @@ def test_a_run_with_burn_in_trains_the_actor_only_after_it():
 
 
 def test_the_sampled_test_policy_draws_from_the_actors_gaussian_reproducibly():
-    """``_sampled_actor``: atanh of its draws has the actor's μ and σ (SB3's
+    """``sampled_actor``: atanh of its draws has the actor's μ and σ (SB3's
     ``get_action_dist_params``); the same seed and first observation give the same draws."""
-    from resbench.baselines.sac import _sampled_actor
-    model = ResidualSacMethod(tiny_config(init_log_std=-1.0, init_mean_scale=1.0))._build_model(0)
+    from resbench.baselines.sac.actors import sampled_actor
+    model = build_model(tiny_config(init_log_std=-1.0, init_mean_scale=1.0), 0)
     f = np.linspace(-1, 1, 33).astype(np.float32)
     with torch.no_grad():
         mean, log_std, _ = model.actor.get_action_dist_params(torch.as_tensor(f[None]))
     mu, sigma = mean.numpy()[0], np.exp(log_std.numpy()[0])
-    actor, reseed = _sampled_actor(model, seed=7)
+    actor, reseed = sampled_actor(model, seed=7)
     reseed(np.zeros(5))
     x = np.arctanh(np.clip([actor(f) for _ in range(4000)], -1 + 1e-7, 1 - 1e-7))
     assert np.allclose(x.mean(0), mu, atol=4 * sigma.max() / np.sqrt(4000) + 1e-6)
@@ -362,7 +364,7 @@ def test_the_sampled_test_policy_is_a_seeded_function_of_each_episode(tmp_path):
     ``mean`` (its counters agree; the curves do not, they evaluate the test policy), episodes
     evaluated in another order give the same outcomes, the saved policy replays them, and they
     differ from the mean's."""
-    from resbench.baselines.sac import load_policy
+    from resbench.baselines.sac.checkpoint import load_policy
     ctx = fake_context(3, seed=0, work_dir=tmp_path)
     sampled = ResidualSacMethod(tiny_config(learning_starts=5)).train(ctx)    # the default
     assert SacConfig().test_policy == "sample" and SacConfig().test_actor == "ema"
@@ -388,7 +390,7 @@ def test_a_policy_saved_before_the_test_policy_field_loads_with_the_mean_action(
     """``policy.json`` files written before ``test_policy`` and ``test_actor`` existed lack them;
     those policies were scored with the mean action of the last actor, and ``load_policy`` keeps
     that (not today's defaults)."""
-    from resbench.baselines.sac import load_policy
+    from resbench.baselines.sac.checkpoint import load_policy
     ctx = fake_context(3, seed=0, work_dir=tmp_path)
     trained = ResidualSacMethod(tiny_config(learning_starts=5, test_policy="mean",
                                             test_actor="last")).train(ctx)
@@ -401,7 +403,7 @@ def test_a_policy_saved_before_the_test_policy_field_loads_with_the_mean_action(
 
 
 def _filled_model(seed: int = 0):
-    model = ResidualSacMethod(tiny_config())._build_model(seed)
+    model = build_model(tiny_config(), seed)
     rng = np.random.default_rng(seed)
     dim = model.action_space.shape[0]
     for _ in range(64):
@@ -432,7 +434,8 @@ def test_the_faster_update_is_sb3s_update_bit_for_bit():
     from stable_baselines3.common.policies import ContinuousCritic
     from stable_baselines3.sac.policies import SACPolicy
 
-    from resbench.baselines.sac import ActorLossCritic, RegularizedSacPolicy, sb3_own_update
+    from resbench.baselines.sac.algorithm import ActorLossCritic, RegularizedSacPolicy
+    from sac_reference import sb3_own_update
     spaces = (gym.spaces.Box(-np.inf, np.inf, (33,), np.float32),
               gym.spaces.Box(-1.0, 1.0, (6,), np.float32))
     built = []
@@ -468,13 +471,13 @@ def _set_actor(model, value: float) -> None:
 
 
 def test_the_tracked_test_actors_are_the_weight_average_and_the_best_window():
-    """``_ActorSelection`` against a hand computation: the average moves by τ' = 1 − (1 − τ)^k
+    """``ActorSelection`` against a hand computation: the average moves by τ' = 1 − (1 − τ)^k
     after k gradient steps; the best window is the latest of the windows with the most
     successes, and its actor is the actor at that window's end."""
-    from resbench.baselines.sac import _ActorSelection
-    model = ResidualSacMethod(tiny_config())._build_model(0)
+    from resbench.baselines.sac.actors import ActorSelection
+    model = build_model(tiny_config(), 0)
     start = [p.detach().clone() for p in model.actor.parameters()]
-    sel = _ActorSelection(model, tau=0.1, window=2)
+    sel = ActorSelection(model, tau=0.1, window=2)
     _set_actor(model, 1.0)
     sel.after_update(1)
     _set_actor(model, 2.0)
@@ -496,7 +499,7 @@ def test_training_is_the_same_whichever_actor_is_tested_and_each_is_saved(tmp_pa
     """``test_actor`` changes only what is evaluated: the training bits (every tensor of the
     model, the counters) are the same for the three; each run saves all three candidates and
     its tested one as ``policy.safetensors``, which ``load_policy`` replays."""
-    from resbench.baselines.sac import actor_file, load_policy
+    from resbench.baselines.sac.checkpoint import actor_file, load_policy
     runs = {}
     for name in ("last", "ema", "best-window"):
         ctx = fake_context(4, seed=2, work_dir=tmp_path / name)
@@ -529,7 +532,7 @@ def test_the_mean_action_of_a_tracked_actor_is_sb3s_predict_of_its_weights(tmp_p
     """``test_policy = "mean"`` with a tracked actor is SB3's ``predict`` of that copy;
     ``load_policy`` puts the saved weights into the model's actor and predicts with it. The two
     must give the same episodes, bit for bit."""
-    from resbench.baselines.sac import load_policy
+    from resbench.baselines.sac.checkpoint import load_policy
     ctx = fake_context(4, seed=5, work_dir=tmp_path)
     trained = ResidualSacMethod(tiny_config(learning_starts=5, test_policy="mean",
                                             test_actor="ema")).train(ctx)
@@ -544,13 +547,14 @@ def test_the_residual_acts_on_its_axes_only_and_its_saved_policy_replays(tmp_pat
     """``residual_axes``: the learner's action has as many dimensions as the axes; every
     set-point the trained policy sends differs from the ProMP's nominal (the ``none`` gate's
     set-points on the same episodes) only in those components, and ``load_policy`` replays it."""
-    from resbench.baselines.sac import RESIDUAL_AXES, embed_action, load_policy
+    from resbench.baselines.sac.checkpoint import load_policy
+    from resbench.baselines.sac.config import RESIDUAL_AXES, embed_action
     from test_residual import FakeInsertionEnv
     assert embed_action(np.array([0.5, -1.0]), (0, 1)).tolist() == [0.5, -1.0, 0, 0, 0, 0]
     a = np.arange(6.0)
     assert embed_action(a, RESIDUAL_AXES["pose"]) is a
     cfg = tiny_config(learning_starts=5, residual_axes=axes)
-    model = ResidualSacMethod(cfg)._build_model(0)
+    model = build_model(cfg, 0)
     assert model.action_space.shape == (len(RESIDUAL_AXES[axes]),)
     ctx = fake_context(3, seed=1, work_dir=tmp_path)
     trained = ResidualSacMethod(cfg).train(ctx)

@@ -8,9 +8,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from resbench.baselines.promp import ProMP, ProMPConfig
-from resbench.baselines.residual import ResidualEnv
-from resbench.baselines.sac import ResidualSacMethod, SacConfig, _Counters
+from resbench.baselines.priors.promp import ProMP, ProMPConfig
+from resbench.baselines.residual.semi_mdp import ResidualEnv
+from resbench.baselines.sac.algorithm import build_model
+from resbench.baselines.sac.config import SacConfig
+from resbench.baselines.sac.method import ResidualSacMethod, TrainCounters
 from resbench.datasets import demos_for
 from resbench.tasks.env import TaskEnv, make_task
 
@@ -47,11 +49,11 @@ def test_transitions_spanning_k_steps_carry_gamma_to_the_k(backend):
     # The gate is scripted (OPEN); learning_starts keeps SAC from updating in this short test.
     cfg = SacConfig(gamma=GAMMA, learning_starts=10_000, net_arch=(16, 16))
     method = ResidualSacMethod(cfg)
-    model = method._build_model(0)
+    model = build_model(method.config, 0)
     env = RewardLog(TaskEnv("block-insertion-v1", backend, overrides))
     try:
         renv = ResidualEnv(env, promp, StepsGate(OPEN), cfg.scale, T, reset_seeds=[7])
-        counters = _Counters()
+        counters = TrainCounters()
         method._train_episode(model, renv, np.random.default_rng(0), counters)
     finally:
         env.close()

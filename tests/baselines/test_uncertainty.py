@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from resbench.baselines.uncertainty import DemoUncertainty, uncertainty_bonus, uncertainty_loss
+from resbench.baselines.residual.uncertainty import DemoUncertainty, uncertainty_bonus, uncertainty_loss
 
 
 def test_sigma_is_the_nearest_neighbour_distance_brute_force():

@@ -13,7 +13,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from toy_envs import make_toy_reach  # noqa: E402  (torch-free: quick worker start-up)
 
-from resbench.baselines.vec_env import TaskVecEnv, split_envs, task_wrist  # noqa: E402
+from resbench.baselines.envs.batch import split_envs, task_wrist  # noqa: E402
+from resbench.baselines.envs.rsl_vec_env import TaskVecEnv  # noqa: E402
 
 N, STEPS, T = 3, 45, 8          # 45 steps of 8-step episodes: several auto-resets per env
 make_env = make_toy_reach(T, "pybullet")   # PyBullet builds it in ms (SAPIEN ~2 s per process)
@@ -130,7 +131,7 @@ def test_workers_get_their_env_factory_as_json_never_pickled():
     import functools
     import json
 
-    from resbench.baselines.env_workers import _payload, _unpack, task_wrist
+    from resbench.baselines.envs.batch import _payload, _unpack, task_wrist
     from resbench.core.config import to_dict
     from resbench.tasks.env import EnvSpec, make_task
 
@@ -221,7 +222,7 @@ def test_batched_evaluation_gives_the_outcomes_of_one_env_evaluating_the_seeds_i
     task, where each env of the batch runs a different subset of the seeds than the serial env
     (so an episode must not depend on the episodes its env ran before)."""
     from resbench.baselines.base import evaluate, evaluate_batched
-    from resbench.baselines.env_workers import EnvBatch, WorkerPool
+    from resbench.baselines.envs.batch import EnvBatch, WorkerPool
     from resbench.core.config import to_dict
     from resbench.tasks.env import EnvSpec, make_task
 

@@ -99,7 +99,7 @@ def test_describe_task_sections_spaces_and_fields():
 
 
 def test_describe_method():
-    import resbench.baselines.nominal as nominal
+    import resbench.baselines.priors.nominal as nominal
     text = describe_method("residual-variance-gate")
     assert "kind     learns" in text and '"variance"' in text
     promp = describe_method("promp")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from resbench.baselines.bc_method import BcMethod, BcMethodConfig
+from resbench.baselines.priors.bc_method import BcMethod, BcMethodConfig
 from resbench.tasks.demos.consistency import (PoolMap, centred_similarity, pool_ids, resample,
                                               similarity)
 from resbench.tasks.demos.dataset import DatasetWriter, EpisodeData, load_dataset

@@ -1,14 +1,14 @@
 """Envs stepped in batches: in this process (``EnvBatch``) or in worker processes (``WorkerPool``).
 
-The process-level half of ``resbench.baselines.vec_env`` (see its docstring for the step
+The process-level half of ``resbench.baselines.envs.rsl_vec_env`` (see its docstring for the step
 semantics). This module imports neither torch nor rsl_rl, so a worker process (``multiprocessing``
-"spawn" context) starts in well under a second plus its engine. The env factory travels as
-JSON, never pickled: an ``EnvSpec`` (``resbench.tasks.env``: the task class's entry point,
-config, engine — what the runner's ``RunContext.make_env`` is), or a module-level function by
-name with a ``functools.partial``'s JSON arguments (e.g. a test's toy env); the wrist hook by
-name. Anything else is refused with what to pass instead. Messages are ``(command, data)`` over
-one ``Pipe`` per worker; a worker answers ``("ok", result)`` or ``("error", traceback)``,
-which the pool raises as ``RuntimeError``.
+"spawn" context) starts in well under a second plus its engine. The env factory travels as JSON,
+never pickled: an ``EnvSpec`` (``resbench.tasks.env``: the task class's entry point, config, engine
+— what the runner's ``RunContext.make_env`` is), or a module-level function by name with a
+``functools.partial``'s JSON arguments (e.g. a test's toy env); the wrist hook by name. Anything
+else is refused with what to pass instead. Messages are ``(command, data)`` over one ``Pipe`` per
+worker; a worker answers ``("ok", result)`` or ``("error", traceback)``, which the pool raises as
+``RuntimeError``.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from resbench.baselines.base import Method, RunContext, Trained
-from resbench.baselines.promp import ProMP, ProMPConfig
+from resbench.baselines.priors.promp import ProMP, ProMPConfig
 
 
 @dataclass(frozen=True)

@@ -38,8 +38,10 @@ from typing import Callable, Literal
 import numpy as np
 
 from resbench.baselines.base import Method, RunContext, Trained, check_episode_steps
-from resbench.baselines.bc import (POLICY_CLASS, POLICY_JSON, BcConfig, bc_checkpoint_info,
-                                   load_bc, save_bc, train_bc)
+from resbench.baselines.priors.bc_checkpoint import (
+    POLICY_CLASS, POLICY_JSON, bc_checkpoint_info, load_bc, save_bc)
+from resbench.baselines.priors.bc_policy import BcConfig
+from resbench.baselines.priors.bc_training import train_bc
 from resbench.core.atomic import atomic_write
 from resbench.core.config import to_dict
 from resbench.tasks.demos.consistency import CONSISTENCY_SELECTIONS, pool_map
@@ -88,7 +90,7 @@ class BcMethodConfig:
     clusters: int = 40
     """k of the k-means of the consistency subsets (the study uses 40 and 200)."""
     bc: BcConfig = field(default_factory=BcConfig)
-    """The network and its fit (``resbench.baselines.bc.BcConfig``)."""
+    """The network and its fit (``resbench.baselines.priors.bc_policy.BcConfig``)."""
     dataset_seed: int = -1
     """Root seed whose training seeds the collected dataset resets from; −1 = the cell's own
     seed. A study that compares subsets of **one** collection across seeds (e.g. 2,500
@@ -105,8 +107,8 @@ class BcMethodConfig:
     relative: bool = True
     """Fit the action's offset from the task's holding action (``hold_obs_indices`` of the
     env: the observed joint positions the action's targets refer to) instead of the absolute
-    target (``resbench.baselines.bc``: absolute joint targets give the copycat "stay where you
-    are" prior). An error for a task that defines no holding action."""
+    target (``resbench.baselines.priors.bc_policy``: absolute joint targets give the copycat
+    "stay where you are" prior). An error for a task that defines no holding action."""
 
     def __post_init__(self) -> None:
         if isinstance(self.demos, bool) or not isinstance(self.demos, int) or self.demos < 1:

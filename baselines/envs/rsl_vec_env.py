@@ -4,7 +4,7 @@
 ``make_env()`` (e.g. ``RunContext.make_env``: a ``resbench.tasks.env.TaskEnv``):
 
 - ``workers = 0``: all of them in this process (``EnvBatch``), stepped one after another;
-- ``workers = w >= 1``: ``w`` worker processes (``resbench.baselines.env_workers.WorkerPool``:
+- ``workers = w >= 1``: ``w`` worker processes (``resbench.baselines.envs.batch.WorkerPool``:
   "spawn" context, the factory sent as JSON: an ``EnvSpec`` or a module-level function by name),
   each holding an ``EnvBatch`` of ``num_envs / w`` consecutive envs and answering over a
   ``Pipe``. One step sends every worker its actions first and then collects the answers, so
@@ -26,7 +26,7 @@ Observations are a ``TensorDict`` with ``batch_size=[N]`` and float32 groups
 ``"policy"`` (N, obs_dim): the env's observation, and ``"wrist"`` (N, 3): the task's wrist
 position (``wrist_of(env)``, default ``task_wrist``: ``task.wrist_position(engine)``, world
 frame, metres) in the same state, for the prior's uncertainty σ(s) (``resbench.baselines.
-uncertainty``). ``wrist_of=None`` gives zeros (envs without a wrist).
+residual.uncertainty``). ``wrist_of=None`` gives zeros (envs without a wrist).
 
 Episodes that ended are kept in ``completed`` (env index, seed, return, length, success) until
 the caller drains it (``pop_completed``). ``sim_time_s`` accumulates the wall time of the
@@ -34,7 +34,7 @@ batched env steps (simulation + pipes), for the method's cost split.
 
 ``state()`` is the envs' state as JSON data (counters, and per env the current episode's seed,
 return and actions); ``restore(state)`` replays each in-flight episode from its seed with its
-actions, so a resumed training run continues exactly (``resbench.baselines.residual_ppo``).
+actions, so a resumed training run continues exactly (``resbench.baselines.ppo``).
 """
 
 from __future__ import annotations
@@ -47,11 +47,9 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from resbench.baselines.env_workers import (EnvBatch, EnvFactory, SeedFn, WorkerPool,
-                                            WristFn, split_envs, task_wrist)
+from resbench.baselines.envs.batch import (
+    EnvBatch, EnvFactory, SeedFn, WorkerPool, WristFn, split_envs, task_wrist)
 
-__all__ = ["EnvBatch", "EnvFactory", "SeedFn", "TaskVecEnv", "WorkerPool", "WristFn",
-           "split_envs", "task_wrist"]
 
 class TaskVecEnv(VecEnv):
     """rsl_rl ``VecEnv`` over ``num_envs`` suite envs (module docstring)."""

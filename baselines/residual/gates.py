@@ -4,6 +4,21 @@ The residual policy's action is composed as ``a = a_ProMP + β · a_residual`` w
 ``β ∈ {0, 1}`` evaluated once per action step [C22]. Each gate is a small frozen
 dataclass with ``__call__(inp: GateInput) -> int``; its rule is in its docstring.
 
+The methods' gates (``make_gate``)
+----------------------------------
+``make_gate`` builds the four gates of the benchmark's methods; the gate is evaluated before
+action t with ``GateInput(step=t, phase=min(t / (T − 1), 1), position=p_tip(t))`` where
+``p_tip`` is the observed tip (held block) position in the target frame:
+
+- ``none``: β = 0 (the ProMP alone);
+- ``always``: β = 1;
+- ``distance``: β = 1 iff ‖p_tip − 0‖ ≤ r, r = 5 cm around the hole's mouth (the target frame's
+  origin): the last ≈ 5 cm of the approach plus the insertion, where the ≈ 1 cm error matters;
+- ``variance``: β = 1 iff ∃ i ∈ {x, y, z}: σᵢ(phase) ≤ ε, ε = 3 mm, with σ the ProMP's
+  demonstration std of the position (``VarianceGate.from_promp``). On ``block-insertion`` this
+  is the second half of the episode (t ≥ 60 of 120), where the demonstrations converge on the
+  hole.
+
 Reference: [C22] J. Carvalho, D. Koert, M. Daniv, J. Peters, "Residual Robot Learning for
 Object-Centric Probabilistic Movement Primitives", arXiv:2203.03918, 2022 (distance gate and
 variance gate).
@@ -12,11 +27,13 @@ variance gate).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 
-from resbench.baselines.promp import N_POS, ProMP
+from resbench.baselines.priors.promp import N_POS, ProMP
+
+GateName = Literal["none", "always", "distance", "variance"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,3 +185,18 @@ GATES: dict[str, type] = {
     "distance": DistanceGate,
     "variance": VarianceGate,
 }
+
+
+def make_gate(name: GateName, promp: ProMP, n_steps: int, radius: float = 0.05,
+              eps: float = 0.003) -> Gate:
+    """The gate of a method by name: ``none``, ``always``, ``distance`` (``radius`` m around the
+    hole's mouth) or ``variance`` (``eps`` m on the ProMP's position std)."""
+    builders = {
+        "none": lambda: NoGate(),
+        "always": lambda: AlwaysGate(),
+        "distance": lambda: DistanceGate(radius=radius, goal=(0.0, 0.0, 0.0)),
+        "variance": lambda: VarianceGate.from_promp(promp, n_steps, eps),
+    }
+    if name not in builders:
+        raise ValueError(f"unknown gate {name!r}; expected one of {', '.join(builders)}")
+    return builders[name]()

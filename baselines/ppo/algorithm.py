@@ -2,8 +2,8 @@
 
     L = L_PPO − λ · (1/B) Σ_b σ(s_b) ‖c ⊙ tanh(μ_θ(s_b))‖₂
 
-L_PPO is rsl_rl's clipped surrogate + value loss − entropy bonus (Schulman et al. 2017), the
-second term ``resbench.baselines.uncertainty.uncertainty_loss`` with σ(s) read from the rollout
+L_PPO is rsl_rl's clipped surrogate + value loss − entropy bonus (Schulman et al. 2017), the second
+term ``resbench.baselines.residual.uncertainty.uncertainty_loss`` with σ(s) read from the rollout
 storage's observation group ``sigma_key`` and c the residual scale. With λ = 0 the update equals
 ``PPO.update`` bit for bit (``tests/baselines/test_residual_ppo.py``), which pins the seam: the
 test fails if upstream's update changes. Pinned to rsl-rl-lib 5.5.1.
@@ -15,7 +15,7 @@ import torch
 import torch.nn as nn
 from rsl_rl.algorithms import PPO
 
-from resbench.baselines.uncertainty import uncertainty_loss
+from resbench.baselines.residual.uncertainty import uncertainty_loss
 
 
 class UncertaintyLossPPO(PPO):

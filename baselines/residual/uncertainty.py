@@ -12,8 +12,8 @@ episode, ``Dataset.wrist_points``)::
 ``DemoUncertainty`` answers this with ``scipy.spatial.cKDTree`` (exact nearest neighbour,
 O(log M) per query after an O(M log M) build).
 
-Uses in residual PPO (``resbench.baselines.residual_ppo``)
------------------------------------------------------------
+Uses in residual PPO (``resbench.baselines.ppo``)
+--------------------------------------------------
 With the residual's mean in action units m_θ(s) = c ⊙ tanh(μ_θ(s)) (c the per-component scale):
 
 - loss (``uncertainty-loss-ppo``), added to the PPO loss of a minibatch of B states::

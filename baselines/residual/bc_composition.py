@@ -5,7 +5,7 @@
 π_IL is a frozen prior (``BcPolicy.act``, batched), u the residual learner's action (rsl_rl's
 Gaussian sample while training, its mean μ_θ(s) when deployed), c the per-component residual
 scale in action units, [low, high] the action space's finite bounds. ``ResidualVecEnv`` is the
-rsl_rl ``VecEnv`` the learner trains in (see ``resbench.baselines.residual_ppo``);
+rsl_rl ``VecEnv`` the learner trains in (see ``resbench.baselines.ppo``);
 ``ResidualPolicy`` the deterministic ``Policy`` the protocol scores.
 """
 
@@ -19,9 +19,9 @@ from rsl_rl.env import VecEnv
 from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
-from resbench.baselines.bc import BcPolicy
-from resbench.baselines.uncertainty import DemoUncertainty, uncertainty_bonus
-from resbench.baselines.vec_env import TaskVecEnv
+from resbench.baselines.envs.rsl_vec_env import TaskVecEnv
+from resbench.baselines.priors.bc_policy import BcPolicy
+from resbench.baselines.residual.uncertainty import DemoUncertainty, uncertainty_bonus
 
 
 class ResidualVecEnv(VecEnv):
