@@ -364,8 +364,9 @@ def cmd_plot(args) -> int:
 
 def cmd_study(args) -> int:
     from resbench import studies
+    from resbench.studies import steps
     if args.name == "list":
-        for st in studies.STUDIES.values():
+        for st in studies.listed():
             budget = f"{st.train_episodes} training episodes" if st.train_episodes is not None \
                 else f"{st.budget_steps} env steps"
             print(f"{st.name}: {st.title}; {len(st.arms)} arms x {len(st.seeds)} seeds, "
@@ -373,83 +374,55 @@ def cmd_study(args) -> int:
             for a in st.arms:
                 print(f"    {a.label}: {a.method} on {a.task} {json.dumps(a.method_overrides)}")
         return EXIT_OK
-    if args.name == "transfer":
-        from resbench.sweeps.progress import Progress
-        if not args.table_only:
-            seeds = None if args.seeds is None else parse_seeds(args.seeds)
-            timing = studies.run_transfer(
-                args.out, workers=args.workers, seeds=seeds, progress=Progress(),
-                train_backends=None if args.backend is None else (args.backend,),
-                reuse_stale=args.reuse_stale)
-            say(f"transfer: training {json.dumps(timing['train'])} s, "
-                f"{timing['evaluations']} cross-engine evaluations in "
-                f"{timing['eval_wall_s']:.0f} s")
-        try:
-            rows, md = studies.transfer_table(args.out)
-        except FileNotFoundError as e:
-            raise UsageError(f"{e}; run `benchmark study transfer --backend B --out "
-                             f"{args.out}` (or the block-insertion study) first") from None
-        dest = Path(args.out) / "transfer"
-        dest.mkdir(parents=True, exist_ok=True)
-        from resbench.core.atomic import atomic_write
-        with atomic_write(dest / "table.md") as f:
-            f.write(md)
-        with atomic_write(dest / "table.json") as f:
-            json.dump(rows, f, indent=1)
-        print(md)
-        return EXIT_OK
     try:
         study = studies.get_study(args.name)
     except ValueError as e:
         raise UsageError(str(e)) from None
-    if args.backend is None:
-        raise UsageError("give --backend pybullet or --backend sapien (a study runs on one "
-                         "engine at a time)")
-    from resbench.tasks.sim import check_engine_name
-    check_engine_name(args.backend)
-    if args.analysis_only and study.name != "consistency":
-        raise UsageError(f"--analysis-only is for the consistency study (its t-SNE analysis); "
-                         f"{study.name} has no analysis step")
-    if study.name == "consistency" and not args.table_only:
-        def collecting(i: int, n: int, msg: str = "") -> None:
-            if i % 100 == 0 or i == n:
-                say(f"consistency: collection {i}/{n} {msg}")
-        res = studies.consistency_analysis(args.backend, args.out, progress=collecting)
-        print(studies.consistency_markdown(res))
-        if args.analysis_only:
-            say(f"analysis in {Path(args.out) / study.name}")
-            return EXIT_OK
+    if study.per_engine:
+        if args.backend is None:
+            raise UsageError("give --backend pybullet or --backend sapien (a study runs on one "
+                             "engine at a time)")
+        from resbench.tasks.sim import check_engine_name
+        check_engine_name(args.backend)
+    if args.analysis_only and study.hooks.analysis is None:
+        owners = ", ".join(f"the {s.name} study ({s.hooks.analysis_about})"
+                           for s in studies.STUDIES.values() if s.hooks.analysis is not None)
+        raise UsageError(f"--analysis-only is for {owners}; {study.name} has no analysis step")
+    from resbench.sweeps.progress import Progress
+    request = studies.StudyRequest(
+        backend=args.backend, out=args.out,
+        seeds=None if args.seeds is None or args.table_only else tuple(parse_seeds(args.seeds)),
+        budget_steps=args.budget_steps, workers=args.workers, reuse_stale=args.reuse_stale,
+        score_only=args.score_checkpoints, executor=lambda: _study_executor(args),
+        progress=Progress, say=say)
     if not args.table_only:
-        from resbench.sweeps.executors import ExecutorError, LocalExecutor
-        from resbench.sweeps.progress import Progress
-        seeds = None if args.seeds is None else parse_seeds(args.seeds)
-        try:
-            if args.executor == "ray":
-                from resbench.sweeps.executors import RayExecutor
-                executor = RayExecutor(address=args.address, num_cpus=args.workers)
-            else:
-                executor = LocalExecutor(args.workers)
-        except ExecutorError as e:
-            raise UsageError(str(e)) from None
-        if not args.score_checkpoints:
-            timing = studies.run_study(study, args.backend, args.out, executor, seeds=seeds,
-                                       budget_steps=args.budget_steps,
-                                       reuse_stale=args.reuse_stale, progress=Progress())
-            shared = f", {len(timing['shared'])} runs shared with other studies" \
-                if timing.get("shared") else ""
-            say(f"study {study.name} on {args.backend}: {timing['wall_s'] / 60:.1f} min"
-                f"{shared}")
-        t = studies.score_checkpoints(study, args.backend, args.out,
-                                      workers=max(2, args.workers), progress=Progress())
-        say(f"checkpoints: {t['evaluations']} scored on the whole evaluation set in "
-            f"{t['wall_s']:.0f} s")
-    # the table of this run's budget (the study's own unless --budget-steps asked for another)
-    budget = args.budget_steps if args.budget_steps is not None \
-        else studies.run_budget_steps(study, None)
-    root, md = studies.write_outputs(study, args.backend, args.out, budget_steps=budget)
+        md = steps.analyse(study, request)
+        if md is not None:
+            print(md)
+            if args.analysis_only:
+                say(f"analysis in {Path(args.out) / study.name}")
+                return EXIT_OK
+        steps.run(study, request)
+    try:
+        md, closing = steps.report(study, request)
+    except studies.MissingRecords as e:
+        raise UsageError(str(e)) from None
     print(md)
-    say(f"table and figure in {root}")
+    if closing is not None:
+        say(closing)
     return EXIT_OK
+
+
+def _study_executor(args):
+    """The executor of a study's cells (``--executor``, ``--workers``, ``--address``)."""
+    from resbench.sweeps.executors import ExecutorError, LocalExecutor
+    try:
+        if args.executor == "ray":
+            from resbench.sweeps.executors import RayExecutor
+            return RayExecutor(address=args.address, num_cpus=args.workers)
+        return LocalExecutor(args.workers)
+    except ExecutorError as e:
+        raise UsageError(str(e)) from None
 
 
 def _add_cell_args(s: argparse.ArgumentParser) -> None:

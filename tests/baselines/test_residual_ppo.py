@@ -347,7 +347,7 @@ def test_a_study_scores_its_checkpoints_on_the_whole_evaluation_set(toy, tmp_pat
     from resbench import studies
     from resbench.evaluate import locate_policy, resolve_eval_cell, run_eval
     from resbench.results.records import load_record, record_path, write_json_atomic
-    study = studies.Study("toy-ppo", "toy", published_finding="-",
+    study = studies.Study("toy-ppo", "toy", finding="-",
                           arms=(studies.Arm("r", "toy-reach-v1", "residual-ppo", PPO),),
                           seeds=(2,), budget_steps=120)
     cell = Cell(task="toy-reach", method="residual-ppo", backend="pybullet", seed=2,

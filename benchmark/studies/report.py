@@ -1,0 +1,254 @@
+"""A study's table and figure, from its records only.
+
+One row per arm: the study's score per seed (``scoring``: the last checkpoints on the whole
+evaluation set, else on the curve subset, else the final policy's success), across seeds the
+IQM with a stratified-bootstrap 95 % CI, mean ± std, and, against the study's baseline arm on
+the same task, the probability of improvement with its CI (``resbench.results.stats``); beside
+them the final policy's success on the whole evaluation set, the frozen prior's alone, and the
+published number. ``write_outputs`` writes ``OUT/NAME/table-B.{md,json,csv}`` and
+``OUT/NAME/NAME-B.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from resbench.core.atomic import atomic_write
+from resbench.results import stats
+from resbench.results.tables import _f, load_cells
+from resbench.studies.catalogue import Study
+from resbench.studies.records import arm_records, record_key, records_of_arm
+from resbench.studies.run import episodes_per_run, task_episode_steps
+from resbench.studies.scoring import load_checkpoint_scores
+
+
+def _score(rec: dict, full: dict | None = None) -> float:
+    """The study's score of one record: the mean of its last checkpoints on the whole
+    evaluation set where ``score_checkpoints`` has them (``full``), else on the curve subset
+    (``extra.score_last_checkpoints``), else the final policy's success."""
+    if full is not None and record_key(rec) in full:
+        return float(full[record_key(rec)]["score"])
+    s = rec.get("extra", {}).get("score_last_checkpoints")
+    return float(rec["success_rate"] if s is None else s)
+
+
+def _mean_prior(recs: list[dict], full: dict) -> float | None:
+    """The mean success of the arm's frozen priors alone on the whole evaluation set (scored by
+    ``score_checkpoints``), over the seeds that have it; None if none has."""
+    v = [full[k].get("prior_success") for k in map(record_key, recs) if k in full]
+    v = [x for x in v if x is not None]
+    return float(np.mean(v)) if v else None
+
+
+def _mean_train_curve(recs: list[dict]) -> list[dict] | None:
+    """The arm's training success per tenth of the run (``extra.train_curve`` of residual
+    PPO), the mean over the seeds whose records have it; None if none has."""
+    curves = [r.get("extra", {}).get("train_curve") for r in recs]
+    curves = [c for c in curves if c]
+    if not curves or len({len(c) for c in curves}) != 1:
+        return None
+    out = []
+    for points in zip(*curves):
+        rates = [p["success_rate"] for p in points if p["success_rate"] is not None]
+        out.append({"env_steps": int(np.mean([p["env_steps"] for p in points])),
+                    "success_rate": float(np.mean(rates)) if rates else None,
+                    "seeds": len(rates)})
+    return out
+
+
+def study_table(study: Study, backend: str, out: Path | str, rng_seed: int = 0,
+                reps: int = 2000, confidence: float = 0.95, budget_steps: int | None = None,
+                episode_steps: Callable[[str], int] = task_episode_steps,
+                ) -> tuple[list[dict], list[str]]:
+    """One row per arm that has records on ``backend`` of one budget: ``(rows, notes)``; notes
+    name the records left out (failed or unreadable, or of another budget) and arms without
+    records. The budget: ``budget_steps`` env steps where given (training episodes as
+    ``run_study`` makes them, with ``episode_steps``); else the study's own where it is in
+    training episodes (block insertion's 50); else the largest an arm's records have (the CLI
+    passes the run's budget, so its table is of the run it made)."""
+    root = Path(out) / study.name
+    rows, notes, scores = [], [], {}
+    if not root.is_dir():
+        return rows, [f"no records under {root}"]
+    records, skipped = load_cells(root)
+    notes += [f"left out {p}: {why}" for p, why in skipped]
+    full = load_checkpoint_scores(study, backend, out)
+    for arm in study.arms:
+        every = records_of_arm(arm, backend, records)
+        if budget_steps is not None or study.train_episodes is not None:
+            n_train = episodes_per_run(study, arm.task, budget_steps, episode_steps)
+        else:
+            n_train = max((r["cell"]["train_episodes"] for r in every), default=None)
+        recs = arm_records(arm, backend, records, n_train) if every else []
+        others = [r for r in every if r["cell"]["train_episodes"] not in (n_train, 0)]
+        if others:
+            budgets = sorted({r["cell"]["train_episodes"] for r in others})
+            notes.append(f"{arm.label}: left out {len(others)} records of another budget "
+                         f"(training episodes {budgets}, this table's {n_train}; "
+                         f"--budget-steps tables them)")
+        if not recs:
+            notes.append(f"{arm.label}: no records on {backend}" if not every else
+                         f"{arm.label}: no records on {backend} of {n_train} training episodes")
+            continue
+        x = np.array([_score(r, full) for r in recs])[:, None]
+        on_full = sum(record_key(r) in full for r in recs)
+        if any(r.get("extra", {}).get("checkpoints") for r in recs) and on_full < len(recs):
+            notes.append(f"{arm.label}: {len(recs) - on_full} of {len(recs)} runs scored on "
+                         f"the 10-episode curve subset (their checkpoints not yet on the whole "
+                         f"evaluation set: `benchmark study {study.name} --backend {backend} "
+                         f"--score-checkpoints`)")
+        src = sorted({r["extra"]["shared_from"]["study"] for r in recs
+                      if r.get("extra", {}).get("shared_from")})
+        if src:
+            n = sum(bool(r.get("extra", {}).get("shared_from")) for r in recs)
+            notes.append(f"{arm.label}: {n} of {len(recs)} runs shared with study "
+                         f"{' / '.join(src)} (the same resolved cell and seed, trained once)")
+        scores[arm.label] = (arm.task, x)
+        ss_iqm, _ = stats.derive_seed(rng_seed, study.name, arm.label, backend).spawn(2)
+        lo, hi = stats.stratified_bootstrap_ci(x, stats.iqm, np.random.default_rng(ss_iqm),
+                                               reps=reps, confidence=confidence)
+        steps = [r["extra"].get("env_steps") for r in recs]
+        walls = [r.get("wall_time_s") for r in recs]
+        rows.append({"arm": arm.label, "task": arm.task, "method": arm.method,
+                     "backend": backend, "seeds": [r["cell"]["seed"] for r in recs],
+                     "per_seed": x[:, 0].tolist(), "iqm": stats.iqm(x), "ci_low": lo,
+                     "ci_high": hi, "mean": stats.mean(x),
+                     "std": float(np.std(x, ddof=1)) if len(recs) > 1 else math.nan,
+                     "final_success_mean": float(np.mean([r["success_rate"] for r in recs])),
+                     "env_steps": int(np.mean([s for s in steps if s is not None]))
+                     if any(s is not None for s in steps) else None,
+                     "train_episodes": recs[0]["cell"]["train_episodes"],
+                     "wall_s_per_run": float(np.mean([w for w in walls if w is not None]))
+                     if any(w is not None for w in walls) else None,
+                     "score_on_full_set": on_full,
+                     "prior_mean": _mean_prior(recs, full),
+                     "train_curve": _mean_train_curve(recs),
+                     "published": None if arm.published is None else arm.published.success,
+                     "poi": math.nan, "poi_ci_low": math.nan, "poi_ci_high": math.nan})
+    if study.baseline and study.baseline in scores:
+        btask, y = scores[study.baseline]
+        for row in rows:
+            task, x = scores[row["arm"]]
+            if row["arm"] == study.baseline or task != btask:
+                continue
+            ss = stats.derive_seed(rng_seed, study.name, row["arm"], backend, "poi")
+            row["poi"] = stats.probability_of_improvement(x, y)
+            row["poi_ci_low"], row["poi_ci_high"] = stats.probability_of_improvement_ci(
+                x, y, np.random.default_rng(ss), reps=reps, confidence=confidence)
+    return rows, notes
+
+
+def to_markdown(study: Study, rows: list[dict], notes: list[str]) -> str:
+    """``study_table``'s rows and notes as markdown, under the study's title and finding."""
+    base = f"P(> {study.baseline}) [95 % CI]" if study.baseline else "P(> baseline)"
+    lines = [f"**{study.title}** — published: {study.published_finding}.", "",
+             f"| arm | engine | seeds | env steps / run | score IQM [95 % CI] | mean ± std | "
+             f"{base} | final policy, 50 episodes (mean) | prior alone (mean) | published |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        poi = "—" if math.isnan(r["poi"]) else \
+            f"{r['poi']:.2f} [{r['poi_ci_low']:.2f}, {r['poi_ci_high']:.2f}]"
+        p = r["published"]
+        pub = "—" if p is None else (f"{100 * p[0]:.0f}–{100 * p[1]:.0f} %"
+                                     if isinstance(p, (list, tuple)) else f"{100 * p:.1f} %")
+        lines.append(f"| {r['arm']} | {r['backend']} | {len(r['seeds'])} | "
+                     f"{r['env_steps'] or '—'} | {_f(r['iqm'])} [{_f(r['ci_low'])}, "
+                     f"{_f(r['ci_high'])}] | {_f(r['mean'])} ± {_f(r['std'])} | {poi} | "
+                     f"{_f(r['final_success_mean'])} | "
+                     f"{'—' if r.get('prior_mean') is None else _f(r['prior_mean'])} | {pub} |")
+    lines += [""] + [f"- {n}" for n in notes]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def plot_study(study: Study, rows: list[dict], path: Path | str) -> Path:
+    """Points with CI bars per arm (IQM of the study's score), the published value as a
+    cross where the study reports one, the prior alone (mean over seeds) as a grey dashed
+    line where it was scored; beside it, where the records have one, each arm's
+    training success over the run (mean over seeds, one colour per arm)."""
+    from matplotlib.figure import Figure
+
+    curves = [r for r in rows if r.get("train_curve")]
+    width = max(4.0, 1.1 * len(rows) + 1.5)
+    fig = Figure(figsize=(width + (4.5 if curves else 0), 3.8), layout="constrained")
+    if curves:
+        ax, axc = fig.subplots(1, 2, width_ratios=[width, 4.5])
+        for k, r in enumerate(rows):
+            if not r.get("train_curve"):
+                continue
+            pts = [(p["env_steps"], p["success_rate"]) for p in r["train_curve"]
+                   if p["success_rate"] is not None]
+            axc.plot([x / 1000 for x, _ in pts], [y for _, y in pts], marker=".",
+                     color=f"C{k % 10}", label=r["arm"])
+        axc.set_xlabel("env steps (thousands)")
+        axc.set_ylabel("training success (stochastic policy)")
+        axc.set_ylim(-0.02, 1.02)
+        axc.grid(alpha=0.3)
+        axc.legend(fontsize="x-small", loc="best")
+        axc.set_title("training episodes, tenths of the run", fontsize="medium")
+    else:
+        ax = fig.subplots()
+    xs = np.arange(len(rows))
+    for i, r in enumerate(rows):
+        colour = f"C{i % 10}"                    # the arm's colour in both panels
+        ax.errorbar(i, r["iqm"], yerr=[[r["iqm"] - r["ci_low"]], [r["ci_high"] - r["iqm"]]],
+                    fmt="o", color=colour, capsize=4, label="ResBench (IQM, 95 % CI)"
+                    if i == 0 else None)
+        ax.scatter(np.full(len(r["per_seed"]), i + 0.12), r["per_seed"], s=10, color=colour,
+                   alpha=0.4, label="seeds" if i == 0 else None)
+        if r.get("prior_mean") is not None:      # the frozen prior alone, as scored beside it
+            ax.hlines(r["prior_mean"], i - 0.3, i + 0.3, colors="grey", linestyles="--",
+                      label="prior alone (mean)" if not any(
+                          q.get("prior_mean") is not None for q in rows[:i]) else None)
+        p = r["published"]
+        if p is not None:
+            label = "published" if not any(q["published"] is not None for q in rows[:i]) \
+                else None
+            if isinstance(p, (list, tuple)):
+                ax.plot([i - 0.15, i - 0.15], p, color="black", lw=3, alpha=0.5, label=label)
+            else:
+                ax.scatter(i - 0.15, p, marker="x", s=60, color="black", label=label)
+    ax.set_xticks(xs, [r["arm"] for r in rows], rotation=20, ha="right", fontsize="small")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_ylabel("success (study score)")
+    backend = rows[0]["backend"] if rows else ""
+    ax.set_title(f"{study.name} — {backend}", fontsize="medium")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize="x-small", loc="best")
+    path = Path(path)
+    with atomic_write(path, "wb") as f:
+        fig.savefig(f, format="png", dpi=120)
+    return path
+
+
+def write_outputs(study: Study, backend: str, out: Path | str,
+                  budget_steps: int | None = None) -> tuple[Path, str]:
+    """Table (md, json, csv) and figure of ``study`` on ``backend`` under ``out/NAME``, of the
+    records of one budget (``study_table``'s ``budget_steps``)."""
+    rows, notes = study_table(study, backend, out, budget_steps=budget_steps)
+    root = Path(out) / study.name
+    root.mkdir(parents=True, exist_ok=True)
+    md = to_markdown(study, rows, notes)
+    with atomic_write(root / f"table-{backend}.md") as f:
+        f.write(md)
+    with atomic_write(root / f"table-{backend}.json") as f:
+        json.dump({"study": study.name, "backend": backend, "rows": rows, "notes": notes,
+                   "published_finding": study.published_finding}, f, indent=1)
+    buf = io.StringIO()
+    if rows:
+        lists = ("per_seed", "seeds", "train_curve")        # in the JSON only
+        w = csv.DictWriter(buf, fieldnames=[k for k in rows[0] if k not in lists])
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: v for k, v in r.items() if k not in lists})
+    with atomic_write(root / f"table-{backend}.csv", newline="") as f:
+        f.write(buf.getvalue())
+    if rows:
+        plot_study(study, rows, root / f"{study.name}-{backend}.png")
+    return root, md
