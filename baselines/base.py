@@ -153,6 +153,13 @@ class Method(ABC):
         """Train for ``ctx.train_episodes`` episodes (nothing for a fixed method) and return the
         final policy; the runner scores it under the protocol."""
 
+    def fingerprint_episodes(self, max_episode_steps: int) -> int:
+        """Training episodes of this learner's fingerprint run (``resbench.results.fingerprint``):
+        the fewest whose run includes a few of its updates, so that the replay touches the
+        update's numbers. This default, 2, suits a learner that updates within every episode;
+        a learner with a warm-up or long rollouts says how many it needs."""
+        return 2
+
 
 def start_pose(obs: np.ndarray) -> Pose:
     """The tip pose (target frame) in an object-centric observation ``[p(3), q(4), ...]``."""

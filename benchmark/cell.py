@@ -23,6 +23,26 @@ OVERRIDE_SECTIONS = ("task", "method", "protocol")
 """Sections of ``--set SECTION.FIELD=VALUE`` and of a sweep's ``[overrides.SECTION]``."""
 
 
+CODE_LOCATIONS = ("entry_point", "demos_entry_point", "teacher_entry_point")
+"""Fields of a resolved spec that say where code lives, not what it computes: a refactor that
+moves a module changes them and no number (the code's numbers are judged by the record's code
+identity and fingerprint, ``resbench.results.fingerprint``)."""
+
+
+def spec_identity(spec: dict) -> str:
+    """Hash of a resolved ``spec`` without its code locations (``CODE_LOCATIONS``, in the
+    task's spec and the method block): two records of one identity ran the same task config,
+    method config, protocol, engine and budget, wherever the modules that ran them lived."""
+    def strip(block: object) -> object:
+        if not isinstance(block, dict):
+            return block
+        return {k: v for k, v in block.items() if k not in CODE_LOCATIONS}
+    task = spec.get("task")
+    if isinstance(task, dict):
+        task = {**task, "spec": strip(task.get("spec"))}
+    return short_hash({**spec, "task": task, "method": strip(spec.get("method"))})
+
+
 class CellError(ValueError):
     """A cell names something unknown or holds a value out of range."""
 
@@ -108,7 +128,13 @@ class ResolvedCell:
 
     @property
     def spec_hash(self) -> str:
+        """Hash of ``spec`` as stored (code locations included): a record's integrity check."""
         return short_hash(self.spec)
+
+    @property
+    def spec_id(self) -> str:
+        """Hash of what the run *is* (``spec_identity``): what records are compared by."""
+        return spec_identity(self.spec)
 
     @property
     def protocol_obj(self) -> Protocol:

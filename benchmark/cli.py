@@ -140,7 +140,8 @@ def cmd_run(args) -> int:
     cells = [resolve_cell(Cell(task=args.task, method=args.method, backend=args.backend,
                                seed=s, train_episodes=args.train_episodes or 0,
                                overrides=overrides)) for s in seeds]   # all checked first
-    from resbench.runner import run_cell, work_dir_for
+    from resbench.results.fingerprint import run_sealed
+    from resbench.runner import work_dir_for
     records = []
     for rc in cells:
         kept = None if args.video else _prepare(out, rc, args.force, args.reuse_stale)
@@ -152,7 +153,7 @@ def cmd_run(args) -> int:
             shutil.rmtree(work)
         progress = _Progress(f"{rc.cell.method} {rc.cell.backend} seed {rc.cell.seed}")
         try:
-            rec = run_cell(rc, work_dir=work, progress=progress, keep_policy=bool(args.video))
+            rec = run_sealed(rc, work_dir=work, progress=progress, keep_policy=bool(args.video))
         finally:
             progress.close()
         policy = rec.pop("_policy", None)
@@ -548,6 +549,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "the whole evaluation set (the study's score), then write the table "
                         "(a full study run does this after its sweeps)")
     s.set_defaults(func=cmd_study)
+
+    from resbench.records_cli import add_records_parser
+    add_records_parser(sub)
 
     from resbench.leaderboard.cli import add_leaderboard_parsers
     from resbench.leaderboard.verify import add_verify_args

@@ -12,7 +12,9 @@
 A record is *current* when its ``source_hash`` and ``versions`` equal today's (``same_code``): the
 source hash is what the code is, whether committed or not, so a dirty tree is told apart from the
 commit it started from, and a commit that does not touch the package leaves records current. The
-commit and the dirty flag are kept to say where a number came from.
+commit and the dirty flag are kept to say where a number came from. A record made by other code
+is current too when its fingerprint replayed the same under today's (``equivalent_code``,
+``resbench.results.fingerprint``): a change that alters no number costs no rerun.
 """
 
 from __future__ import annotations

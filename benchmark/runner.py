@@ -135,6 +135,7 @@ def run_cell(cell: ResolvedCell | Cell, work_dir: Path | None = None,
     ``work_dir`` is where a learning method may checkpoint (and resume from). Errors propagate;
     executors turn them into failed records. With ``keep_policy`` the returned dict carries the
     final policy under the non-JSON key ``"_policy"`` (the CLI uses it for ``--video``).
+    ``resbench.results.fingerprint.run_sealed`` is this plus the record's fingerprint.
     """
     rc = cell if isinstance(cell, ResolvedCell) else resolve_cell(cell)
     t0 = time.perf_counter()

@@ -229,6 +229,12 @@ class ResidualPpoMethod(Method):
     config_class = ResidualPpoConfig
     policy_class = POLICY_CLASS
 
+    def fingerprint_episodes(self, max_episode_steps: int) -> int:
+        """The episodes of two PPO iterations (``num_envs × num_steps_per_env`` env steps each):
+        two updates, the second from a rollout of the first's policy."""
+        c = self.config
+        return -(-2 * c.num_envs * c.num_steps_per_env // max_episode_steps)
+
     def train(self, ctx: RunContext) -> Trained:
         c = self.config
         torch.set_num_threads(1)

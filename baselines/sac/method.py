@@ -123,6 +123,12 @@ class ResidualSacMethod(Method):
     config_class = SacConfig
     policy_class = POLICY_CLASS
 
+    def fingerprint_episodes(self, max_episode_steps: int) -> int:
+        """The episodes that fill the warm-up and the actor's burn-in, and two more of updates
+        (at most one transition per policy step: an episode stores no more than its length)."""
+        c = self.config
+        return -(-(c.learning_starts + c.actor_burn_in) // max_episode_steps) + 2
+
     def train(self, ctx: RunContext) -> Trained:
         c = self.config
         torch.set_num_threads(1)

@@ -22,8 +22,18 @@ Layout (``schema = "resbench.record/2"``)::
       "success_rate": float,                 # over "episodes": the protocol's evaluation set
       "curve": [{"train_episodes", "success_rate", "eval_episodes", …}, …],  # last = the score
       "extra": {…}, "wall_time_s": float, "created": ISO-8601 UTC,
-      "error": null | {"type", "message", "traceback"}
+      "error": null | {"type", "message", "traceback"},
+      # optional (resbench.results.fingerprint):
+      "fingerprint": {"recipe", "seed", "train_episodes", "eval_episodes", "digest", "parts"},
+      "equivalent_code": [{"source_hash", "versions", "git_commit", "checked", "digest"}, …]
     }
+
+A record is *current* for a cell when its spec identity (``resbench.cell.spec_identity``: the
+resolved spec without code locations) is the cell's and it was made by today's code — its own
+``code``, or one of its ``equivalent_code`` entries: codes under which its fingerprint (a short
+replay of its training and evaluation) came out the same (``benchmark records check``). A
+refactor that changes no number thus keeps records current once checked; one that changes a
+number makes the replay differ, and the record stays stale.
 
 ``metrics`` holds the task's own end-of-episode metrics (the task's ``metrics`` names); the
 generic layers know no particular task. An ok record's episode seeds must be exactly the
@@ -39,7 +49,7 @@ import re
 from pathlib import Path
 from typing import Any, Iterator
 
-from resbench.cell import Cell, CellError, ResolvedCell
+from resbench.cell import Cell, CellError, ResolvedCell, spec_identity
 from resbench.protocol import ProtocolError
 from resbench.provenance import code_difference, code_identity, same_code
 from resbench.results.hashing import canonical_json, short_hash  # noqa: F401 (re-exported)
@@ -101,6 +111,7 @@ def validate_record(rec: Any) -> dict:
         raise RecordError(f"status is {rec['status']!r}, expected 'ok' or 'failed'")
     if not isinstance(rec["code"], dict) or "source_hash" not in rec["code"]:
         raise RecordError("code must be an object with source_hash, versions, git_commit")
+    _validate_fingerprint_fields(rec)
     if rec["status"] == "failed":
         if not isinstance(rec["error"], dict) or "message" not in rec["error"]:
             raise RecordError("a failed record must carry error.message")
@@ -141,6 +152,35 @@ def validate_record(rec: Any) -> dict:
         raise RecordError("the curve's last point must be the score: the full evaluation set "
                           "at the training budget")
     return rec
+
+
+_FINGERPRINT_KEYS = {"recipe", "seed", "train_episodes", "eval_episodes", "digest", "parts"}
+
+
+def _validate_fingerprint_fields(rec: dict) -> None:
+    """The optional ``fingerprint`` and ``equivalent_code`` fields, when present, are well
+    formed (``RecordError`` otherwise)."""
+    fp = rec.get("fingerprint")
+    if fp is not None:
+        if not isinstance(fp, dict) or not _FINGERPRINT_KEYS <= set(fp) \
+                or not isinstance(fp["digest"], str) or not isinstance(fp["parts"], dict):
+            raise RecordError(f"fingerprint must be an object with {sorted(_FINGERPRINT_KEYS)} "
+                              f"(digest a string, parts an object)")
+    eq = rec.get("equivalent_code")
+    if eq is not None:
+        if not isinstance(eq, list) or not all(
+                isinstance(e, dict) and isinstance(e.get("source_hash"), str)
+                and isinstance(e.get("versions"), dict) for e in eq):
+            raise RecordError("equivalent_code must list objects with source_hash and versions")
+        if eq and fp is None:
+            raise RecordError("equivalent_code needs the fingerprint it was checked against")
+
+
+def is_current_code(rec: dict, code: dict) -> bool:
+    """Whether ``rec`` stands for ``code``: made by it, or checked equivalent to it (its
+    fingerprint replayed the same under ``code``; ``resbench.results.fingerprint``)."""
+    return same_code(rec["code"], code) or any(
+        same_code(e, code) for e in rec.get("equivalent_code") or ())
 
 
 def load_record(path: Path | str) -> dict:
@@ -187,7 +227,8 @@ def record_status(out_dir: Path | str, rc: ResolvedCell,
     """``(status, detail)`` of ``rc``'s record under ``out_dir``; status in ``STATUSES``.
 
     ``stale``: a valid ok record of the same request, made from another resolved spec (a default
-    changed) or other code (``provenance.same_code``) than ``code`` (default: this process's).
+    changed) or by other code than ``code`` (default: this process's) that it was not checked
+    equivalent to (``is_current_code``).
     """
     path = record_path(out_dir, rc.cell)
     if not path.exists():
@@ -201,12 +242,14 @@ def record_status(out_dir: Path | str, rc: ResolvedCell,
     if rec["status"] != "ok":
         err = rec["error"]
         return "failed", f"{err.get('type', 'Error')}: {err['message']}"
-    if rec["spec_hash"] != rc.spec_hash:
-        return "stale", (f"made from another resolved spec ({rec['spec_hash']}, now "
-                         f"{rc.spec_hash}): {spec_difference(rec['spec'], rc.spec)}")
+    if spec_identity(rec["spec"]) != rc.spec_id:
+        return "stale", (f"made from another resolved spec ({spec_identity(rec['spec'])}, now "
+                         f"{rc.spec_id}): {spec_difference(rec['spec'], rc.spec)}")
     code = code if code is not None else code_identity()
-    if not same_code(rec["code"], code):
-        return "stale", f"made by other code: {code_difference(rec['code'], code)}"
+    if not is_current_code(rec, code):
+        hint = "" if rec.get("fingerprint") is None else \
+            " (`benchmark records check` replays its fingerprint on today's code)"
+        return "stale", f"made by other code: {code_difference(rec['code'], code)}{hint}"
     return "done", f"success {rec['success_rate']:.2f}"
 
 

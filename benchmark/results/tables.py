@@ -9,8 +9,8 @@ Per-seed score: the record's ``success_rate`` — the protocol's whole held-out 
 after the training budget (``resbench.protocol``); curve points below the budget are for plots.
 
 One row is one configuration: every record in it must have the same resolved spec
-(``spec_hash``: task spec and config, method config, protocol, engine, budget — defaults
-included). Records that differ there are refused with a ``TableError`` naming the difference,
+(``spec_identity``: task spec and config, method config, protocol, engine, budget — defaults
+included; where the code lived is not part of it). Records that differ there are refused with a ``TableError`` naming the difference,
 never pooled; so are two records of one seed. A row lists the commit(s) its records come from.
 Cells of one method that ask for different overrides (e.g. the sweeps of several files, one
 learner setting each, run into one directory) are different configurations by request: each
@@ -38,6 +38,7 @@ from typing import Iterable, NamedTuple, Sequence
 
 import numpy as np
 
+from resbench.cell import spec_identity
 from resbench.results import stats
 from resbench.results.hashing import short_hash
 from resbench.results.records import RecordError, iter_records, load_record, write_json_atomic
@@ -189,7 +190,7 @@ def group_records(records: Iterable[dict]) -> dict[tuple[str, str, str, int], li
     for key, recs in groups.items():
         by_hash: dict[str, dict] = {}
         for r in recs:
-            by_hash.setdefault(r["spec_hash"], r)
+            by_hash.setdefault(spec_identity(r["spec"]), r)
         if len(by_hash) > 1:
             a, b = list(by_hash.values())[:2]
             raise TableError(

@@ -4,7 +4,7 @@ under the same ``OUT`` has already run shared, not trained again.
 **Cells shared between studies.** Some arms of different studies are the same run: quality's
 "random 50" is size's, and fit's "150 epochs" (BC's default) is quality's "highest 50" — other
 requests, one resolved spec. A cell that has no record in its study yet, and whose resolved spec
-(``spec_hash``) and seed match a current ok record of another study under the same ``OUT``, is
+(``spec_identity``) and seed match a current ok record of another study under the same ``OUT``, is
 not trained again: that record is copied into the study with this study's request as its
 ``cell`` and ``extra.shared_from`` naming the source (``share_identical_cells``), and
 ``scoring.score_checkpoints`` takes its checkpoint scores from the source study's scores where
@@ -21,8 +21,10 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from resbench.core.atomic import atomic_write
-from resbench.provenance import code_identity, same_code
-from resbench.results.records import iter_records, record_path, record_status, write_json_atomic
+from resbench.cell import spec_identity
+from resbench.provenance import code_identity
+from resbench.results.records import (is_current_code, iter_records, record_path, record_status,
+                                      write_json_atomic)
 from resbench.studies.catalogue import Arm, Study
 from resbench.studies.records import CHECKPOINT_EVALS
 from resbench.sweeps import run as sweep_run
@@ -127,8 +129,9 @@ def share_identical_cells(cells: Sequence, root: Path, out: Path, *, reuse_stale
                           progress=None) -> list[dict]:
     """Copy into the study's records (``root``) the record of every cell of ``cells`` that has
     none there yet but is already a current ok record of another study under ``out``: same
-    resolved spec (``spec_hash``: task, method and its whole config, protocol, engine, budget)
-    and seed, and the same code (any code with ``reuse_stale``). The copy carries this study's
+    resolved spec (``spec_identity``: task, method and its whole config, protocol, engine,
+    budget) and seed, and today's code or one checked equivalent to it (any code with
+    ``reuse_stale``). The copy carries this study's
     request as its ``cell`` and ``extra.shared_from`` = ``{"study", "record", "cell"}`` (the
     source's directory, path and request); it is written atomically under the sweep's lock.
     Returns one ``{"cell", "from"}`` per shared record."""
@@ -136,7 +139,7 @@ def share_identical_cells(cells: Sequence, root: Path, out: Path, *, reuse_stale
     code = code_identity()
     for rc in cells:
         if record_status(root, rc, code)[0] == "missing":
-            want.setdefault((rc.spec_hash, rc.cell.seed), rc)
+            want.setdefault((rc.spec_id, rc.cell.seed), rc)
     if not want or not out.is_dir():
         return []
     found: dict[tuple, tuple[Path, dict]] = {}
@@ -145,9 +148,9 @@ def share_identical_cells(cells: Sequence, root: Path, out: Path, *, reuse_stale
                 or other.name.endswith(CHECKPOINT_EVALS):
             continue
         for path, rec in iter_records(other):
-            key = (rec["spec_hash"], rec["cell"]["seed"])
+            key = (spec_identity(rec["spec"]), rec["cell"]["seed"])
             if key in want and key not in found and \
-                    (reuse_stale or same_code(rec["code"], code)):
+                    (reuse_stale or is_current_code(rec, code)):
                 found[key] = (path, rec)
     shared = []
     if not found:

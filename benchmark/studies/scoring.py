@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from resbench.cell import spec_identity
 from resbench.core.atomic import atomic_write
 from resbench.evaluate import locate_policy, resolve_eval_cell, run_eval
 from resbench.results.records import load_record, record_path, write_json_atomic
@@ -85,7 +86,7 @@ def queue_eval(policy_dir: str, task: str, backend: str, seed: int, name: str | 
     rc = resolve_eval_cell(task, backend, seed, locate_policy(policy_dir), name, {})
     path = record_path(dest, rc.cell)
     try:
-        if load_record(path)["spec_hash"] == rc.spec_hash:
+        if spec_identity(load_record(path)["spec"]) == rc.spec_id:
             return path                                  # scored before
     except Exception:                                    # missing or unreadable: score it
         pass

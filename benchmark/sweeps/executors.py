@@ -62,8 +62,9 @@ from typing import Iterator, Mapping, Protocol, Sequence
 
 from resbench.cell import ResolvedCell
 
-DEFAULT_CELL_FN = "resbench.runner:run_cell"
-"""The cell function a sweep runs unless told otherwise."""
+DEFAULT_CELL_FN = "resbench.results.fingerprint:run_sealed"
+"""The cell function a sweep runs unless told otherwise: the runner's ``run_cell`` plus the
+record's fingerprint (``resbench.results.fingerprint``)."""
 
 THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
               "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
