@@ -87,6 +87,12 @@ class Task(ABC):
         """Named cameras for ``render``."""
         return {}
 
+    def camera_focus(self, engine: Engine) -> list[np.ndarray]:
+        """World points (m) that a rendered frame keeps in view — the hand and the object the
+        task is about — so a video follows them (``Camera.framing``); empty (the default): the
+        camera stays where ``cameras`` puts it."""
+        return []
+
     # -- hooks --------------------------------------------------------------------------------
     @abstractmethod
     def build(self, engine: Engine) -> None:

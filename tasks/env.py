@@ -132,7 +132,9 @@ class TaskEnv(gym.Env):
         cams = self.task.cameras()
         if not cams:
             raise RuntimeError(f"{type(self.task).__name__} defines no camera")
-        return self.engine.render(next(iter(cams.values())))
+        camera = next(iter(cams.values()))
+        focus = self.task.camera_focus(self.engine)
+        return self.engine.render(camera.framing(focus) if len(focus) else camera)
 
     def close(self) -> None:
         self.engine.close()

@@ -72,3 +72,13 @@ class HandTask(RatedTask):
     def wrist_position(self, engine: Engine) -> np.ndarray:
         """World position of the palm (for demonstration datasets)."""
         return self.robot.wrist_pose(engine).p
+
+    def camera_focus(self, engine: Engine) -> list[np.ndarray]:
+        """The palm and the task's object points (``object_points``): a video follows the
+        hand and what it handles."""
+        return [self.wrist_position(engine), *self.object_points(engine)]
+
+    def object_points(self, engine: Engine) -> list[np.ndarray]:
+        """World points (m) of what the task is about (the object, its goal), kept in view
+        with the palm by a rendered frame."""
+        return []

@@ -313,7 +313,11 @@ class TestTubeRackTask(HandTask):
     # -- description ---------------------------------------------------------------------------
     def cameras(self):
         return {"side": Camera("side", eye=(0.15, -0.45, 0.35), target=(0.44, 0.0, 0.06),
-                               width=320, height=240, fov_deg=50.0)}
+                               width=640, height=480, fov_deg=50.0)}
+
+    def object_points(self, engine: Engine) -> list[np.ndarray]:
+        """The tube and the rack's target hole."""
+        return [self.tube_pose(engine).p, np.asarray(self.hole_world, float)]
 
     # -- hooks -----------------------------------------------------------------------------------
     def build(self, engine: Engine) -> None:

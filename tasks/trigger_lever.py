@@ -203,7 +203,11 @@ class TriggerLeverTask(HandTask):
     # -- description ---------------------------------------------------------------------------
     def cameras(self):
         return {"side": Camera("side", eye=(0.62, -0.55, 0.32), target=(0.52, 0.0, 0.14),
-                               width=320, height=240, fov_deg=45.0)}
+                               width=640, height=480, fov_deg=45.0)}
+
+    def object_points(self, engine: Engine) -> list[np.ndarray]:
+        """The lever's bar."""
+        return [engine.get_link_pose(LEVER, BAR).p]
 
     # -- hooks -----------------------------------------------------------------------------------
     def build(self, engine: Engine) -> None:

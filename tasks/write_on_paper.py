@@ -253,7 +253,11 @@ class WriteOnPaperTask(HandTask):
     # -- description ---------------------------------------------------------------------------
     def cameras(self):
         return {"side": Camera("side", eye=(0.80, -0.30, 0.22), target=(0.5, 0.03, 0.04),
-                               width=320, height=240, fov_deg=50.0)}
+                               width=640, height=480, fov_deg=50.0)}
+
+    def object_points(self, engine: Engine) -> list[np.ndarray]:
+        """The marker and the paper's centre."""
+        return [engine.get_body_pose(PEN).p, engine.get_body_pose(PAPER).p]
 
     # -- hooks -----------------------------------------------------------------------------------
     def build(self, engine: Engine) -> None:

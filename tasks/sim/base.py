@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import difflib
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, ClassVar, Sequence
 
@@ -110,6 +110,22 @@ class Camera:
     """Near clipping distance, m."""
     far: float = 10.0
     """Far clipping distance, m."""
+
+    def framing(self, points, margin: float = 0.10) -> "Camera":
+        """This camera moved to keep ``points`` (world, m) in view: it looks at their centre
+        from the same direction (``eye − target``), at the distance where a sphere around them
+        of their largest distance from the centre plus ``margin`` fills the narrower field of
+        view — never closer than ``2 margin`` nor farther than it stands now."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        centre = pts.mean(axis=0)
+        radius = float(np.max(np.linalg.norm(pts - centre, axis=1))) + margin
+        view = np.asarray(self.eye, float) - np.asarray(self.target, float)
+        far = float(np.linalg.norm(view))
+        half_v = np.radians(self.fov_deg) / 2
+        half = min(half_v, np.arctan(np.tan(half_v) * self.width / self.height))
+        dist = min(max(radius / np.sin(half), 2 * margin), far)
+        eye = centre + view / far * dist
+        return replace(self, eye=tuple(eye), target=tuple(centre))
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:
