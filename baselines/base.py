@@ -196,7 +196,7 @@ def evaluate_batched(envs, policy: Policy, seeds: list[int],
                      ) -> list[EpisodeOutcome]:
     """What ``evaluate`` gives — one episode of ``policy`` per reset seed, the outcomes in the
     seeds' order — with the episodes spread over the envs of ``envs`` (an
-    ``resbench.baselines.env_workers.EnvBatch``, or a ``WorkerPool`` whose worker processes
+    ``resbench.baselines.envs.batch.EnvBatch``, or a ``WorkerPool`` whose worker processes
     step their envs in parallel): each env takes the next seed as its episode ends, and every
     step sends each running env's action at once. ``policy`` is called once per env and step
     with that env's observation and step index, exactly as ``rollout`` calls it, so it must be

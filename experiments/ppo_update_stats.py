@@ -22,7 +22,7 @@ def install(every: int) -> None:
     from rsl_rl.algorithms import ppo as ppo_mod
     from rsl_rl.models import mlp_model
 
-    from resbench.baselines import uncertainty_ppo
+    from resbench.baselines.ppo.algorithm import UncertaintyLossPPO
 
     kls: list[float] = []
     count = [0]
@@ -53,7 +53,7 @@ def install(every: int) -> None:
             return out
         return logged
     ppo_mod.PPO.update = wrap(ppo_mod.PPO.update)
-    uncertainty_ppo.UncertaintyLossPPO.update = wrap(uncertainty_ppo.UncertaintyLossPPO.update)
+    UncertaintyLossPPO.update = wrap(UncertaintyLossPPO.update)
 
 
 def main() -> int:
