@@ -45,7 +45,8 @@ from resbench.baselines.priors.bc_training import train_bc
 from resbench.core.atomic import atomic_write
 from resbench.core.config import to_dict
 from resbench.tasks.demos.consistency import CONSISTENCY_SELECTIONS, pool_map
-from resbench.tasks.demos.dataset import SELECTIONS, load_dataset, select_episodes
+from resbench.tasks.demos.dataset import load_dataset
+from resbench.tasks.demos.subsets import SELECTIONS, select_episodes
 
 _WHOLE = ("all", "successful")
 """Subset modes that take every qualifying episode (``subset_n`` must be 0)."""
@@ -74,7 +75,7 @@ class BcMethodConfig:
     its default when ``dataset`` is given."""
     subset: Literal["all", "successful", "random", "highest", "middle", "lowest",
                     "consistency", "consistency-reward"] = "successful"
-    """Which episodes BC trains on (``resbench.tasks.demos.dataset.select_episodes``): every
+    """Which episodes BC trains on (``resbench.tasks.demos.subsets.select_episodes``): every
     one, every successful one, or ``subset_n`` successful ones drawn at random or of the
     highest / middle / lowest returns; or ``subset_n`` of one k-means cluster of the pool's
     t-SNE map whose trajectories are most alike (``consistency``), or of the clusters of
@@ -157,7 +158,7 @@ class BcMethodConfig:
 
 
 assert typing.get_args(typing.get_type_hints(BcMethodConfig)["subset"]) == BC_SELECTIONS, \
-    "BcMethodConfig.subset must list dataset.SELECTIONS and consistency.CONSISTENCY_SELECTIONS"
+    "BcMethodConfig.subset must list subsets.SELECTIONS and consistency.CONSISTENCY_SELECTIONS"
 
 
 def _bounds(space) -> tuple[np.ndarray | None, np.ndarray | None]:

@@ -11,7 +11,8 @@ import pytest
 
 from resbench.tasks.demos.dataset import (
     DatasetError, DatasetWriter, EpisodeData, dataset_id, load_dataset, partial_dir,
-    select_episodes, sidecar_path)
+    sidecar_path)
+from resbench.tasks.demos.subsets import select_episodes
 
 ENV_INFO = {"task_id": "lever-v1", "backend": "pybullet", "spec": {"noise": 0.1},
             "max_episode_steps": 50, "control_hz": 10, "physics_hz": 1000}
