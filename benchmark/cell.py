@@ -29,17 +29,30 @@ moves a module changes them and no number (the code's numbers are judged by the 
 identity and fingerprint, ``resbench.results.fingerprint``)."""
 
 
+NEUTRAL_TASK_FIELDS = {"sapien_solver_iterations": 0, "pybullet_solver_iterations": 0}
+"""Task-config fields added after records were made, at the value that reproduces what those
+records ran (0: the engine's default iterations, SAPIEN 20, PyBullet 50, as every record made
+before the fields existed): at that value a field is left out of the spec identity, so records
+without it keep theirs; at any other value it is part of it. (Whether the default really
+reproduces the old numbers is what the records' fingerprints check.)"""
+
+
 def spec_identity(spec: dict) -> str:
     """Hash of a resolved ``spec`` without its code locations (``CODE_LOCATIONS``, in the
-    task's spec and the method block): two records of one identity ran the same task config,
-    method config, protocol, engine and budget, wherever the modules that ran them lived."""
+    task's spec and the method block) and without task-config fields at their neutral value
+    (``NEUTRAL_TASK_FIELDS``): two records of one identity ran the same task config, method
+    config, protocol, engine and budget, wherever the modules that ran them lived."""
     def strip(block: object) -> object:
         if not isinstance(block, dict):
             return block
         return {k: v for k, v in block.items() if k not in CODE_LOCATIONS}
     task = spec.get("task")
     if isinstance(task, dict):
-        task = {**task, "spec": strip(task.get("spec"))}
+        config = task.get("config")
+        if isinstance(config, dict):
+            config = {k: v for k, v in config.items()
+                      if not (k in NEUTRAL_TASK_FIELDS and v == NEUTRAL_TASK_FIELDS[k])}
+        task = {**task, "spec": strip(task.get("spec")), "config": config}
     return short_hash({**spec, "task": task, "method": strip(spec.get("method"))})
 
 

@@ -86,11 +86,14 @@ def read_secret(secret_file: str | None) -> bytes:
 
 
 def _standard_task(sub) -> None:
-    from resbench.cell import Cell, resolve_cell
+    """Refuse a submission whose task is not the registered one at its default config, judged
+    as records are (``resbench.cell.spec_identity``: code locations and task fields at their
+    neutral value, e.g. solver iterations added since, left out)."""
+    from resbench.cell import Cell, resolve_cell, spec_identity
     spec = sub.spec
     rc = resolve_cell(Cell(task=spec.task.id, method="promp", backend=spec.backend, seed=0))
     mine = spec.task.model_dump(mode="json", by_alias=True)
-    if mine != rc.task:
+    if spec_identity({"task": mine}) != spec_identity({"task": rc.task}):
         from resbench.results.records import spec_difference
         raise VerifyError(f"the submission's task spec is not the benchmark's "
                           f"({spec_difference(rc.task, mine)}); only the registered task with "

@@ -15,6 +15,7 @@ Step order of ``resbench.tasks.env.TaskEnv`` (one policy step)::
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -23,10 +24,34 @@ import numpy as np
 from resbench.tasks.sim.base import Camera, Engine
 
 
+@dataclass(frozen=True)
 class RatedConfig:
     """Base of a task config that gives its rates and its episode in seconds: the fields
     ``policy_hz``, ``physics_hz`` (a multiple of it) and ``episode_seconds`` are the config's
-    own; the episode length in policy steps is derived here, once, for every task."""
+    own; the episode length in policy steps is derived here, once, for every task. The physics
+    settings every task shares are fields here: part of the task's definition (its spec), passed
+    to the engine when the env builds it."""
+
+    sapien_solver_iterations: int = 0
+    """SAPIEN (PhysX) position iterations of the constraint solver on every body and
+    articulation (1–255); 0 = the engine's default, 20 (velocity iterations stay 1). Fewer
+    iterations step faster and converge contacts and joints less."""
+    pybullet_solver_iterations: int = 0
+    """PyBullet's ``numSolverIterations`` (1–255); 0 = the engine's default, 50."""
+
+    def __post_init__(self):
+        for name in ("sapien_solver_iterations", "pybullet_solver_iterations"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 255:
+                raise ValueError(f"{name} = {v!r} must be an integer in [0, 255] (0 = the "
+                                 f"engine's default)")
+
+    def solver_iterations_for(self, engine: str) -> int | None:
+        """The solver iterations an env of this config builds ``engine`` with (None: the
+        engine's default)."""
+        value = {"sapien": self.sapien_solver_iterations,
+                 "pybullet": self.pybullet_solver_iterations}.get(engine, 0)
+        return value or None
 
     @property
     def episode_steps(self) -> int:
@@ -76,6 +101,11 @@ class Task(ABC):
     physics_solver: ClassVar[str | None] = None
     """Constraint solver the task's engine is created with (``resbench.tasks.sim.SOLVERS``);
     None = each engine's default."""
+
+    def solver_iterations_for(self, engine: str) -> int | None:
+        """The constraint solver's iterations the task's engine ``engine`` is created with
+        (None = the engine's default; a ``RatedConfig`` sets them per engine)."""
+        return None
 
     hold_obs_indices: tuple[int, ...] | None = None
     """Observation entries that, taken as an action, hold the robot where it is (its observed
@@ -147,6 +177,9 @@ class RatedTask(Task):
     @property
     def control_substeps(self) -> int:
         return int(round(self.config.physics_hz / self.config.policy_hz))
+
+    def solver_iterations_for(self, engine: str) -> int | None:
+        return self.config.solver_iterations_for(engine)
 
     @property
     def physics_dt(self) -> float:

@@ -129,6 +129,7 @@ class BlockInsertionConfig(RatedConfig):
     """Largest lateral (xy) tip error at success (m)."""
 
     def __post_init__(self):
+        super().__post_init__()
         positive = ("peg_mass", "grasp_depth", "target_half_width", "floor_thickness",
                     "episode_seconds", "policy_hz", "physics_hz", "success_lateral_tol")
         for name in positive:

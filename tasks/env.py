@@ -93,7 +93,8 @@ class TaskEnv(gym.Env):
         self.render_mode = render_mode
         self.backend = backend
         self.engine = make_engine(backend, dt=self.task.physics_dt, render=render_mode is not None,
-                                  solver=self.task.physics_solver)
+                                  solver=self.task.physics_solver,
+                                  solver_iterations=self.task.solver_iterations_for(backend))
         self.task.build(self.engine)
         self._snapshot = self.engine.snapshot()
         self.observation_space = self.task.observation_space

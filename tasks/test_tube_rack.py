@@ -180,6 +180,7 @@ class TestTubeRackConfig(RatedConfig):
     """Range of the hand's start yaw offset (deg)."""
 
     def __post_init__(self):
+        super().__post_init__()
         for name in ("episode_seconds", "policy_hz", "physics_hz", "tube_radius", "tube_length",
                      "tube_mass", "holder_height", "holder_clearance", "rack_height",
                      "hole_pitch", "hole_clearance", "insert_depth", "lift_height",

@@ -121,6 +121,7 @@ class TriggerLeverConfig(RatedConfig):
     """Range of the hand's start yaw offset (deg)."""
 
     def __post_init__(self):
+        super().__post_init__()
         for name in ("episode_seconds", "policy_hz", "physics_hz", "bar_length", "bar_thickness",
                      "bar_width", "bar_mass", "pivot_height", "spring_stiffness", "target_angle",
                      "track_tol", "reach_tol", "release_tol"):

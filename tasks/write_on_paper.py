@@ -172,6 +172,7 @@ class WriteOnPaperConfig(RatedConfig):
     """Range of the hand's start yaw offset (deg)."""
 
     def __post_init__(self):
+        super().__post_init__()
         for name in ("episode_seconds", "policy_hz", "physics_hz", "pen_diameter", "pen_length",
                      "pen_mass", "holder_height", "holder_clearance", "paper_thickness",
                      "track_tol"):

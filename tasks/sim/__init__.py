@@ -64,15 +64,16 @@ def engine_class(name: str) -> type[Engine]:
 
 
 def make_engine(name: str, dt: float = 1e-3, render: bool = False,
-                solver: str | None = None) -> Engine:
-    """Create an empty world on engine ``name`` with physics step ``dt`` seconds and constraint
-    ``solver`` (``Engine.__init__``; None = the engine's default).
+                solver: str | None = None, solver_iterations: int | None = None) -> Engine:
+    """Create an empty world on engine ``name`` with physics step ``dt`` seconds, constraint
+    ``solver`` and ``solver_iterations`` (``Engine.__init__``; None = the engine's default).
 
     Raises:
         UnknownEngineError: ``name`` is not in :data:`ENGINES` (the message suggests close names).
         RenderUnavailable: ``render=True`` on a machine where this engine cannot render.
     """
-    return engine_class(name)(dt=dt, render=render, solver=solver)
+    return engine_class(name)(dt=dt, render=render, solver=solver,
+                              solver_iterations=solver_iterations)
 
 
 def engine_version(name: str) -> str:

@@ -247,7 +247,7 @@ class Engine(ABC):
 
     @abstractmethod
     def __init__(self, dt: float = 1e-3, gravity=(0.0, 0.0, -9.81), render: bool = False,
-                 solver: str | None = None) -> None:
+                 solver: str | None = None, solver_iterations: int | None = None) -> None:
         """Create an empty world.
 
         Args:
@@ -261,6 +261,11 @@ class Engine(ABC):
                 ``"tgs"`` (PhysX's temporal Gauss-Seidel; PyBullet has none: an error there);
                 ``None`` = the engine's default (SAPIEN TGS, PyBullet PGS). A task picks it
                 (``Task.physics_solver``).
+            solver_iterations: the constraint solver's (position) iterations per step, ≥ 1;
+                ``None`` = the engine module's default (SAPIEN 20 position and 1 velocity
+                iteration on every body and articulation, PyBullet's ``numSolverIterations``
+                50). A task's config picks it per engine
+                (``RatedConfig.solver_iterations_for``).
         """
 
     # ----------------------------------------------------------------------------------- info
@@ -559,11 +564,19 @@ class EngineCommon:
     _render: bool
 
     def _init_common(self, dt: float, render: bool, solver: str | None = None,
-                     supported: tuple[str, ...] = SOLVERS) -> None:
-        """Validate ``dt`` and ``solver`` and set up the shared tables; the first thing an
-        engine's __init__ does."""
+                     supported: tuple[str, ...] = SOLVERS,
+                     solver_iterations: int | None = None, default_iterations: int = 1) -> None:
+        """Validate ``dt``, ``solver`` and ``solver_iterations`` and set up the shared tables
+        (``self.solver_iterations``: the count this engine steps with, ``default_iterations``
+        when None); the first thing an engine's __init__ does."""
         if not dt > 0:
             raise ValueError(f"dt must be > 0 s, got {dt}")
+        if solver_iterations is not None and (
+                isinstance(solver_iterations, bool) or not isinstance(solver_iterations, int)
+                or not 1 <= solver_iterations <= 255):
+            raise ValueError(f"solver_iterations must be an integer in [1, 255] (None = the "
+                             f"engine's default), got {solver_iterations!r}")
+        self.solver_iterations = int(solver_iterations or default_iterations)
         if solver is not None and solver not in supported:
             raise ValueError(f"{type(self).__name__} has no solver {solver!r}; it has "
                              f"{', '.join(supported)} (None = its default)")

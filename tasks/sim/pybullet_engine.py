@@ -137,16 +137,18 @@ class PyBulletEngine(EngineCommon, Engine):
     name: ClassVar[str] = "pybullet"
 
     def __init__(self, dt: float = 1e-3, gravity=(0.0, 0.0, -9.81), render: bool = False,
-                 solver: str | None = None) -> None:
+                 solver: str | None = None, solver_iterations: int | None = None) -> None:
         # PyBullet's constraint solver is sequential impulse, a projected Gauss-Seidel.
-        self._init_common(dt, render, solver, supported=("pgs",))
+        self._init_common(dt, render, solver, supported=("pgs",),
+                          solver_iterations=solver_iterations,
+                          default_iterations=SOLVER_ITERATIONS)
         self._cid = p.connect(p.DIRECT)
         if self._cid < 0:
             raise RuntimeError("pybullet.connect(DIRECT) failed")
         cid = self._cid
         p.setGravity(*[float(g) for g in gravity], physicsClientId=cid)
         p.setTimeStep(self.dt, physicsClientId=cid)
-        p.setPhysicsEngineParameter(numSolverIterations=SOLVER_ITERATIONS, numSubSteps=0,
+        p.setPhysicsEngineParameter(numSolverIterations=self.solver_iterations, numSubSteps=0,
                                     deterministicOverlappingPairs=1, physicsClientId=cid)
         self._snapshot_finalizers: list[weakref.finalize] = []
 

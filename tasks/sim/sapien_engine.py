@@ -85,7 +85,8 @@ from resbench.tasks.sim.base import (
 
 px = sapien.physx
 
-#: TGS position / velocity iterations of every body and articulation.
+#: TGS position / velocity iterations of every body and articulation (the position count is
+#: the default of ``solver_iterations``; a task's config may set it).
 SOLVER_POSITION_ITERATIONS = 20
 SOLVER_VELOCITY_ITERATIONS = 1
 #: Collision-group word-2 bit that, with equal word 3, disables collision between two shapes.
@@ -161,8 +162,9 @@ class SapienEngine(EngineCommon, Engine):
     name: ClassVar[str] = "sapien"
 
     def __init__(self, dt: float = 1e-3, gravity=(0.0, 0.0, -9.81), render: bool = False,
-                 solver: str | None = None) -> None:
-        self._init_common(dt, render, solver)
+                 solver: str | None = None, solver_iterations: int | None = None) -> None:
+        self._init_common(dt, render, solver, solver_iterations=solver_iterations,
+                          default_iterations=SOLVER_POSITION_ITERATIONS)
         self._tgs = solver != "pgs"
         self._gravity = np.asarray(gravity, dtype=np.float32)
         self._system = self._new_physx_system()
@@ -248,7 +250,7 @@ class SapienEngine(EngineCommon, Engine):
             comp.set_linear_damping(0.0)
             comp.set_angular_damping(0.0)
             comp.set_sleep_threshold(0.0)
-            comp.set_solver_position_iterations(SOLVER_POSITION_ITERATIONS)
+            comp.set_solver_position_iterations(self.solver_iterations)
             comp.set_solver_velocity_iterations(SOLVER_VELOCITY_ITERATIONS)
         self._bodies[name] = _Body(entity, comp, com_local, static)
 
@@ -316,7 +318,7 @@ class SapienEngine(EngineCommon, Engine):
         art = builder.build(fix_root_link=bool(fixed_base), build_mimic_joints=False)
         art.set_name(name)
         art.set_sleep_threshold(0.0)
-        art.set_solver_position_iterations(SOLVER_POSITION_ITERATIONS)
+        art.set_solver_position_iterations(self.solver_iterations)
         art.set_solver_velocity_iterations(SOLVER_VELOCITY_ITERATIONS)
 
         group = self._next_group

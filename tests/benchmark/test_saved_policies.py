@@ -37,3 +37,19 @@ def test_a_policy_saved_before_the_move_loads_and_acts(folder):
         env.step(action)
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("folder", SAVED, ids=[p.name for p in SAVED])
+def test_a_submission_made_before_the_solver_fields_is_still_the_standard_task(folder):
+    """The committed submissions' task blocks lack the solver-iteration fields added since;
+    at their neutral value those fields are not part of the task's identity, so verify still
+    takes the submission as the benchmark's task (and refuses one with the field changed)."""
+    from resbench.leaderboard.validate import validate_file
+    from resbench.leaderboard.verify import VerifyError, _standard_task
+    sub, problems = validate_file(folder / "submission.json")
+    assert sub is not None and not problems, problems
+    _standard_task(sub)
+    changed = sub.model_copy(deep=True)
+    changed.spec.task.config[f"{changed.spec.backend}_solver_iterations"] = 4
+    with pytest.raises(VerifyError, match="not the benchmark's"):
+        _standard_task(changed)
