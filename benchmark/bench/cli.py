@@ -78,6 +78,25 @@ def cmd_hand_task(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_solver_iterations(args: argparse.Namespace) -> int:
+    from resbench.tasks.registry import resolve
+    spec = resolve(args.task)
+    if not spec.teacher_entry_point:
+        raise UsageError(f"task {spec.id} has no scripted teacher; solver-iterations measures a "
+                         f"teacher's outcomes (the hand tasks have one)")
+    if args.iterations and len(set(args.iterations)) != len(args.iterations):
+        raise UsageError(f"--iterations {args.iterations}: each count once, the reference first")
+    from resbench.bench import solver_iterations as m
+    counts = list(args.iterations or m.DEFAULT_COUNTS[args.backend])
+    out = args.json or Path(args.out) / f"solver_iterations_{spec.id}_{args.backend}.json"
+    result = m.measure(spec.id, args.backend, counts, args.episodes, args.rounds,
+                       args.speed_episodes, out)
+    print("\n".join(m.table(result)))
+    print(f"fewest iterations passing the teacher rule: {result['fewest_passing_teacher_rule']} "
+          f"(results in {out})")
+    return 0
+
+
 def cmd_ppo_cost(args: argparse.Namespace) -> int:
     _resolve_tasks(args.tasks)
     from resbench.bench import ppo_cost as m
@@ -158,6 +177,30 @@ def add_parser(subparsers: Any) -> None:
                    help="measure the teacher and the frame only, keeping the speed row of an "
                         "existing result file (e.g. while other jobs load the machine)")
     s.set_defaults(func=cmd_hand_task)
+
+    s = sub.add_parser(
+        "solver-iterations", help="a task's teacher outcomes and speed at fewer solver "
+                                  "iterations (the rule's first half)",
+        description="Run the task's noise-free teacher on the same training-seed episodes at "
+                    "each solver-iteration count (task.<engine>_solver_iterations, the first "
+                    "the reference), count the episodes that end as the reference's, and time "
+                    "env and raw stepping side by side; resumable.")
+    s.add_argument("task", help="a task with a scripted teacher, e.g. write-on-paper")
+    s.add_argument("--backend", required=True, choices=ENGINES)
+    s.add_argument("--iterations", type=positive_int, nargs="+", default=None,
+                   help="counts, the reference first (default: SAPIEN 20 10 8 6 4, PyBullet "
+                        "50 20 10 5)")
+    s.add_argument("--episodes", type=positive_int, default=100,
+                   help="teacher episodes per count (default 100, what the rule asks)")
+    s.add_argument("--rounds", type=non_negative_int, default=3,
+                   help="timing rounds over all counts (default 3)")
+    s.add_argument("--speed-episodes", type=positive_int, default=4,
+                   help="teacher episodes per timing (default 4)")
+    s.add_argument("--out", default="results/solver_iterations",
+                   help="folder of the result file (default results/solver_iterations)")
+    s.add_argument("--json", metavar="FILE", help="the result file (default OUT/"
+                   "solver_iterations_<task>_<engine>.json)")
+    s.set_defaults(func=cmd_solver_iterations)
 
     s = sub.add_parser(
         "ppo-cost", help="one residual-PPO run's cost per task x engine, projected to a budget",

@@ -11,7 +11,7 @@ Writes ``<out>/<task>-<backend>.json`` (atomically) and, where the engine can re
 
 ``teacher_episodes`` (the noise-free teacher's episodes one by one, with the task's
 end-of-episode metrics) and ``step_rates`` are the parts other measurements of a hand task's
-teacher reuse (``experiments/hand_solver_iterations.py`` runs them at several solver iteration
+teacher reuse (``benchmark bench solver-iterations`` runs them at several solver iteration
 counts).
 """
 

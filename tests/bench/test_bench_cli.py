@@ -12,7 +12,7 @@ import pytest
 
 from resbench.cli import build_parser, main
 
-SUBCOMMANDS = ["env-speed", "eval-speed", "hand-task", "ppo-cost"]
+SUBCOMMANDS = ["env-speed", "eval-speed", "hand-task", "ppo-cost", "solver-iterations"]
 
 BAD_INPUTS = [
     (["bench"], "the following arguments are required: bench_command"),
@@ -35,6 +35,12 @@ BAD_INPUTS = [
     (["bench", "hand-task", "trigger-lever", "--backend", "sapien", "--skip-teacher",
       "--out", "nothing_here"], "--skip-teacher keeps rows of an existing result file"),
     (["bench", "ppo-cost", "--steps", "0"], "0 must be >= 1"),
+    (["bench", "solver-iterations", "block-insertion", "--backend", "pybullet"],
+     "has no scripted teacher"),
+    (["bench", "solver-iterations", "trigger-lever", "--backend", "sapien", "--iterations", "20",
+      "4", "20"], "each count once"),
+    (["bench", "solver-iterations", "trigger-lever", "--backend", "sapien", "--iterations", "0"],
+     "0 must be >= 1"),
     (["bench", "ppo-cost", "--seed", "-1"], "-1 must be >= 0"),
     (["bench", "ppo-cost", "--workers", "0"], "0 must be >= 1"),
     (["bench", "ppo-cost", "--tasks", "write-on-papr"], "Did you mean 'write-on-paper"),
