@@ -21,7 +21,7 @@ from typing import Callable
 import numpy as np
 
 from resbench.core.atomic import atomic_write
-from resbench.results import stats
+from resbench.results import power, stats
 from resbench.results.tables import _f, load_cells
 from resbench.studies.catalogue import Study
 from resbench.studies.records import arm_records, record_key, records_of_arm
@@ -142,7 +142,36 @@ def study_table(study: Study, backend: str, out: Path | str, rng_seed: int = 0,
             row["poi"] = stats.probability_of_improvement(x, y)
             row["poi_ci_low"], row["poi_ci_high"] = stats.probability_of_improvement_ci(
                 x, y, np.random.default_rng(ss), reps=reps, confidence=confidence)
+        _paired(study, rows, rng_seed, backend, reps, confidence)
     return rows, notes
+
+
+def _paired(study: Study, rows: list[dict], rng_seed: int, backend: str, reps: int,
+            confidence: float) -> None:
+    """Each arm's paired difference from the study's baseline arm, seed by seed (the seeds
+    both ran), with its bootstrap CI, the minimum detectable difference at 80 % power for
+    those seeds and the seeds the published gap would need (``resbench.results.power``)."""
+    base = next(r for r in rows if r["arm"] == study.baseline)
+    y = dict(zip(base["seeds"], base["per_seed"]))
+    for row in rows:
+        if row is base or row["task"] != base["task"]:
+            continue
+        seeds, d = power.paired_differences(dict(zip(row["seeds"], row["per_seed"])), y)
+        if not seeds:
+            continue
+        ss = stats.derive_seed(rng_seed, study.name, row["arm"], backend, "paired")
+        mean, lo, hi = power.paired_mean_ci(d, np.random.default_rng(ss), reps, confidence)
+        sd = float(np.std(d, ddof=1)) if len(d) > 1 else math.nan
+        gap = None
+        if isinstance(row["published"], (int, float)) and \
+                isinstance(base["published"], (int, float)):
+            gap = row["published"] - base["published"]
+        row.update({"paired_seeds": seeds, "paired_diff": mean, "paired_ci_low": lo,
+                    "paired_ci_high": hi, "paired_sd": sd,
+                    "mdd_80": power.minimum_detectable_difference(sd, len(seeds)),
+                    "published_gap": gap,
+                    "seeds_for_published_gap": None if gap is None else
+                    power.seeds_needed(gap, sd)})
 
 
 def to_markdown(study: Study, rows: list[dict], notes: list[str]) -> str:
@@ -152,6 +181,7 @@ def to_markdown(study: Study, rows: list[dict], notes: list[str]) -> str:
              f"| arm | engine | seeds | env steps / run | score IQM [95 % CI] | mean ± std | "
              f"{base} | final policy, 50 episodes (mean) | prior alone (mean) | published |",
              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    paired = [r for r in rows if "paired_diff" in r]
     for r in rows:
         poi = "—" if math.isnan(r["poi"]) else \
             f"{r['poi']:.2f} [{r['poi_ci_low']:.2f}, {r['poi_ci_high']:.2f}]"
@@ -163,6 +193,22 @@ def to_markdown(study: Study, rows: list[dict], notes: list[str]) -> str:
                      f"{_f(r['ci_high'])}] | {_f(r['mean'])} ± {_f(r['std'])} | {poi} | "
                      f"{_f(r['final_success_mean'])} | "
                      f"{'—' if r.get('prior_mean') is None else _f(r['prior_mean'])} | {pub} |")
+    if paired:
+        lines += ["", f"Paired on seeds against {study.baseline} (every arm of a seed shares its "
+                  f"prior, training resets and evaluation episodes); MDD: the smallest true "
+                  f"difference a paired t-test finds with 80 % power at α = 0.05 on these "
+                  f"seeds, from their spread (Colas et al. 2018):", "",
+                  "| arm | paired seeds | Δ score [95 % CI] | sd of Δ | MDD, 80 % power | "
+                  "published Δ | seeds the published Δ needs |",
+                  "|---|---:|---:|---:|---:|---:|---:|"]
+        for r in paired:
+            gap = "—" if r["published_gap"] is None else f"{100 * r['published_gap']:+.1f} pts"
+            need = r["seeds_for_published_gap"]
+            need = "—" if r["published_gap"] is None else "no gap" if r["published_gap"] == 0 \
+                else f"{need}" if need else f"> {power.MAX_SEEDS}"
+            lines.append(f"| {r['arm']} | {len(r['paired_seeds'])} | {r['paired_diff']:+.2f} "
+                         f"[{r['paired_ci_low']:+.2f}, {r['paired_ci_high']:+.2f}] | "
+                         f"{_f(r['paired_sd'])} | {_f(r['mdd_80'])} | {gap} | {need} |")
     lines += [""] + [f"- {n}" for n in notes]
     return "\n".join(lines).rstrip() + "\n"
 
@@ -242,8 +288,9 @@ def write_outputs(study: Study, backend: str, out: Path | str,
                    "published_finding": study.published_finding}, f, indent=1)
     buf = io.StringIO()
     if rows:
-        lists = ("per_seed", "seeds", "train_curve")        # in the JSON only
-        w = csv.DictWriter(buf, fieldnames=[k for k in rows[0] if k not in lists])
+        lists = ("per_seed", "seeds", "train_curve", "paired_seeds")    # in the JSON only
+        names = list(dict.fromkeys(k for r in rows for k in r if k not in lists))
+        w = csv.DictWriter(buf, fieldnames=names, restval="")
         w.writeheader()
         for r in rows:
             w.writerow({k: v for k, v in r.items() if k not in lists})
