@@ -247,3 +247,25 @@ def test_warm_caches_finds_every_methods_demonstration_set():
     sac = [n for n, m in methods.items() if m.entry_point.endswith(":ResidualSacMethod")]
     assert sac and all(found[n] == [DemoConfig()] for n in sac), found   # ProMP + SAC residuals
     assert list(warm.demo_configs(3)) == []
+
+
+def test_the_warm_up_plan_covers_every_task_and_engine_with_no_git_on_path(tmp_path):
+    """What the image's build runs, planned (every cell resolved, every method class, env class
+    and demonstrator it would call loaded, no env built, no demonstration collected), in an
+    environment with no ``git``
+    executable (the image has none; rsl_rl's runner imports GitPython) — so a new task, method
+    or dependency cannot break the image's build unseen."""
+    import subprocess
+    import sys
+
+    from resbench.tasks.registry import registry
+    env = {"HOME": str(tmp_path), "PATH": str(tmp_path), "RESBENCH_CACHE": str(tmp_path / "c")}
+    out = subprocess.run([sys.executable, str(ROOT / "docker" / "warm_caches.py"), "--plan"],
+                         env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    entries = [line.split() for line in out.stdout.splitlines()]
+    assets = {(e[1], e[2]) for e in entries if e[0] == "assets"}
+    assert assets == {(s.id, engine) for s in registry.values() for engine in s.engines}
+    demos = {e[1] for e in entries if e[0] == "demos"}
+    assert demos == {s.id for s in registry.values() if s.demos_entry_point}
+    assert not (tmp_path / "c" / "demos").exists()             # the plan collects nothing
