@@ -111,23 +111,38 @@ def test_the_copy_is_what_runs(tmp_path):
     assert out.stdout.strip().startswith(str(tree))
 
 
-@pytest.mark.parametrize("method,budget,overrides,constant", [
-    # a fixed method: a task constant (the goal orientation the metrics are measured against)
-    ("promp", 0, SMALL, (r"^Q_GOAL = np\.array\(\[1\.0, 0\.0, 0\.0, 0\.0\]\)",
+@pytest.mark.parametrize("method,budget,overrides,refactor,constant", [
+    # a fixed method: a task constant (the goal orientation the metrics are measured against);
+    # the refactor is checked on the learner below, whose replay covers the same task code
+    ("promp", 0, SMALL, False, (r"^Q_GOAL = np\.array\(\[1\.0, 0\.0, 0\.0, 0\.0\]\)",
                   "Q_GOAL = np.array([0.99999988, 0.0005, 0.0, 0.0])")),
     # a learner: one constant of residual SAC's observation features (the tracking-error unit)
-    ("residual-variance-gate", 1, SMALL_SAC,
+    ("residual-variance-gate", 1, SMALL_SAC, True,
      (r"^POS_UNIT, VEL_UNIT, ERR_UNIT, ROT_ERR_UNIT = 0\.1, 0\.1, 0\.01, 0\.1",
       "POS_UNIT, VEL_UNIT, ERR_UNIT, ROT_ERR_UNIT = 0.1, 0.1, 0.011, 0.1")),
 ])
 def test_a_refactor_keeps_records_current_and_a_changed_constant_stales_them(
-        tmp_path, method, budget, overrides, constant):
+        tmp_path, method, budget, overrides, refactor, constant):
     cell = Cell("block-insertion-v1", method, "pybullet", seed=3, train_episodes=budget,
                 overrides=overrides)
     path = sealed_record(tmp_path, cell)
     sealed = path.read_text()
+    if refactor:
+        check_a_refactor(tmp_path, method, path)
 
-    # the refactor: the method's own module and a task utility move; no number changes
+    # one constant changed: the replay differs, the record stays stale and is not rewritten
+    path.write_text(sealed)
+    changed = copy_package(tmp_path / "changed")
+    change_constant(changed, *constant)
+    rc, out = check_with(changed, tmp_path / "runs")
+    assert rc == 1, out
+    assert "stale" in out and "fingerprint differs" in out, out
+    assert path.read_text() == sealed
+
+
+def check_a_refactor(tmp_path: Path, method: str, path: Path) -> None:
+    """The refactor: the method's own module and a task utility move; no number changes, so
+    the sealed record at ``path`` is checked equivalent, and current after that."""
     refactored = copy_package(tmp_path / "refactored")
     module = resolve_method(method).entry_point.partition(":")[0]
     move_module(refactored, module, module + "_moved")
@@ -142,15 +157,6 @@ def test_a_refactor_keeps_records_current_and_a_changed_constant_stales_them(
     # checked once, it is current under that code without another replay
     rc, out = check_with(refactored, tmp_path / "runs")
     assert rc == 0 and "current" in out and "checked equivalent" in out, out
-
-    # one constant changed: the replay differs, the record stays stale and is not rewritten
-    path.write_text(sealed)
-    changed = copy_package(tmp_path / "changed")
-    change_constant(changed, *constant)
-    rc, out = check_with(changed, tmp_path / "runs")
-    assert rc == 1, out
-    assert "stale" in out and "fingerprint differs" in out, out
-    assert path.read_text() == sealed
 
 
 def test_status_follows_the_equivalent_code(tmp_path):
