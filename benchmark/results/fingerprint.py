@@ -13,7 +13,8 @@ Recipe ``resbench.fingerprint/1`` for a record of (task, method, engine, seed, o
    evaluation set: the stream is prefix-stable);
 2. run by ``resbench.runner.run_cell`` with a fresh checkpoint folder, demonstrations and
    teacher datasets taken from a cache of this code's own (``fingerprint-<source hash>``
-   under ``${RESBENCH_CACHE:-~/.cache/resbench}``), so a change of a demonstrator is seen;
+   under ``${RESBENCH_CACHE:-~/.cache/resbench}``), so a change of a demonstrator is seen (20–40
+   MB a code version; the folders of codes no longer checked out can be deleted at any time);
 3. digested in three parts: the evaluation episodes (seed, success, return, length, metrics:
    every float exactly), the curve points (timing fields left out), and the trained policy's
    tensors (names, dtypes, shapes and bytes of every ``.safetensors`` file it saved).
