@@ -15,7 +15,8 @@ For every record under ``DIR`` (``records.iter_records``), one verdict:
   of a saved policy, whose method name is not registered, or a task or method removed).
 
 Records are rewritten atomically, and only to add a fingerprint or an ``equivalent_code``
-entry; nothing else in them changes. ``dry_run`` computes the verdicts and writes nothing.
+entry; nothing else in them changes. ``dry_run`` computes the verdicts and writes nothing. Run
+it when no sweep is writing into the same directory (a sweep renames stale records aside).
 """
 
 from __future__ import annotations
@@ -64,8 +65,9 @@ def check_record(path: Path, rec: dict, code: dict, dry_run: bool = False) -> Ve
         return Verdict(path, "current", "made by today's code" if own else
                        "checked equivalent to today's code before")
     if stored is None and not own:
-        return Verdict(path, "unchecked", f"made by other code ({code_difference(rec['code'], code)}) "
-                                          f"and carries no fingerprint to replay: rerun it")
+        return Verdict(path, "unchecked",
+                       f"made by other code ({code_difference(rec['code'], code)}) and carries "
+                       f"no fingerprint to replay: rerun it")
     try:
         now = fp.compute(request)
     except fp.FingerprintError as e:

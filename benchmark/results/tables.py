@@ -10,8 +10,8 @@ after the training budget (``resbench.protocol``); curve points below the budget
 
 One row is one configuration: every record in it must have the same resolved spec
 (``spec_identity``: task spec and config, method config, protocol, engine, budget — defaults
-included; where the code lived is not part of it). Records that differ there are refused with a ``TableError`` naming the difference,
-never pooled; so are two records of one seed. A row lists the commit(s) its records come from.
+included; where the code lived is not part of it). Records that differ there are refused with
+a ``TableError`` naming the difference, never pooled; so are two records of one seed. A row lists the commit(s) its records come from.
 Cells of one method that ask for different overrides (e.g. the sweeps of several files, one
 learner setting each, run into one directory) are different configurations by request: each
 gets its own row, its method labelled with the overrides that set it apart,
