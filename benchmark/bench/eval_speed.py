@@ -45,15 +45,22 @@ class WobblePolicy:
         return o[self.idx] + 0.01 * np.sin(np.arange(self.act_dim) + 10 * o.sum())
 
 
+def bench_seeds(episodes: int) -> list[int]:
+    """The first ``episodes`` reset seeds of root 100's evaluation stream — as many as asked
+    (the stream is prefix-stable: for up to 50 they are the protocol's set), so the rates divide
+    by the episodes that ran."""
+    from resbench.protocol import Protocol
+    return Protocol(eval_episodes=episodes, curve_episodes=min(10, episodes)).eval_seeds(100)
+
+
 def bench(task: str, backend: str, episodes: int, workers: int, repeats: int,
           count_startup: bool, envs_per_worker: int = 1, policy_dir: str | None = None) -> dict:
     from resbench.baselines.base import evaluate, evaluate_batched
     from resbench.baselines.envs.batch import WorkerPool
-    from resbench.protocol import Protocol
     from resbench.core.config import to_dict
     from resbench.tasks.env import EnvSpec, make_task
 
-    seeds = Protocol().eval_seeds(100)[:episodes]
+    seeds = bench_seeds(episodes)
     if policy_dir is None:
         spec_, t = make_task(task)
         spec = EnvSpec(spec_.entry_point, to_dict(t.config), backend)

@@ -22,3 +22,12 @@ def test_a_short_run_prints_a_line_and_writes_the_row(tmp_path, capsys):
     assert row["episodes"] == 1 and row["env_steps"] > 0
     assert row["speedup"] == row["serial_s"] / row["batched_s"]
     assert row["worker_startup_counted"] is True
+
+
+def test_as_many_seeds_as_episodes_asked():
+    """More than the protocol's 50 episodes run that many (the rates divide by them), and the
+    first 50 are the protocol's evaluation set of root 100."""
+    from resbench.bench.eval_speed import bench_seeds
+    from resbench.protocol import Protocol
+    assert len(bench_seeds(60)) == 60 == len(set(bench_seeds(60)))
+    assert bench_seeds(60)[:50] == Protocol().eval_seeds(100) and bench_seeds(3) == bench_seeds(60)[:3]
