@@ -30,4 +30,5 @@ def test_as_many_seeds_as_episodes_asked():
     from resbench.bench.eval_speed import bench_seeds
     from resbench.protocol import Protocol
     assert len(bench_seeds(60)) == 60 == len(set(bench_seeds(60)))
-    assert bench_seeds(60)[:50] == Protocol().eval_seeds(100) and bench_seeds(3) == bench_seeds(60)[:3]
+    assert bench_seeds(60)[:50] == Protocol().eval_seeds(100)
+    assert bench_seeds(3) == bench_seeds(60)[:3]
