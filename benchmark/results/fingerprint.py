@@ -154,11 +154,16 @@ def run_sealed(cell: ResolvedCell | Cell, work_dir: Path | None = None,
     """``resbench.runner.run_cell``, then the record's fingerprint on this code (a short second
     run, ``compute``): the cell function of ``benchmark run``, sweeps and studies, so that a
     later change that alters no number keeps the record current (``benchmark records
-    check``)."""
+    check``). A fingerprint that cannot be computed costs the run nothing: the record is kept
+    without one, the reason in ``extra.fingerprint_error`` (``records check`` then calls it
+    unchecked once the code changes)."""
     rc = cell if isinstance(cell, ResolvedCell) else resolve_cell(cell)
     record = run_cell(rc, work_dir=work_dir, progress=progress, keep_policy=keep_policy)
     policy = record.pop("_policy", None)
-    record["fingerprint"] = compute(rc.cell)
+    try:
+        record["fingerprint"] = compute(rc.cell)
+    except FingerprintError as e:
+        record["extra"] = {**record["extra"], "fingerprint_error": str(e)}
     record = validate_record(record)
     if keep_policy:
         record["_policy"] = policy

@@ -211,3 +211,13 @@ def test_tensors_digest_reads_the_weights(tmp_path):
               metadata={"note": "free text"})
     assert fp.tensors_digest(tmp_path) == d1
     assert fp.tensors_digest(tmp_path / "none") is None
+
+
+def test_a_fingerprint_that_fails_costs_the_run_nothing(monkeypatch):
+    def broken(request):
+        raise fp.FingerprintError("the replay broke")
+    monkeypatch.setattr(fp, "compute", broken)
+    rc = resolve_cell(Cell("block-insertion-v1", "promp", "pybullet", seed=0, overrides=SMALL))
+    rec = fp.run_sealed(rc)
+    assert rec["status"] == "ok" and "fingerprint" not in rec
+    assert rec["extra"]["fingerprint_error"] == "the replay broke"
