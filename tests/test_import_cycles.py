@@ -179,3 +179,22 @@ def test_no_import_circle_among_resbench_modules():
     graph = import_graph(modules)
     found = circles(graph)
     assert not found, "\n".join(describe(c, graph, modules) for c in found)
+
+
+ENGINE_MODULES = ("pybullet", "sapien")
+"""The physics engines' packages: only ``resbench.tasks.sim`` may import them."""
+
+
+def test_no_module_outside_the_engine_boundary_imports_an_engine():
+    """Every import, at any depth (function bodies too), of every module outside
+    ``tasks/sim/`` — the design keeps the engines behind that boundary."""
+    offenders = []
+    for name, path in module_files(package_roots()).items():
+        if name.startswith("resbench.tasks.sim"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            mods = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else []
+            offenders += [f"{path}:{node.lineno}: {m}" for m in mods
+                          if m.split(".")[0] in ENGINE_MODULES]
+    assert not offenders, "engine imports outside tasks/sim/:\n" + "\n".join(offenders)

@@ -62,46 +62,8 @@ def record_torques(env, run) -> list:
 def replay_loop(env, sent: list, read: bool = False):
     """``replay()``: one engine step per torque in ``sent``, by the engine's own calls only;
     with ``read`` each step also reads the joint state with the call the env's loop uses
-    (SAPIEN ``get_qpos`` + ``get_qvel``, PyBullet ``getJointStates``), its result unused: the
-    least engine I/O any feedback torque loop through the engine's Python API makes."""
-    engine, name = env.engine, env.task.robot.name
-    if engine.name == "sapien":
-        h = engine._arts[name].handle
-        set_qf, get_q, get_qd = h.set_qf, h.get_qpos, h.get_qvel
-
-        def replay():
-            step = engine._system.step   # a reset may move the scene into a new PhysX system
-            for tau in sent:
-                set_qf(tau)
-                step()
-
-        def replay_read():
-            step = engine._system.step
-            for tau in sent:
-                get_q(), get_qd()
-                set_qf(tau)
-                step()
-        return replay_read if read else replay
-    if engine.name == "pybullet":
-        import pybullet as p
-        art, cid = engine._arts[name], engine._cid
-        uid, idx, mode = art.uid, art.joint_indices, p.TORQUE_CONTROL
-        send, advance = p.setJointMotorControlArray, p.stepSimulation
-        forces = [tau.tolist() for tau in sent]
-
-        def replay():
-            for f in forces:
-                send(uid, idx, mode, forces=f, physicsClientId=cid)
-                advance(physicsClientId=cid)
-
-        def replay_read():
-            get = p.getJointStates
-            for f in forces:
-                get(uid, idx, physicsClientId=cid)
-                send(uid, idx, mode, forces=f, physicsClientId=cid)
-                advance(physicsClientId=cid)
-        return replay_read if read else replay
-    raise ValueError(f"no replay loop for engine {engine.name!r}")
+    (``Engine.raw_torque_replay``)."""
+    return env.engine.raw_torque_replay(env.task.robot.name, sent, read)
 
 
 def episode_actions(env, motion: str, n: int) -> list:
@@ -131,46 +93,7 @@ def breakdown(backend: str, steps: int = 20_000, decisions: int = 2_000) -> dict
         env.step(hold)
     task, engine, robot = env.task, env.engine, env.task.robot
     law, clock = robot._torque, time.perf_counter
-    parts: dict[str, float] = {}
-    if backend == "sapien":
-        handle = engine._arts[robot.name].handle
-        get_q, get_qd, set_qf, step = handle.get_qpos, handle.get_qvel, handle.set_qf, \
-            engine._system.step
-        out = law.float32_out
-        t = np.zeros(4)
-        for _ in range(steps):
-            t0 = clock()
-            q, qd = get_q(), get_qd()
-            t1 = clock()
-            law(q, qd)
-            t2 = clock()
-            set_qf(out)
-            t3 = clock()
-            step()
-            t[:] += (t1 - t0, t2 - t1, t3 - t2, clock() - t3)
-        parts.update(zip(("state", "law", "send", "step"), 1e6 * t / steps))
-    elif backend == "pybullet":
-        import pybullet as p
-        # the engine's own item getters, as its ``torque_loop`` uses them
-        from resbench.tasks.sim.pybullet_engine import _FIRST as first, _SECOND as second
-        art, cid = engine._arts[robot.name], engine._cid
-        uid, idx, mode = art.uid, art.joint_indices, p.TORQUE_CONTROL
-        t = np.zeros(5)
-        for _ in range(steps):
-            t0 = clock()
-            states = p.getJointStates(uid, idx, physicsClientId=cid)
-            t1 = clock()
-            q, qd = np.array(list(map(first, states))), np.array(list(map(second, states)))
-            t2 = clock()
-            tau = law(q, qd)
-            t3 = clock()
-            p.setJointMotorControlArray(uid, idx, mode, forces=tau.tolist(), physicsClientId=cid)
-            t4 = clock()
-            p.stepSimulation(physicsClientId=cid)
-            t[:] += (t1 - t0, t2 - t1, t3 - t2, t4 - t3, clock() - t4)
-        parts.update(zip(("state", "to_arrays", "law", "send", "step"), 1e6 * t / steps))
-    else:
-        raise ValueError(f"no breakdown for engine {backend!r}")
+    parts = engine.time_torque_loop(robot.name, law, steps)
     env.reset(seed=0)
     info = task.evaluate(engine, 1)
     for name, fn in (("apply_action", lambda: task.apply_action(engine, hold)),

@@ -483,6 +483,21 @@ class Engine(ABC):
     def close(self) -> None:
         """Release the engine's resources; the instance is unusable afterwards."""
 
+    # ------------------------------------------------------------------- speed measurement
+    def raw_torque_replay(self, name: str, torques, read: bool = False) -> Callable[[], None]:
+        """A function that sends ``torques`` (one (n,) array per physics step) to articulation
+        ``name`` and steps, by the engine's own calls only; with ``read`` each step also reads
+        the joint state with the call ``torque_loop`` uses, its result unused: the least engine
+        I/O a feedback torque loop through the engine's Python API makes. The reference of
+        ``benchmark bench env-speed``."""
+        raise NotImplementedError(f"{type(self).__name__} has no raw torque replay")
+
+    def time_torque_loop(self, name: str, torque: Callable, steps: int) -> dict[str, float]:
+        """µs per call of each part of a 1 kHz torque loop on ``name`` (``state``: the joint
+        read, ``law``: ``torque(q, qd)``, ``send``, ``step``; the engine's own calls, each
+        timed by ``perf_counter``), over ``steps`` physics steps."""
+        raise NotImplementedError(f"{type(self).__name__} has no timed torque loop")
+
     def __enter__(self) -> "Engine":
         return self
 

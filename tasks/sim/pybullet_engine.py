@@ -48,6 +48,7 @@ Modelling choices (see ``base.py`` for the ones shared by all engines):
 from __future__ import annotations
 
 import math
+import time
 import weakref
 from itertools import chain
 from operator import itemgetter
@@ -560,6 +561,44 @@ class PyBulletEngine(EngineCommon, Engine):
                                             renderer=p.ER_TINY_RENDERER, physicsClientId=cid)
         img = np.asarray(rgba, dtype=np.uint8).reshape(camera.height, camera.width, 4)
         return np.ascontiguousarray(img[..., :3])
+
+    def raw_torque_replay(self, name: str, torques, read: bool = False):
+        art, cid = self._art(name), self._cid
+        uid, idx, mode = art.uid, art.joint_indices, p.TORQUE_CONTROL
+        send, advance, get = p.setJointMotorControlArray, p.stepSimulation, p.getJointStates
+        forces = [np.asarray(tau, dtype=np.float64).tolist() for tau in torques]
+
+        def replay():
+            for f in forces:
+                send(uid, idx, mode, forces=f, physicsClientId=cid)
+                advance(physicsClientId=cid)
+
+        def replay_read():
+            for f in forces:
+                get(uid, idx, physicsClientId=cid)
+                send(uid, idx, mode, forces=f, physicsClientId=cid)
+                advance(physicsClientId=cid)
+        return replay_read if read else replay
+
+    def time_torque_loop(self, name: str, torque, steps: int) -> dict[str, float]:
+        """``Engine.time_torque_loop``, with ``to_arrays`` (the joint states' tuples to arrays,
+        by this module's item getters as ``torque_loop`` does) apart from ``state``."""
+        art, cid, clock = self._art(name), self._cid, time.perf_counter
+        uid, idx, mode = art.uid, art.joint_indices, p.TORQUE_CONTROL
+        t = np.zeros(5)
+        for _ in range(steps):
+            t0 = clock()
+            states = p.getJointStates(uid, idx, physicsClientId=cid)
+            t1 = clock()
+            q, qd = np.array(list(map(_FIRST, states))), np.array(list(map(_SECOND, states)))
+            t2 = clock()
+            tau = torque(q, qd)
+            t3 = clock()
+            p.setJointMotorControlArray(uid, idx, mode, forces=tau.tolist(), physicsClientId=cid)
+            t4 = clock()
+            p.stepSimulation(physicsClientId=cid)
+            t[:] += (t1 - t0, t2 - t1, t3 - t2, t4 - t3, clock() - t4)
+        return dict(zip(("state", "to_arrays", "law", "send", "step"), 1e6 * t / steps))
 
     def close(self) -> None:
         if self._cid is not None and self._cid >= 0:

@@ -50,6 +50,7 @@ apart (they empty the contact caches, not the slot order).
 
 from __future__ import annotations
 
+import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -615,6 +616,43 @@ class SapienEngine(EngineCommon, Engine):
         cam.take_picture()
         rgba = cam.get_picture("Color")
         return np.ascontiguousarray((np.clip(rgba[..., :3], 0, 1) * 255).astype(np.uint8))
+
+    def raw_torque_replay(self, name: str, torques, read: bool = False):
+        h = self._art(name).handle
+        set_qf, get_q, get_qd = h.set_qf, h.get_qpos, h.get_qvel
+
+        def replay():
+            step = self._system.step     # a reset may move the scene into a new PhysX system
+            for tau in torques:
+                set_qf(tau)
+                step()
+
+        def replay_read():
+            step = self._system.step
+            for tau in torques:
+                get_q(), get_qd()
+                set_qf(tau)
+                step()
+        return replay_read if read else replay
+
+    def time_torque_loop(self, name: str, torque, steps: int) -> dict[str, float]:
+        """``Engine.time_torque_loop``; a ``torque`` with a ``float32_out`` array sends it, as
+        ``torque_loop`` does."""
+        h, clock = self._art(name).handle, time.perf_counter
+        get_q, get_qd, set_qf, step = h.get_qpos, h.get_qvel, h.set_qf, self._system.step
+        out = getattr(torque, "float32_out", None)
+        t = np.zeros(4)
+        for _ in range(steps):
+            t0 = clock()
+            q, qd = get_q(), get_qd()
+            t1 = clock()
+            tau = torque(q, qd)
+            t2 = clock()
+            set_qf(tau if out is None else out)
+            t3 = clock()
+            step()
+            t[:] += (t1 - t0, t2 - t1, t3 - t2, clock() - t3)
+        return dict(zip(("state", "law", "send", "step"), 1e6 * t / steps))
 
     def close(self) -> None:
         self._bodies.clear()
