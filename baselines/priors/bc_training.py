@@ -63,6 +63,15 @@ class BcResult:
     """Epoch → checkpoint directory written (empty without ``out_dir``)."""
 
 
+def _moments(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-column mean and population std of ``x`` in float64, returned as float32; a std
+    below ``_MIN_STD`` (a constant column) is read as 1."""
+    mean = x.double().mean(0)
+    std = x.double().std(0, correction=0)
+    std = torch.where(std < _MIN_STD, torch.ones_like(std), std)
+    return mean.float(), std.float()
+
+
 def _split(n: int, episode_ids: np.ndarray | None, fraction: float, rng: np.random.Generator
            ) -> tuple[np.ndarray, np.ndarray, list[int] | None, list[int] | None]:
     """(train rows, val rows, train episodes, val episodes) — step 1 of the module docstring."""
@@ -128,17 +137,13 @@ def train_bc(obs: np.ndarray, actions: np.ndarray, cfg: BcConfig, rng: np.random
     o_tr, a_tr = torch.from_numpy(obs[train_rows]), torch.from_numpy(targets[train_rows])
     o_va, a_va = torch.from_numpy(obs[val_rows]), torch.from_numpy(targets[val_rows])
     if cfg.normalize_obs:
-        mean = o_tr.double().mean(0)
-        std = o_tr.double().std(0, correction=0)
-        std = torch.where(std < _MIN_STD, torch.ones_like(std), std)
-        policy.obs_mean.copy_(mean.float())
-        policy.obs_std.copy_(std.float())
+        mean, std = _moments(o_tr)
+        policy.obs_mean.copy_(mean)
+        policy.obs_std.copy_(std)
     if cfg.normalize_targets:
-        t_mean = a_tr.double().mean(0)
-        t_std = a_tr.double().std(0, correction=0)
-        t_std = torch.where(t_std < _MIN_STD, torch.ones_like(t_std), t_std)
-        policy.target_mean.copy_(t_mean.float())
-        policy.target_std.copy_(t_std.float())
+        t_mean, t_std = _moments(a_tr)
+        policy.target_mean.copy_(t_mean)
+        policy.target_std.copy_(t_std)
     mu_t, sd_t = policy.target_mean, policy.target_std
     a_tr, a_va = (a_tr - mu_t) / sd_t, (a_va - mu_t) / sd_t
     opt = torch.optim.AdamW(policy.parameters(), lr=cfg.learning_rate,
