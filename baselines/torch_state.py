@@ -77,3 +77,16 @@ def read_state(directory: Path, meta: dict, json_name: str, restart: str,
     if hashlib.sha256(blob).hexdigest() != meta["tensors_sha256"]:
         raise ValueError(f"{tpath} does not match {json_name} (damaged?); {restart}")
     return load_tensors(blob)
+
+
+def state_digest(state: dict) -> str:
+    """SHA-256 (16 hex digits) of a module's ``state_dict``: every entry's name, dtype, shape
+    and bytes, in name order. Two modules with the same digest hold the same numbers — how a
+    record shows that two arms started from the same prior or the same initial residual."""
+    h = hashlib.sha256()
+    for name in sorted(state):
+        t = state[name].detach().cpu().contiguous()
+        h.update(json.dumps([name, str(t.dtype), list(t.shape)]).encode())
+        h.update(t.numpy().tobytes() if t.dtype != torch.bfloat16 else
+                 t.view(torch.int16).numpy().tobytes())
+    return h.hexdigest()[:16]

@@ -71,6 +71,8 @@ again, continues from it bit for bit (``resbench.baselines.ppo.checkpoint``).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -93,6 +95,7 @@ from resbench.baselines.priors.bc_policy import BcPolicy
 from resbench.baselines.residual.bc_composition import (
     ResidualPolicy, ResidualVecEnv, action_bounds)
 from resbench.baselines.residual.uncertainty import DemoUncertainty
+from resbench.baselines.torch_state import state_digest
 from resbench.core.config import to_dict
 from resbench.tasks.demos.dataset import load_dataset
 
@@ -266,6 +269,7 @@ class ResidualPpoMethod(Method):
                                   c.success_bonus)
             seed = int(np.random.SeedSequence([ctx.seed, _RNG_TAG]).generate_state(1)[0])
             runner = make_runner(venv, c, seed)
+            pairing = self._pairing(prior, runner, seeds)
             policy = ResidualPolicy(prior, runner.alg.get_policy(), scale, low, high)
             run = _Run(ctx, work, prior, scale, runner, inner, venv, policy, eval_envs,
                        identity, resume_dir)
@@ -279,6 +283,7 @@ class ResidualPpoMethod(Method):
                 inner.close()
         wall = time.perf_counter() - t_start
         extra = self._extra(run, plan, loop, wall, sigma, prior_out, resumed_from)
+        extra["pairing"] = pairing
         return Trained(policy=policy, curve=loop.curve, extra=extra, checkpoint=work,
                        eval_workers=c.workers)
 
@@ -293,6 +298,17 @@ class ResidualPpoMethod(Method):
         held_out = set(prior_out.extra["val_episode_ids"] or [])
         fit_ids = [i for i in prior_out.extra["episode_ids"] if i not in held_out]
         return prior_out, prior, DemoUncertainty.from_dataset(ds, fit_ids)
+
+    @staticmethod
+    def _pairing(prior: BcPolicy, runner: OnPolicyRunner, train_seeds: list[int]) -> dict:
+        """What the arms of one seed must share for a paired comparison (``extra.pairing``):
+        digests of the prior's weights, of the residual's initial actor and critic (before any
+        update or resume) and of the training envs' reset seeds, in the order drawn."""
+        return {"prior": state_digest(prior.state_dict()),
+                "residual_init": state_digest(runner.alg.actor.state_dict()),
+                "critic_init": state_digest(runner.alg.critic.state_dict()),
+                "train_resets": hashlib.sha256(json.dumps([int(s) for s in train_seeds])
+                                                .encode()).hexdigest()[:16]}
 
     def _action_layout(self, ctx: RunContext
                        ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray]:

@@ -130,6 +130,8 @@ def study_table(study: Study, backend: str, out: Path | str, rng_seed: int = 0,
                      "score_on_full_set": on_full,
                      "prior_mean": _mean_prior(recs, full),
                      "train_curve": _mean_train_curve(recs),
+                     "pairing": {r["cell"]["seed"]: r.get("extra", {}).get("pairing")
+                                 for r in recs},
                      "published": None if arm.published is None else arm.published.success,
                      "poi": math.nan, "poi_ci_low": math.nan, "poi_ci_high": math.nan})
     if study.baseline and study.baseline in scores:
@@ -166,12 +168,55 @@ def _paired(study: Study, rows: list[dict], rng_seed: int, backend: str, reps: i
         if isinstance(row["published"], (int, float)) and \
                 isinstance(base["published"], (int, float)):
             gap = row["published"] - base["published"]
-        row.update({"paired_seeds": seeds, "paired_diff": mean, "paired_ci_low": lo,
+        row.update({"pairing_check": pairing_check(row["pairing"], base["pairing"], seeds),
+                    "paired_seeds": seeds, "paired_diff": mean, "paired_ci_low": lo,
                     "paired_ci_high": hi, "paired_sd": sd,
                     "mdd_80": power.minimum_detectable_difference(sd, len(seeds)),
                     "published_gap": gap,
                     "seeds_for_published_gap": None if gap is None else
                     power.seeds_needed(gap, sd)})
+
+
+PAIRED_PARTS = ("train_resets", "residual_init", "critic_init", "prior")
+"""What the arms of a seed share (``extra.pairing`` of residual PPO's records): the training
+resets, the residual's initial actor and critic, and the prior (shared only where the arms'
+prior configs are the same: studies 1–5 vary the prior on purpose)."""
+
+
+def pairing_check(arm: dict, base: dict, seeds: list) -> dict:
+    """Per part of ``PAIRED_PARTS``: on how many of ``seeds`` the arm's record and the
+    baseline's carry the same digest (``shared``), a different one (``differs``), or where either
+    record predates ``extra.pairing`` (``unrecorded``)."""
+    out = {}
+    for part in PAIRED_PARTS:
+        shared = differs = unrecorded = 0
+        for s in seeds:
+            a, b = arm.get(s), base.get(s)
+            if not a or not b or part not in a or part not in b:
+                unrecorded += 1
+            elif a[part] == b[part]:
+                shared += 1
+            else:
+                differs += 1
+        out[part] = {"shared": shared, "differs": differs, "unrecorded": unrecorded}
+    return out
+
+
+def _pairing_text(check: dict | None) -> str:
+    """``pairing_check`` in a table cell: the parts shared on every paired seed, then those
+    that differ on some (k seeds) or are not recorded."""
+    if not check:
+        return "—"
+    names = {"train_resets": "resets", "residual_init": "actor init",
+             "critic_init": "critic init", "prior": "prior"}
+    if all(c["unrecorded"] == sum(c.values()) for c in check.values()):
+        return "not recorded"
+    shared = [names[p] for p, c in check.items() if c["shared"] and not c["differs"]
+              and not c["unrecorded"]]
+    other = [f"{names[p]} differs on {c['differs']}" for p, c in check.items() if c["differs"]]
+    other += [f"{names[p]} unrecorded on {c['unrecorded']}" for p, c in check.items()
+              if c["unrecorded"] and not c["differs"] and c["shared"]]
+    return ", ".join((["same " + " / ".join(shared)] if shared else []) + other)
 
 
 def to_markdown(study: Study, rows: list[dict], notes: list[str]) -> str:
@@ -194,13 +239,16 @@ def to_markdown(study: Study, rows: list[dict], notes: list[str]) -> str:
                      f"{_f(r['final_success_mean'])} | "
                      f"{'—' if r.get('prior_mean') is None else _f(r['prior_mean'])} | {pub} |")
     if paired:
-        lines += ["", f"Paired on seeds against {study.baseline} (every arm of a seed shares its "
-                  f"prior, training resets and evaluation episodes); MDD: the smallest true "
+        lines += ["", f"Paired on seeds against {study.baseline} (the arms of a seed share their "
+                  f"evaluation episodes, training resets and the residual's initialisation, and "
+                  f"their prior where it is configured alike; the last column is what the "
+                  f"records show); MDD: the smallest true "
                   f"difference a paired t-test finds with 80 % power at α = 0.05 on these "
                   f"seeds, from their spread (Colas et al. 2018):", "",
                   "| arm | paired seeds | Δ score [95 % CI] | sd of Δ | MDD, 80 % power | "
-                  "published Δ | seeds the published Δ needs |",
-                  "|---|---:|---:|---:|---:|---:|---:|"]
+                  "published Δ | seeds the published Δ needs | shared with the baseline, "
+                  "from the records |",
+                  "|---|---:|---:|---:|---:|---:|---:|---|"]
         for r in paired:
             gap = "—" if r["published_gap"] is None else f"{100 * r['published_gap']:+.1f} pts"
             need = r["seeds_for_published_gap"]
@@ -208,7 +256,8 @@ def to_markdown(study: Study, rows: list[dict], notes: list[str]) -> str:
                 else f"{need}" if need else f"> {power.MAX_SEEDS}"
             lines.append(f"| {r['arm']} | {len(r['paired_seeds'])} | {r['paired_diff']:+.2f} "
                          f"[{r['paired_ci_low']:+.2f}, {r['paired_ci_high']:+.2f}] | "
-                         f"{_f(r['paired_sd'])} | {_f(r['mdd_80'])} | {gap} | {need} |")
+                         f"{_f(r['paired_sd'])} | {_f(r['mdd_80'])} | {gap} | {need} | "
+                         f"{_pairing_text(r.get('pairing_check'))} |")
     lines += [""] + [f"- {n}" for n in notes]
     return "\n".join(lines).rstrip() + "\n"
 

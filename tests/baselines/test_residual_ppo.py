@@ -415,3 +415,26 @@ def test_checkpoint_targets_before_the_start_are_left_out_not_scored_at_step_0()
     assert checkpoint_iterations(30_000, 20_000, 3, 512, 58) == [19, 58]
     assert checkpoint_iterations(120, 80, 3, 40, 3) == [1, 3]
     assert checkpoint_iterations(120, 10, 3, 40, 3) == [2, 3]
+
+
+def test_the_arms_of_a_seed_are_paired_and_their_records_show_it(toy, tmp_path):
+    """The paired design of the uncertainty study, from the records: within a seed the three
+    arms start from the same prior, the same initial actor and critic and the same training
+    resets (``extra.pairing``); another seed differs in the residual's initialisation and the
+    resets, and another prior in the prior's digest."""
+    def pairing(method, seed, prior=PPO["prior"]):
+        cell = Cell(task="toy-reach", method=method, backend="pybullet", seed=seed,
+                    train_episodes=4, overrides={"method": {**PPO, "prior": prior},
+                                                 "protocol": PROTOCOL})
+        return run_cell(cell, work_dir=tmp_path / f"{method}-{seed}-{prior['demos']}")[
+            "extra"]["pairing"]
+    arms = [pairing(m, 2) for m in ("residual-ppo", "uncertainty-loss-ppo",
+                                    "uncertainty-reward-ppo")]
+    assert set(arms[0]) == {"prior", "residual_init", "critic_init", "train_resets"}
+    assert arms[1] == arms[0] and arms[2] == arms[0]
+    other_seed = pairing("residual-ppo", 3)
+    assert all(other_seed[k] != arms[0][k] for k in arms[0])
+    other_prior = pairing("residual-ppo", 2, {**PPO["prior"], "demos": 5})
+    assert other_prior["prior"] != arms[0]["prior"]
+    assert {k: v for k, v in other_prior.items() if k != "prior"} == \
+        {k: v for k, v in arms[0].items() if k != "prior"}

@@ -70,3 +70,24 @@ def test_the_markdown_and_json_carry_the_published_numbers_as_before(tmp_path):
     doc = json.loads((root / "table-pybullet.json").read_text())
     assert [r["published"] for r in doc["rows"]] == [[0.2, 0.3], 0.9]
     assert doc["published_finding"] == "a at 20–30 %"
+
+
+def test_the_pairing_column_counts_what_the_records_share_seed_by_seed():
+    """``pairing_check`` compares an arm's ``extra.pairing`` with the baseline's on each paired
+    seed: a shared part, a part that differs on one seed, and records that predate it."""
+    from resbench.studies.report import _pairing_text, pairing_check
+    base = {0: {"train_resets": "r0", "residual_init": "i0", "critic_init": "c0", "prior": "p"},
+            1: {"train_resets": "r1", "residual_init": "i1", "critic_init": "c1", "prior": "p"}}
+    same = {s: dict(v) for s, v in base.items()}
+    check = pairing_check(same, base, [0, 1])
+    assert all(c == {"shared": 2, "differs": 0, "unrecorded": 0} for c in check.values())
+    assert _pairing_text(check) == "same resets / actor init / critic init / prior"
+    drifted = {0: dict(base[0]), 1: {**base[1], "residual_init": "other"}}
+    check = pairing_check(drifted, base, [0, 1])
+    assert check["residual_init"] == {"shared": 1, "differs": 1, "unrecorded": 0}
+    assert _pairing_text(check) == "same resets / critic init / prior, actor init differs on 1"
+    old = pairing_check({0: None, 1: None}, base, [0, 1])
+    assert _pairing_text(old) == "not recorded"
+    assert _pairing_text(pairing_check({0: dict(base[0]), 1: None}, base, [0, 1])) == (
+        "resets unrecorded on 1, actor init unrecorded on 1, critic init unrecorded on 1, "
+        "prior unrecorded on 1")
