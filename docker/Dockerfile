@@ -17,6 +17,8 @@
 # e.g. -e RESBENCH_CACHE=/work/runs/cache, as they build new cache entries).
 # The install steps are scripts/install.sh's runtime mode (tests/test_docker.py checks it), and
 # docker/rootfs_smoke.sh runs them in a Debian bookworm chroot where no Docker engine exists.
+# docker/build_and_check.sh builds this file with podman on a local bookworm base (--from), runs
+# the commands above in it and compares its records with the host's.
 # Layers go from the least to the most often changed: system packages, the locked dependencies
 # (only the lock, constraints.txt and the install script are copied for them), the package sources,
 # the caches, the commit.
@@ -24,6 +26,11 @@ FROM python:3.11.7-slim-bookworm
 
 # The CPU build of torch (the default wheel on PyPI for Linux x86_64 is a multi-GB CUDA build).
 ARG TORCH_INDEX_URL=https://download.pytorch.org/whl/cpu
+# Build-time only (ARGs, not kept in the image): a local folder of wheels holding torch's CPU wheel
+# and the CA bundle pip must trust, each mounted with `podman build --volume` (empty: unused; set
+# TORCH_INDEX_URL= then, so that torch comes from the folder). docker/build_and_check.sh sets them.
+ARG PIP_FIND_LINKS
+ARG PIP_CERT
 
 ENV PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
