@@ -86,6 +86,8 @@ def cmd_solver_iterations(args: argparse.Namespace) -> int:
                          f"teacher's outcomes (the hand tasks have one)")
     if args.iterations and len(set(args.iterations)) != len(args.iterations):
         raise UsageError(f"--iterations {args.iterations}: each count once, the reference first")
+    if args.learner:
+        return _solver_learner(args, spec.id)
     from resbench.bench import solver_iterations as m
     counts = list(args.iterations or m.DEFAULT_COUNTS[args.backend])
     out = args.json or Path(args.out) / f"solver_iterations_{spec.id}_{args.backend}.json"
@@ -94,6 +96,37 @@ def cmd_solver_iterations(args: argparse.Namespace) -> int:
     print("\n".join(m.table(result)))
     print(f"fewest iterations passing the teacher rule: {result['fewest_passing_teacher_rule']} "
           f"(results in {out})")
+    return 0
+
+
+def _solver_learner(args: argparse.Namespace, task: str) -> int:
+    """``solver-iterations --learner``: the rule's second half (``solver_learner``)."""
+    import json
+    from resbench.args import parse_seeds
+    from resbench.bench import solver_learner as m
+    candidates = args.iterations
+    if not candidates:
+        teacher = Path(args.out) / f"solver_iterations_{task}_{args.backend}.json"
+        try:
+            fewest = json.loads(teacher.read_text()).get("fewest_passing_teacher_rule")
+        except (OSError, ValueError):
+            raise UsageError(f"--learner without --iterations takes the fewest count passing "
+                             f"the teacher half from {teacher}, which cannot be read; run "
+                             f"`benchmark bench solver-iterations {task} --backend "
+                             f"{args.backend}` first, or name the counts") from None
+        if fewest is None:
+            raise UsageError(f"{teacher}: no count below today's passes the teacher half, so "
+                             f"today's count stays and there is nothing for --learner to try")
+        candidates = [fewest]
+    seeds = parse_seeds(args.seeds)
+    if len(seeds) < 3:
+        raise UsageError(f"--seeds {args.seeds}: the rule pairs at least 3 seeds")
+    out = args.json or Path(args.out) / f"solver_learner_{task}_{args.backend}.json"
+    result = m.measure(task, args.backend, candidates, Path(args.out) / "learner", out,
+                       seeds=seeds, episodes=args.train_episodes)
+    print("\n".join(m.table(result)))
+    print(f"fewest iterations passing the learner rule: "
+          f"{result['fewest_passing_learner_rule']} (results in {out})")
     return 0
 
 
@@ -199,7 +232,16 @@ def add_parser(subparsers: Any) -> None:
     s.add_argument("--out", default="results/solver_iterations",
                    help="folder of the result file (default results/solver_iterations)")
     s.add_argument("--json", metavar="FILE", help="the result file (default OUT/"
-                   "solver_iterations_<task>_<engine>.json)")
+                   "solver_iterations_<task>_<engine>.json; with --learner "
+                   "OUT/solver_learner_<task>_<engine>.json)")
+    s.add_argument("--learner", action="store_true",
+                   help="the rule's second half instead: residual-PPO runs at today's count and "
+                        "at each of --iterations (default: the fewest passing the teacher half, "
+                        "from OUT), paired on --seeds, records under OUT/learner; resumable")
+    s.add_argument("--seeds", nargs="+", default=["100-102"],
+                   help="with --learner: root seeds no study uses (default 100-102)")
+    s.add_argument("--train-episodes", type=positive_int, default=None,
+                   help="with --learner: training episodes per run (default: 200k env steps)")
     s.set_defaults(func=cmd_solver_iterations)
 
     s = sub.add_parser(
