@@ -140,6 +140,8 @@ user_and_files() {
 as_user() {
   local net=()
   if [ "$1" = --no-net ]; then net=(unshare --net); shift; fi
+  # RESBENCH_SMOKE_ENV is split into NAME=value words on purpose.
+  # shellcheck disable=SC2086
   "${net[@]}" chroot --userspec="$UID_:$UID_" --groups="$UID_" "$DIR" /usr/bin/env -i \
     HOME=/home/resbench USER=resbench LANG=C.UTF-8 PATH="$VENV/bin:/usr/local/bin:/usr/bin:/bin" \
     PIP_CERT="$HOST_CA" PIP_FIND_LINKS="$WHEELS" PIP_NO_CACHE_DIR=1 \

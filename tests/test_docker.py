@@ -269,3 +269,120 @@ def test_the_warm_up_plan_covers_every_task_and_engine_with_no_git_on_path(tmp_p
     demos = {e[1] for e in entries if e[0] == "demos"}
     assert demos == {s.id for s in registry.values() if s.demos_entry_point}
     assert not (tmp_path / "c" / "demos").exists()             # the plan collects nothing
+
+
+# -- docker/build_and_check.sh (the real image, built with podman; not run in CI) -------------------
+BUILD_AND_CHECK = ROOT / "docker" / "build_and_check.sh"
+
+
+def test_build_and_check_script_parses_and_passes_shellcheck():
+    out = subprocess.run(["bash", "-n", str(BUILD_AND_CHECK)], capture_output=True, text=True,
+                         timeout=30)
+    assert out.returncode == 0, out.stderr
+    exe = shutil.which("shellcheck")
+    if exe is not None:   # Debian's shellcheck where installed (apt-get install shellcheck)
+        out = subprocess.run([exe, str(BUILD_AND_CHECK), str(ROOT / "docker" / "rootfs_smoke.sh")],
+                             capture_output=True, text=True, timeout=60)
+        assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_build_and_check_refuses_without_root_before_doing_anything(tmp_path):
+    import os
+
+    cmd = ["bash", str(BUILD_AND_CHECK)]
+    if os.geteuid() == 0:   # as root the script would start for real: run it as nobody
+        setpriv = shutil.which("setpriv")
+        if setpriv is None:
+            pytest.skip("running as root without util-linux's setpriv")
+        tmp_path.chmod(0o777)
+        cmd = [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups", *cmd]
+    out = subprocess.run(cmd, capture_output=True, text=True,
+                         timeout=30, env={"PATH": "/usr/bin:/bin", "WORK": str(tmp_path / "w")})
+    assert out.returncode == 2 and "needs root" in out.stderr, out.stderr
+    assert not (tmp_path / "w").exists()
+
+
+def test_build_and_check_builds_from_the_dockerfile_with_the_image_user_and_no_network():
+    text = BUILD_AND_CHECK.read_text()
+    assert "podman build --from" in text and "docker/Dockerfile" in text
+    ct = re.search(r"^ct\(\) \{.*?^\}", text, re.S | re.M).group(0)
+    assert "--network none" in ct and "--user 1000:1000" in ct and "--read-only" in ct
+    # the build arguments it passes are ARGs of the Dockerfile (an undeclared one is ignored)
+    declared = {a.split("=")[0] for k, a in instructions() if k == "ARG"}
+    passed = set(re.findall(r"--build-arg \"?([A-Z_]+)=", text))
+    assert passed and passed <= declared, passed - declared
+
+
+def _compare_module():
+    spec = importlib.util.spec_from_file_location("compare_records",
+                                                  ROOT / "docker" / "compare_records.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _fake_record(returns: list[float], successes: list[bool], depth: float = 1.5) -> dict:
+    return {
+        "status": "ok", "error": None, "spec_hash": "abc123", "cell": {"key_hash": "k1"},
+        "code": {"source_hash": "s", "versions": {"python": "3.11.2"}},
+        "episodes": [{"index": i, "seed": 100 + i, "success": s, "return": r, "length": 120,
+                      "metrics": {"depth_mm": depth * (i + 1), "lateral_mm": 0.25}}
+                     for i, (r, s) in enumerate(zip(returns, successes))],
+    }
+
+
+def test_record_comparison_agrees_on_equal_records_and_finds_a_differing_episode(tmp_path):
+    import json
+
+    cmp = _compare_module()
+    a = _fake_record([63.25, 80.5, 140.0], [False, False, True])
+    assert cmp.compare_records(a, json.loads(json.dumps(a))) == []
+    # one episode's return, one success, one metric, each alone, is found with its episode
+    for mutate, expect in [
+        (lambda r: r["episodes"][1].__setitem__("return", 80.50000000000001), "episode 1: return"),
+        (lambda r: r["episodes"][2].__setitem__("success", False), "episode 2: success"),
+        (lambda r: r["episodes"][0]["metrics"].__setitem__("depth_mm", 1.6),
+         "episode 0: metrics.depth_mm"),
+        (lambda r: r["episodes"][0]["metrics"].pop("lateral_mm"), "episode 0: metrics"),
+        (lambda r: r["episodes"][2].__setitem__("seed", 7), "episode 2: seed"),
+        (lambda r: r["episodes"].pop(), "3 episodes vs 2"),
+        (lambda r: r.__setitem__("spec_hash", "other"), "spec_hash"),
+        (lambda r: r.__setitem__("status", "failed"), "status is 'failed'"),
+    ]:
+        b = json.loads(json.dumps(a))
+        mutate(b)
+        diffs = cmp.compare_records(a, b)
+        assert len(diffs) == 1 and diffs[0].startswith(expect) or \
+            (expect.startswith("status") and any(expect in d for d in diffs)), (expect, diffs)
+    # a tolerance admits rounding, not a different outcome
+    b = json.loads(json.dumps(a))
+    b["episodes"][1]["return"] += 1e-12
+    assert cmp.compare_records(a, b) and cmp.compare_records(a, b, atol=1e-9) == []
+    b["episodes"][2]["success"] = False
+    assert cmp.compare_records(a, b, atol=1e9) == ["episode 2: success True vs False"]
+
+    # folders: paired by path; a differing pair and a record on one side only fail the whole
+    for side, rec in (("host", a), ("image", a)):
+        p = tmp_path / side / "t" / "m" / "pybullet" / "seed0-k1.json"
+        p.parent.mkdir(parents=True)
+        p.write_text(json.dumps(rec))
+    assert cmp.main([str(tmp_path / "host"), str(tmp_path / "image")]) == 0
+    c = _fake_record([63.25, 80.5, 140.0], [False, True, True])
+    (tmp_path / "image" / "t" / "m" / "pybullet" / "seed0-k1.json").write_text(json.dumps(c))
+    out = cmp.compare_dirs(tmp_path / "host", tmp_path / "image")
+    assert not out["agree"] and out["pairs"][0]["differences"] == \
+        ["episode 1: success False vs True"]
+    assert out["pairs"][0]["successes"] == [1, 2]
+    assert cmp.main([str(tmp_path / "host"), str(tmp_path / "image")]) == 1
+    (tmp_path / "image" / "t" / "m" / "pybullet" / "seed0-k1.json").write_text(json.dumps(a))
+    extra = tmp_path / "image" / "t" / "m" / "sapien" / "seed0-k2.json"
+    extra.parent.mkdir(parents=True)
+    extra.write_text(json.dumps(a))
+    scratch = tmp_path / "host" / "t" / "m" / "pybullet" / ".work" / "x.json"
+    scratch.parent.mkdir()
+    scratch.write_text("{}")                       # the runner's scratch folder is not a record
+    out = cmp.compare_dirs(tmp_path / "host", tmp_path / "image")
+    assert [p["record"] for p in out["pairs"]] == ["t/m/pybullet/seed0-k1.json",
+                                                  "t/m/sapien/seed0-k2.json"]
+    assert [p["agree"] for p in out["pairs"]] == [True, False] and not out["agree"]
+    assert cmp.main([str(tmp_path / "none1"), str(tmp_path / "none2")]) == 2
