@@ -29,12 +29,14 @@ moves a module changes them and no number (the code's numbers are judged by the 
 identity and fingerprint, ``resbench.results.fingerprint``)."""
 
 
-NEUTRAL_TASK_FIELDS = {"sapien_solver_iterations": 0, "pybullet_solver_iterations": 0}
+NEUTRAL_TASK_FIELDS = {"sapien_solver_iterations": 0, "pybullet_solver_iterations": 0,
+                       "object_position_noise": 0.0, "finger_drive_scale": 1.0}
 """Task-config fields added after records were made, at the value that reproduces what those
-records ran (0: the engine's default iterations, SAPIEN 20, PyBullet 50, as every record made
-before the fields existed): at that value a field is left out of the spec identity, so records
-without it keep theirs; at any other value it is part of it. (Whether the default really
-reproduces the old numbers is what the records' fingerprints check.)"""
+records ran (0 solver iterations: the engine's default, SAPIEN 20, PyBullet 50; no observation
+noise; the hand's own finger-drive gains — as every record made before the fields existed): at
+that value a field is left out of the spec identity, so records without it keep theirs; at any
+other value it is part of it. (Whether the default really reproduces the old numbers is what
+the records' fingerprints check.)"""
 
 
 def spec_identity(spec: dict) -> str:

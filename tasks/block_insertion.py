@@ -26,7 +26,8 @@ target axes).
 
 **Observations** (14,), object-centric, all in the target frame: tip position (3, m), tip
 orientation (4, wxyz), tip linear velocity (3, m/s), tip angular velocity (3, rad/s), episode
-phase t / T (1).
+phase t / T (1). Exact by default; ``object_position_noise`` adds white noise to the tip
+position (a perturbation of the robustness study).
 
 **Actions** (7,): desired tip pose in the target frame, ``[x, y, z, qw, qx, qy, qz]`` (the
 quaternion is normalised; a zero quaternion is an error).
@@ -64,6 +65,7 @@ from resbench.tasks.control.friction import JointFriction
 from resbench.tasks.control.impedance import ImpedanceGains
 from resbench.tasks.geometry import (
     Pose, quat_angle, quat_conj, quat_exp, quat_mul, quat_normalize, quat_rotate, yaw_quat)
+from resbench.tasks.observation_noise import PositionNoise, check_noise_std
 from resbench.tasks.robots import make_robot
 from resbench.tasks.robots.panda import PANDA_READY, HeldBlock, PandaRobot
 from resbench.tasks.sim.base import Camera, Engine
@@ -127,6 +129,11 @@ class BlockInsertionConfig(RatedConfig):
     """Fraction of the hole depth the tip must reach."""
     success_lateral_tol: float = 0.003
     """Largest lateral (xy) tip error at success (m)."""
+    object_position_noise: float = 0.0
+    """Std (m, per axis) of white Gaussian noise on the held block's observed position (the
+    first 3 observation entries) at every observation, drawn from the episode's seed stream
+    (``resbench.tasks.observation_noise``); success and reward read the true pose. 0 (the
+    benchmark's default): exact observations, no draw at all."""
 
     def __post_init__(self):
         super().__post_init__()
@@ -162,6 +169,7 @@ class BlockInsertionConfig(RatedConfig):
         ratio = self.physics_hz / self.policy_hz
         if abs(ratio - round(ratio)) > 1e-9:
             raise ValueError("physics_hz must be a multiple of policy_hz")
+        check_noise_std("object_position_noise", self.object_position_noise)
 
     @property
     def hole_half_side(self) -> float:
@@ -218,6 +226,7 @@ class BlockInsertionTask(RatedTask):
             gains=c.gains, joint_friction=c.joint_friction, physics_dt=self.physics_dt,
             name=ROBOT, frame=TIP)
         self.layout: EpisodeLayout | None = None
+        self.position_noise = PositionNoise(c.object_position_noise)
 
     # -- description ---------------------------------------------------------------------------
     @property
@@ -270,6 +279,7 @@ class BlockInsertionTask(RatedTask):
         self.robot.reset(engine, self.robot.inverse_kinematics(layout.tip_start, PANDA_READY))
         self.T_world_target = layout.target
         self.T_target_world = layout.target.inv()
+        self.position_noise.start(rng)   # spawned: the draws above are the noise-free ones
 
     def apply_action(self, engine: Engine, action: np.ndarray) -> None:
         n = np.linalg.norm(action[3:7])
@@ -291,8 +301,8 @@ class BlockInsertionTask(RatedTask):
         tip = self.tip_in_target(engine)
         v, w = self.robot.frame_velocity(engine)
         qi = quat_conj(self.T_world_target.q)
-        obs = np.concatenate([tip.p, tip.q, quat_rotate(qi, v), quat_rotate(qi, w),
-                              [step / self._n_steps]])
+        obs = np.concatenate([self.position_noise.apply(tip.p), tip.q, quat_rotate(qi, v),
+                              quat_rotate(qi, w), [step / self._n_steps]])
         return obs.astype(np.float32)
 
     def evaluate(self, engine: Engine, step: int) -> dict:

@@ -89,8 +89,7 @@ from typing import Literal
 
 import numpy as np
 
-from resbench.tasks.base import RatedConfig
-from resbench.tasks.hand_task import HandTask, check_hand_config
+from resbench.tasks.hand_task import HandTask, HandTaskConfig, check_hand_config
 from resbench.tasks.geometry import Pose, quat_rotate, yaw_quat
 from resbench.tasks.robots.assets import cached_dir, content_hash
 from resbench.tasks.sim.base import Camera, Engine
@@ -113,7 +112,7 @@ DIVERGED = 10.0
 
 
 @dataclass(frozen=True)
-class TestTubeRackConfig(RatedConfig):
+class TestTubeRackConfig(HandTaskConfig):
     """Configuration of ``test-tube-rack``; the defaults are the benchmark's."""
 
     __test__ = False  # not a pytest test class
@@ -358,6 +357,7 @@ class TestTubeRackTask(HandTask):
                     side_grasp_quat(np.deg2rad(u(*c.start_yaw_deg))))
         self.robot.reset(engine, self.robot.wrist_q(palm))
         self._ok, self._max_pos_err, self._max_tilt = True, 0.0, 0.0
+        self.position_noise.start(rng)   # spawned: the draws above are the noise-free ones
 
     def _forget_contacts(self, engine: Engine) -> None:
         """Two physics steps with the tube, the holder and the rack parked far apart, the hand
@@ -391,6 +391,7 @@ class TestTubeRackTask(HandTask):
         c = self.config
         q, qd = engine.get_joint_state(self.robot.name)
         tube = self.tube_pose(engine)
+        tube = Pose(self.position_noise.apply(tube.p), tube.q)  # as observed
         v, w = engine.get_body_velocity(TUBE)
         palm = tube.inv() * self.robot.wrist_pose(engine)
         in_rack = self.T_world_rack.inv() * tube

@@ -54,8 +54,7 @@ from typing import Literal
 
 import numpy as np
 
-from resbench.tasks.base import RatedConfig
-from resbench.tasks.hand_task import HandTask, check_hand_config
+from resbench.tasks.hand_task import HandTask, HandTaskConfig, check_hand_config
 from resbench.tasks.geometry import Pose, yaw_quat
 from resbench.tasks.robots.assets import cached_dir, content_hash
 from resbench.tasks.sim.base import Camera, Engine
@@ -68,7 +67,7 @@ MOUNT = Pose(np.zeros(3), yaw_quat(math.pi / 2))
 
 
 @dataclass(frozen=True)
-class TriggerLeverConfig(RatedConfig):
+class TriggerLeverConfig(HandTaskConfig):
     """Configuration of ``trigger-lever``; the defaults are the benchmark's."""
 
     hand: Literal["allegro", "inspire"] = "allegro"
@@ -238,6 +237,7 @@ class TriggerLeverTask(HandTask):
         q_wrist = self.robot.wrist_q(lever * palm_l)
         self.robot.reset(engine, q_wrist)
         self._ok, self._max_angle, self._max_err = True, 0.0, 0.0
+        self.position_noise.start(rng)   # spawned: the draws above are the noise-free ones
 
     def lever_angle(self, engine: Engine) -> tuple[float, float]:
         q, qd = engine.get_joint_state(LEVER)
@@ -245,7 +245,9 @@ class TriggerLeverTask(HandTask):
 
     def observe(self, engine: Engine, step: int) -> np.ndarray:
         q, qd = engine.get_joint_state(self.robot.name)
-        palm = self.T_world_lever.inv() * self.robot.wrist_pose(engine)
+        lever = self.T_world_lever      # the lever frame as observed (its position noisy)
+        lever = Pose(self.position_noise.apply(lever.p), lever.q)
+        palm = lever.inv() * self.robot.wrist_pose(engine)
         theta, theta_d = self.lever_angle(engine)
         ref, _ = reference_angle(self.config, step / self.config.policy_hz)
         obs = np.concatenate([q, qd, palm.p, palm.q,

@@ -92,8 +92,7 @@ from typing import Literal
 
 import numpy as np
 
-from resbench.tasks.base import RatedConfig
-from resbench.tasks.hand_task import HandTask, check_hand_config
+from resbench.tasks.hand_task import HandTask, HandTaskConfig, check_hand_config
 from resbench.tasks.geometry import Pose, quat_mul, quat_rotate, yaw_quat
 from resbench.tasks.robots.assets import cached_dir, content_hash
 from resbench.tasks.sim.base import Camera, Engine
@@ -111,7 +110,7 @@ IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 @dataclass(frozen=True)
-class WriteOnPaperConfig(RatedConfig):
+class WriteOnPaperConfig(HandTaskConfig):
     """Configuration of ``write-on-paper``; the defaults are the benchmark's."""
 
     hand: Literal["allegro"] = "allegro"
@@ -308,6 +307,7 @@ class WriteOnPaperTask(HandTask):
         engine.set_body_pose(PEN, pen)
         self.robot.reset(engine, q_wrist)
         self._reset_metrics()
+        self.position_noise.start(rng)   # spawned: the draws above are the noise-free ones
 
     def pen_pose(self, engine: Engine) -> Pose:
         """World pose of the pen frame (origin at the tip)."""
@@ -316,6 +316,7 @@ class WriteOnPaperTask(HandTask):
     def observe(self, engine: Engine, step: int) -> np.ndarray:
         q, qd = engine.get_joint_state(self.robot.name)
         pen = self.pen_pose(engine)
+        pen = Pose(self.position_noise.apply(pen.p), pen.q)     # as observed
         palm = pen.inv() * self.robot.wrist_pose(engine)
         pen_paper = self.T_world_paper.inv() * pen
         ref, _, _ = reference_tip(self.config, step / self.config.policy_hz)

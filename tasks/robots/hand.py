@@ -30,9 +30,13 @@ class HandRobot:
             wrist targets of an action are in this frame. Its z axis must be the world's (the
             feed-forward on ``wrist_z`` assumes it). Pick it so that the fingers never point
             along its x axis, where the wrist's Euler angles are singular (``hand_specs``).
+        finger_drive_scale: factor on the finger joints' drive stiffness and damping (both, so
+            the drives' time constant kd / kp stays the spec's; the torque limit stays the
+            spec's); 1 = the spec's gains. The wrist's drives are never scaled.
     """
 
-    def __init__(self, hand: str = "allegro", name: str = "hand", mount: Pose | None = None):
+    def __init__(self, hand: str = "allegro", name: str = "hand", mount: Pose | None = None,
+                 finger_drive_scale: float = 1.0):
         self.spec: HandSpec = hand_spec(hand)
         self.name = name
         self.mount = Pose.identity() if mount is None else mount
@@ -44,7 +48,13 @@ class HandRobot:
         self.n_joints = len(self.joint_names)
         self.n_actions = 6 + len(self.spec.finger_joints)
         self.mass = hand_mass(self.spec)
+        if not finger_drive_scale > 0 or not np.isfinite(finger_drive_scale):
+            raise ValueError(f"finger_drive_scale = {finger_drive_scale!r} must be a finite "
+                             f"number > 0 (1 = the hand's own gains)")
         self._kp, self._kd, self._limit = self.spec.drive_gains()
+        if finger_drive_scale != 1.0:        # fingers follow the 6 wrist joints
+            self._kp[6:] *= finger_drive_scale
+            self._kd[6:] *= finger_drive_scale
         col = {j: i for i, j in enumerate(self.spec.all_finger_joints)}
         self._leader_cols = np.array([6 + col[j] for j in self.spec.finger_joints], dtype=int)
         self._mimic = [(6 + col[f], 6 + col[l], m, o) for f, l, m, o in self.spec.mimic]
