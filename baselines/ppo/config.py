@@ -37,6 +37,19 @@ class ResidualPpoConfig:
     The hand tasks' priors tolerate little noise: on trigger-lever (SAPIEN, seed 0, 30k steps,
     bc-dart prior at 46 %) std 0.5 makes every training episode fail and PPO unlearns the prior
     (curve 60 % → 0 %, held-out 0 %); std 0.1 keeps it (held-out 48 %)."""
+    residual_warmup_steps: int = 0
+    """A guard that keeps the prior: over the first N env steps the residual's scale ramps
+    linearly from 0 to c (at PPO iteration k, c · min(1, k · steps_per_iteration / N)), in the
+    training envs, the curve and checkpoint evaluations and the saved checkpoints alike, so the
+    early rollouts stay near the prior's successes while the critic learns their value. It is
+    Policy Decorator's progressive exploration schedule (Yuan et al. 2024, "Policy Decorator:
+    Model-Agnostic Online Refinement for Large Policy Model", ICLR 2025) made on-policy: that
+    schedule executes the residual with a probability rising to 1, which suits an off-policy
+    learner but would make PPO's stored actions differ from those executed; a ramped scale
+    keeps every executed action a function of the sampled one. 0 (the default): off, the
+    study's published setting. With ``init_std`` and ``init_mean_scale`` (ResiP's small
+    initial residual and exploration, Ankile et al. 2024, "From Imitation to Refinement") and
+    ``residual_scale`` (both papers' bounded residual) it makes the ``guarded`` settings."""
     uncertainty_loss_coef: float = 0.0
     """λ ≥ 0 of −λ E[σ(s) ‖c ⊙ tanh(μ_θ(s))‖] in the PPO loss (``uncertainty-loss-ppo``)."""
     uncertainty_reward_coef: float = 0.0
@@ -124,6 +137,10 @@ class ResidualPpoConfig:
                      "success_bonus", "entropy_coef", "value_loss_coef"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if isinstance(self.residual_warmup_steps, bool) or \
+                not isinstance(self.residual_warmup_steps, int) or self.residual_warmup_steps < 0:
+            raise ValueError(f"residual_warmup_steps must be an integer >= 0 (env steps; 0: "
+                             f"off), got {self.residual_warmup_steps!r}")
         for name in ("envs_per_worker", "num_steps_per_env", "num_learning_epochs",
                      "num_mini_batches", "max_curve_points", "score_checkpoints",
                      "checkpoint_interval_steps"):
@@ -137,6 +154,12 @@ class ResidualPpoConfig:
             raise ValueError(f"gamma and lam must be in [0, 1], got {self.gamma}, {self.lam}")
         if not self.hidden_dims or any(h < 1 for h in self.hidden_dims):
             raise ValueError(f"hidden_dims must be positive, got {self.hidden_dims!r}")
+
+    def residual_gain(self, iteration: int, steps_per_iteration: int) -> float:
+        """The factor on c at PPO iteration ``iteration`` (``residual_warmup_steps``)."""
+        if self.residual_warmup_steps == 0:
+            return 1.0
+        return min(1.0, iteration * steps_per_iteration / self.residual_warmup_steps)
 
     @property
     def num_envs(self) -> int:

@@ -276,7 +276,7 @@ class ResidualPpoMethod(Method):
             # 3. training, from a resume state if there is one
             loop, resumed_from = self._resume(run)
             self._iterate(run, plan, loop, resumed_from)
-            save_policy(work, self, ctx, prior, runner, scale)
+            save_policy(work, self, ctx, prior, runner, policy.scale)
         finally:
             eval_envs.close()
             if inner is not None:
@@ -334,6 +334,7 @@ class ResidualPpoMethod(Method):
         checkpoints due and (every ``RESUME_EVERY``) a resume state; after the last, the last
         ones due."""
         for it in range(resumed_from or 0, plan.n_iter + 1):
+            self._set_gain(run, plan, it)
             if it != resumed_from:          # a resumed iteration's are in its state
                 self._score(run, plan, loop, it)
             if it == plan.n_iter:
@@ -343,6 +344,14 @@ class ResidualPpoMethod(Method):
                 save_resume(run.resume_dir, run.identity, run.runner, run.inner, run.venv,
                             loop.to_json(it))
             self._learn(run, plan, loop, it)
+
+    def _set_gain(self, run: _Run, plan: _Plan, it: int) -> None:
+        """The residual scale of iteration ``it`` (``residual_warmup_steps``' ramp; c itself
+        when it is off) in the training envs and in the policy that is evaluated and saved."""
+        gain = self.config.residual_gain(it, plan.per_iter)
+        scale = (gain * run.scale).astype(np.float32) if gain != 1.0 else run.scale
+        run.venv.scale = scale
+        run.policy.scale = scale
 
     def _evaluate(self, run: _Run, loop: _Loop, it: int) -> dict:
         """Iteration ``it``'s policy on the curve subset (evaluated once, then remembered)."""
@@ -363,7 +372,7 @@ class ResidualPpoMethod(Method):
         if it in plan.ckpt_at:
             e = self._evaluate(run, loop, it)
             path = save_policy(run.work / "checkpoints" / f"iter_{it}", self, run.ctx,
-                               run.prior, run.runner, run.scale)
+                               run.prior, run.runner, run.policy.scale)
             loop.checkpoints.append({"iteration": it, "env_steps": it * plan.per_iter,
                                      "success_rate": float(np.mean(e["successes"])),
                                      "mean_return": e["mean_return"], "path": str(path)})

@@ -438,3 +438,34 @@ def test_the_arms_of_a_seed_are_paired_and_their_records_show_it(toy, tmp_path):
     assert other_prior["prior"] != arms[0]["prior"]
     assert {k: v for k, v in other_prior.items() if k != "prior"} == \
         {k: v for k, v in arms[0].items() if k != "prior"}
+
+
+def test_the_residual_warmup_ramps_the_scale_in_training_and_in_the_saved_checkpoints(
+        toy, tmp_path):
+    """``residual_warmup_steps`` (Policy Decorator's progressive schedule made on-policy): with
+    c = 0.1 and N = 80 env steps at 40 env steps an iteration, iteration k runs at
+    c · min(1, 40 k / 80); the checkpoints after iterations 1, 2, 3 keep 0.05, 0.1, 0.1, and
+    the training envs' residual is cut to half in the first scored iteration."""
+    import resbench.baselines.residual.bc_composition as bc
+    seen = []
+    step = bc.ResidualVecEnv.step
+
+    def spy(self, actions):
+        seen.append(float(self.scale[0]))
+        return step(self, actions)
+    cell = Cell(task="toy-reach", method="residual-ppo", backend="pybullet", seed=2,
+                train_episodes=6, overrides={"method": {**PPO, "residual_warmup_steps": 80},
+                                             "protocol": PROTOCOL})
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(bc.ResidualVecEnv, "step", spy)
+        rec = run_cell(cell, work_dir=tmp_path)
+    # 3 iterations × 10 steps of the 4 envs: the scale of each rollout step
+    assert seen == pytest.approx([0.0] * 10 + [0.05] * 10 + [0.1] * 10)
+    saved = [json.loads((Path(k["path"]) / "policy.json").read_text())["residual_scale"]
+             for k in rec["extra"]["checkpoints"]]
+    assert [k["iteration"] for k in rec["extra"]["checkpoints"]] == [1, 2, 3]
+    assert saved == [pytest.approx([0.05] * 2), pytest.approx([0.1] * 2),
+                     pytest.approx([0.1] * 2)]                    # the toy's 2 joints
+    with pytest.raises(ValueError, match="residual_warmup_steps must be an integer >= 0"):
+        ResidualPpoConfig(residual_warmup_steps=-1)
+    assert ResidualPpoConfig().residual_gain(0, 512) == 1.0        # off by default
