@@ -80,8 +80,17 @@ MAX_DESCRIPTION = 1_000
 MAX_VERSIONS = 100
 MAX_FILES = 32
 MAX_FILE_NAME = 100
-MAX_ARTIFACT_BYTES = 512 * 2 ** 20
-"""Largest artifact file (bytes)."""
+MAX_POLICY_PARAMETERS = 4_000_000
+"""Most parameters (tensor elements) of a policy's weights, and of the network its
+``policy.json`` describes (``resbench.leaderboard.architecture``). The suite's policies hold
+≈ 77 600 (residual SAC's actor, ``net_arch [256, 256]``) and ≈ 5 000–80 000 (BC priors): the cap
+is ≈ 50× the largest, room for a [1024, 1024, 1024] MLP (≈ 2.2 M), and a loader's allocation
+stays below ≈ 0.2 GB even with the critics a residual-SAC loader builds beside the actor."""
+MAX_WEIGHTS_BYTES = 32 * 2 ** 20
+"""Largest artifact file (bytes): ``MAX_POLICY_PARAMETERS`` float64 values and their header fit
+(the suite's residual-SAC policy file has 310 952 bytes)."""
+MAX_ARTIFACT_BYTES = MAX_WEIGHTS_BYTES
+"""Largest artifact file (bytes), JSON or weights."""
 MAX_ABS_RETURN = 1e15
 MAX_COUNT = 10 ** 9
 """Bound of episode lengths and training-episode counts."""
@@ -94,6 +103,8 @@ ARTIFACT_SUFFIXES = (".json", ".safetensors")
 """The only artifact file types: JSON configs and safetensors weights (never pickles)."""
 POLICY_SIDECAR = "policy.json"
 """The artifact file naming the policy class (``resbench.runner.POLICY_SIDECAR``)."""
+POLICY_WEIGHTS = "policy.safetensors"
+"""The artifact file holding the policy's weights (what every policy loader reads)."""
 
 # Patterns are written for both pydantic's Rust regex engine and ECMA-262 (JSON Schema users).
 TASK_ID_PATTERN = r"^[a-z][a-z0-9]*(?:-[a-z0-9]+)*-v[0-9]+$"
@@ -329,7 +340,10 @@ class ArtifactFile(_Model):
 
 
 class Artifact(_Model):
-    """A saved policy: safetensors weights + JSON configs; ``policy.json`` names its class."""
+    """A saved policy: safetensors weights + JSON configs; ``policy.json`` names its class.
+    The weights define the network: the tensor shapes in ``policy.safetensors``' header must be
+    the network ``policy.json`` describes, of at most 4,000,000 parameters
+    (``MAX_POLICY_PARAMETERS``), each file at most 32 MiB (``MAX_WEIGHTS_BYTES``)."""
 
     policy_class: PolicyClass
     """A key of ``resbench.baselines.methods.POLICY_LOADERS`` (``validate`` checks it)."""
@@ -341,9 +355,9 @@ class Artifact(_Model):
         names = [f.name for f in self.files]
         if len(set(names)) != len(names):
             raise PydanticCustomError("artifact", "file names must be unique")
-        if POLICY_SIDECAR not in names or not any(n.endswith(".safetensors") for n in names):
-            raise PydanticCustomError("artifact", "an artifact holds policy.json and at least one "
-                                                  ".safetensors file")
+        if POLICY_SIDECAR not in names or POLICY_WEIGHTS not in names:
+            raise PydanticCustomError("artifact", "an artifact holds policy.json and "
+                                                  "policy.safetensors")
         return self
 
 

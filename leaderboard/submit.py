@@ -248,6 +248,9 @@ def _artifact(folder: Path, sub: Submission) -> dict:
             if why:
                 raise SubmissionError(f"{where}: {p.name}: {why}")
         entries.append({"name": p.name, "sha256": _sha256_file(p), "bytes": size})
+    from resbench.leaderboard.validate import architecture_problems
+    for _, msg in architecture_problems(cls, folder, where):
+        raise SubmissionError(f"{where}: {msg}")
     return {"policy_class": cls, "files": entries}
 
 

@@ -13,10 +13,14 @@ with a ``(json_path, message)`` problem instead of raising:
    ``seeds[2].episodes[4].success``, and the consistency checks;
 4. the artifact (only for a schema-valid submission): the policy class is a key of
    ``POLICY_LOADERS``; every file is a regular file (not a symlink) directly in the submission's
-   folder, of the stated size and SHA-256; ``.safetensors`` files parse as safetensors (read with
-   ``safetensors.safe_open`` — nothing is unpickled or imported); ``.json`` files are JSON objects
-   read as in step 2; ``policy.json`` names the same class and, where it says, the same task and
-   spec hash.
+   folder, of the stated size and SHA-256; ``.safetensors`` files have a well-formed header
+   whose tensors tile the file (``architecture.read_header``: only the header is read — no tensor
+   is loaded, nothing is unpickled or imported); ``.json`` files are JSON objects read as in
+   step 2; ``policy.json`` names the same class and, where it says, the same task and spec hash;
+5. the architecture: the tensor shapes of ``policy.safetensors`` are exactly the network that
+   ``policy.json`` describes, within the schema's parameter cap
+   (``architecture.check_architecture``) — so a loader never allocates more than the weights
+   hold.
 
 At most ``MAX_PROBLEMS`` problems are listed (then one saying how many more there were).
 ``validate_file`` never writes anything.
@@ -36,7 +40,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from resbench.leaderboard.problems import error_problems, json_path, safe_text
-from resbench.leaderboard.schema import POLICY_SIDECAR, Submission
+from resbench.leaderboard.schema import POLICY_SIDECAR, POLICY_WEIGHTS, Submission
 
 MAX_SUBMISSION_BYTES = 20 * 2 ** 20
 """Largest submission file (20 MiB: 100 seeds × 1,000 episodes fit comfortably)."""
@@ -161,7 +165,7 @@ def read_json_file(path: Path | str, max_bytes: int,
         return None, [("$", f"file of {st.st_size} bytes; at most {max_bytes} are read")]
     try:
         with open(path, "rb") as f:
-            raw = f.read(max_bytes + 1)
+            raw = f.read(st.st_size + 1)      # not max_bytes: read(n) reserves n bytes first
     except OSError as e:
         return None, [("$", f"cannot read {safe_text(str(path))}: {e.strerror}")]
     if len(raw) > max_bytes:
@@ -218,14 +222,14 @@ def _open_plain(path: Path) -> int:
 
 def safetensors_problem(path: Path) -> str | None:
     """Why ``path`` is not a safetensors file holding at least one tensor, or ``None``.
-    Only the header is parsed (``safe_open``); no tensor is loaded, nothing is unpickled."""
-    from safetensors import safe_open
+    Only the header is parsed (``architecture.read_header``); no tensor is loaded, nothing is
+    unpickled."""
+    from resbench.leaderboard.architecture import ArchitectureError, read_header
     try:
-        with safe_open(str(path), framework="np") as f:
-            n = len(list(f.keys()))
-    except Exception as e:  # noqa: BLE001 (any parse failure of untrusted bytes is a refusal)
-        return f"not a safetensors file ({safe_text(type(e).__name__ + ': ' + str(e), 120)})"
-    return None if n else "a safetensors file without tensors"
+        read_header(path)
+    except ArchitectureError as e:
+        return str(e).removeprefix(f"{path.name}: ")
+    return None
 
 
 def artifact_problems(sub: Submission, folder: Path | str) -> list[Problem]:
@@ -280,7 +284,24 @@ def artifact_problems(sub: Submission, folder: Path | str) -> list[Problem]:
                 out.append((f"{where}.name", f"{f.name}: {why}"))
         else:
             out.extend(_sidecar_problems(sub, p, where))
+    if not out:
+        out.extend(architecture_problems(art.policy_class, folder, "artifact"))
     return out
+
+
+def architecture_problems(policy_class: str, folder: Path, where: str) -> list[Problem]:
+    """Step 5 of the module docstring for the checked files in ``folder``: ``[]`` or one
+    problem naming what differs."""
+    from resbench.leaderboard.architecture import (ArchitectureError, check_architecture,
+                                                   read_header)
+    meta, problems = read_json_file(folder / POLICY_SIDECAR, MAX_SIDECAR_BYTES)
+    if problems or not isinstance(meta, dict):
+        return [(where, f"{POLICY_SIDECAR}: unreadable")]
+    try:
+        check_architecture(policy_class, meta, read_header(folder / POLICY_WEIGHTS))
+    except ArchitectureError as e:
+        return [(where, str(e))]
+    return []
 
 
 def accepted_policy_specs(sub: Submission) -> set[str]:

@@ -26,13 +26,32 @@ def records(method: str, outcomes: Sequence[Sequence[int]], **kw) -> list[dict]:
     return out
 
 
-def fake_checkpoint(folder: Path, rec: dict, policy_class: str = "residual-sac") -> Path:
-    """A checkpoint folder like a learner's: policy.json, the policy's weights, the training
-    state (residual_sac.*, not part of an artifact), and a pickle-like file the artifact must
-    not take."""
+TINY_NET = [8, 8]
+"""``net_arch`` of the fake checkpoints: a residual-SAC actor of 33 features, 3 actions."""
+
+
+def sac_actor_tensors(net_arch=TINY_NET, obs: int = 33, act: int = 3,
+                      fill: float = 0.0) -> dict[str, np.ndarray]:
+    """Tensors of SB3's SAC actor as ``resbench.baselines.sac`` saves it (``latent_pi.*``,
+    ``mu``, ``log_std``), all equal to ``fill``."""
+    out, prev = {}, obs
+    for i, w in enumerate(net_arch):
+        out[f"latent_pi.{2 * i}.weight"] = np.full((w, prev), fill, dtype=np.float32)
+        out[f"latent_pi.{2 * i}.bias"] = np.full(w, fill, dtype=np.float32)
+        prev = w
+    for head in ("mu", "log_std"):
+        out[f"{head}.weight"] = np.full((act, prev), fill, dtype=np.float32)
+        out[f"{head}.bias"] = np.full(act, fill, dtype=np.float32)
+    return out
+
+
+def fake_checkpoint(folder: Path, rec: dict, policy_class: str = "residual-sac",
+                    net_arch=TINY_NET, fill: float = 0.0) -> Path:
+    """A checkpoint folder like a learner's: policy.json (a residual-SAC config with
+    ``net_arch``), the actor's weights of that shape, the training state (residual_sac.*, not
+    part of an artifact), and a pickle-like file the artifact must not take."""
     folder.mkdir(parents=True, exist_ok=True)
-    save_file({"policy.w": np.arange(6, dtype=np.float32).reshape(2, 3)},
-              str(folder / "policy.safetensors"))
+    save_file(sac_actor_tensors(net_arch, fill=fill), str(folder / "policy.safetensors"))
     save_file({"policy.w": np.zeros(3, dtype=np.float32)},
               str(folder / "residual_sac.safetensors"))
     (folder / "residual_sac.json").write_text(json.dumps({"format": 2, "identity": {}}))
@@ -40,7 +59,8 @@ def fake_checkpoint(folder: Path, rec: dict, policy_class: str = "residual-sac")
         "format": 1, "policy_class": policy_class, "method": rec["cell"]["method"],
         "task": rec["cell"]["task"], "trained_on": rec["cell"]["backend"],
         "seed": rec["cell"]["seed"], "train_episodes": rec["cell"]["train_episodes"],
-        "spec_hash": rec["spec_hash"], "task_config": {}, "files": ["policy.safetensors"]}))
+        "spec_hash": rec["spec_hash"], "task_config": {}, "files": ["policy.safetensors"],
+        "config": {"net_arch": list(net_arch), "residual_axes": "position"}}))
     (folder / "replay.pkl").write_bytes(b"\x80\x04N.")
     return folder
 
@@ -60,3 +80,15 @@ def listing(root: Path) -> list[tuple[str, int]]:
     """Every path under ``root`` (relative) with its size (directories -1)."""
     return sorted((p.relative_to(root).as_posix(), p.stat().st_size if p.is_file() else -1)
                   for p in Path(root).rglob("*"))
+
+
+def replace_artifact_file(sub_path: Path, name: str, content: bytes) -> Path:
+    """Overwrite artifact file ``name`` beside the submission at ``sub_path`` with ``content``
+    and restate its SHA-256 and size in the submission (what a cheater can always do)."""
+    sub_path = Path(sub_path)
+    (sub_path.parent / name).write_bytes(content)
+    data = json.loads(sub_path.read_text())
+    f = next(f for f in data["artifact"]["files"] if f["name"] == name)
+    f["sha256"], f["bytes"] = hashlib.sha256(content).hexdigest(), len(content)
+    sub_path.write_text(json.dumps(data))
+    return sub_path

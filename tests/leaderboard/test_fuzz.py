@@ -36,7 +36,8 @@ from resbench.leaderboard.validate import validate_file
 MIN_EXAMPLES = 300
 EXAMPLES = 340
 KINDS = ("type", "nonfinite", "huge_number", "huge_string", "deep", "duplicate_key", "unknown",
-         "hash", "traversal", "symlink", "pickle", "truncated", "bytes", "consistency", "root")
+         "hash", "traversal", "symlink", "pickle", "truncated", "bytes", "consistency", "root",
+         "wide", "mismatch")
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -229,6 +230,25 @@ def hostile(draw, base):
             d["seeds"][(s + 1) % 3] = copy.deepcopy(d["seeds"][s])
         else:
             d["seeds"][s]["train_episodes"] += 1
+    elif kind in ("wide", "mismatch"):
+        # The weights define the network: policy.json's architecture changed (hashes restated),
+        # or weights of another shape; "wide" asks for ≈ 160 GB ([200000, 200000]) or more.
+        meta = json.loads(files["policy.json"])
+        if kind == "wide":
+            meta["config"]["net_arch"] = draw(st.sampled_from(
+                [[200_000, 200_000], [200_000], [8, 200_000], [10 ** 9], [4096] * 64]))
+        elif draw(st.booleans()):
+            meta["config"]["net_arch"] = draw(st.lists(st.integers(1, 64), min_size=1,
+                                                       max_size=4).filter(lambda a: a != [8, 8]))
+        else:
+            from safetensors.numpy import save
+            arch = draw(st.lists(st.integers(1, 16), min_size=1, max_size=3)
+                        .filter(lambda a: a != [8, 8]))
+            files["policy.safetensors"] = save(lh.sac_actor_tensors(arch))
+        files["policy.json"] = json.dumps(meta).encode()
+        for f in d["artifact"]["files"]:
+            f["sha256"] = hashlib.sha256(files[f["name"]]).hexdigest()
+            f["bytes"] = len(files[f["name"]])
     elif kind == "root":
         text = draw(st.sampled_from(["[]", "null", "1", '"x"', "true", "{}",
                                      "[" + json.dumps(d) + "]"]))
@@ -272,6 +292,9 @@ def test_hostile_submissions(base, tmp_path):
         assert sub is None, f"{kind}: accepted"
         assert problems and all(isinstance(p, str) and isinstance(m, str) and m
                                 for p, m in problems), (kind, problems)
+        if kind in ("wide", "mismatch"):            # refused for its architecture, one line
+            [(where, msg)] = problems
+            assert where == "artifact" and ("policy.json" in msg or "weights" in msg), msg
         args = parser.parse_args(["leaderboard", "validate", str(folder / "sub.json")])
         err = io.StringIO()
         with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):

@@ -169,7 +169,7 @@ def test_spec_and_summary_must_agree(good):
 def test_artifact_file_names_are_plain(good):
     art = {"policy_class": "residual-sac",
            "files": [{"name": "policy.json", "sha256": "0" * 64, "bytes": 1},
-                     {"name": "w.safetensors", "sha256": "1" * 64, "bytes": 1}]}
+                     {"name": "policy.safetensors", "sha256": "1" * 64, "bytes": 1}]}
     Submission.model_validate({**good, "artifact": art})
     for bad in ["../x.json", "/etc/passwd", "a/b.json", ".hidden.json", "a..json", "x.pkl",
                 "x\\y.json", "x.json\x00", "p\u00f6licy.json", "x" * 100 + ".json", "",

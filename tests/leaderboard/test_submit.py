@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 from safetensors.numpy import save_file
 
@@ -130,7 +129,7 @@ def test_write_refuses_to_overwrite_another_artifact(tmp_path, learner_records, 
     folder = tmp_path / "subs"
     lh.write_sub(folder, learner_records, name="a.json", artifact=checkpoint)
     lh.write_sub(folder, learner_records, name="b.json", artifact=checkpoint)   # same files: ok
-    save_file({"policy.w": np.ones(2, dtype=np.float32)}, str(checkpoint / "policy.safetensors"))
+    save_file(lh.sac_actor_tensors(fill=1.0), str(checkpoint / "policy.safetensors"))
     with pytest.raises(SubmissionError, match="its own folder"):
         lh.write_sub(folder, learner_records, name="c.json", artifact=checkpoint)
     assert not (folder / "c.json").exists()
@@ -140,8 +139,7 @@ def test_write_refuses_to_overwrite_another_artifact(tmp_path, learner_records, 
 
 def test_write_checks_the_artifact_again(tmp_path, learner_records, checkpoint):
     sub = build_submission(learner_records, "M", artifact_dir=checkpoint)
-    save_file({"policy.w": np.full(2, 7.0, dtype=np.float32)},
-              str(checkpoint / "policy.safetensors"))
+    save_file(lh.sac_actor_tensors(fill=7.0), str(checkpoint / "policy.safetensors"))
     with pytest.raises(SubmissionError, match="changed since"):
         write_submission(sub, tmp_path / "out" / "s.json", artifact_dir=checkpoint)
     assert not (tmp_path / "out" / "s.json").exists()

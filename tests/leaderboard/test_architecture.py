@@ -1,0 +1,235 @@
+"""The weights define the network: safetensors headers read by hand, each policy class's rule
+checked against the real network, and oversized or mismatched policies refused with exit 2 and
+one line, before anything is allocated."""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import subprocess
+import sys
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import pytest
+from safetensors import safe_open
+from safetensors.numpy import save_file
+
+import leaderboard_helpers as lh
+from resbench.leaderboard import architecture as arch
+from resbench.leaderboard.architecture import ArchitectureError, check_architecture, read_header
+from resbench.leaderboard.schema import MAX_POLICY_PARAMETERS, MAX_WEIGHTS_BYTES
+from resbench.leaderboard.validate import validate_file
+
+REPO = Path(__file__).resolve().parents[2]
+COMMITTED = REPO / "results" / "leaderboard" / "submissions"
+WIDE = [200_000, 200_000]
+
+
+@pytest.fixture
+def submission(tmp_path, learner_records, checkpoint):
+    """A valid submission with a residual-SAC artifact of net_arch [8, 8]."""
+    return lh.write_sub(tmp_path / "sub", learner_records, artifact=checkpoint)
+
+
+def _policy_json(sub: Path) -> dict:
+    return json.loads((sub.parent / "policy.json").read_text())
+
+
+def _with_policy_json(sub: Path, **config) -> Path:
+    meta = _policy_json(sub)
+    meta["config"].update(config)
+    return lh.replace_artifact_file(sub, "policy.json", json.dumps(meta).encode())
+
+
+def _header_bytes(header: dict, body: bytes = b"") -> bytes:
+    h = json.dumps(header).encode()
+    return struct.pack("<Q", len(h)) + h + body
+
+
+# ------------------------------------------------------------------------------- the header
+def test_header_matches_safetensors_own_reading(tmp_path):
+    files = sorted(COMMITTED.rglob("*.safetensors"))
+    p = tmp_path / "t.safetensors"
+    save_file({"a": np.zeros((3, 4), np.float32), "b": np.zeros(5, np.int64),
+               "c": np.zeros((2, 0, 7), np.float16)}, str(p), metadata={"k": "v"})
+    for f in [p, *files]:
+        mine = read_header(f)
+        with safe_open(str(f), framework="np") as g:
+            theirs = {k: tuple(g.get_slice(k).get_shape()) for k in g.keys()}
+        assert {k: v.shape for k, v in mine.items()} == theirs, f
+    assert read_header(p)["b"].dtype == "I64"
+
+
+@pytest.mark.parametrize("raw, words", [
+    (b"", "shorter than its 8-byte"),
+    (b"\xff" * 8 + b"{}", "header length"),
+    (struct.pack("<Q", 100) + b"{}", "header length"),
+    (_header_bytes({}), "without tensors"),
+    (_header_bytes([1]), "not a JSON object"),
+    (_header_bytes({"w": {"dtype": "F32", "shape": [2], "data_offsets": [0, 8]}}),
+     "need 8 bytes of data, the file holds 0"),
+    (_header_bytes({"w": {"dtype": "F32", "shape": [2], "data_offsets": [0, 4]}}, b"\0" * 4),
+     "needs 8 bytes"),
+    (_header_bytes({"w": {"dtype": "F32", "shape": WIDE, "data_offsets": [0, 8]}}, b"\0" * 8),
+     "needs 160,000,000,000 bytes"),
+    (_header_bytes({"w": {"dtype": "F32", "shape": WIDE,
+                          "data_offsets": [0, 4 * 200_000 ** 2]}}, b"\0" * 8),
+     "the file holds 8"),
+    (_header_bytes({"a": {"dtype": "F32", "shape": [1], "data_offsets": [4, 8]},
+                    "b": {"dtype": "F32", "shape": [1], "data_offsets": [4, 8]}}, b"\0" * 8),
+     "not contiguous"),
+    (_header_bytes({"w": {"dtype": "PICKLE", "shape": [1], "data_offsets": [0, 1]}}, b"\0"),
+     "unknown dtype"),
+    (_header_bytes({"w": {"dtype": "F32", "shape": [-1], "data_offsets": [0, 0]}}), "shape"),
+    (_header_bytes({"w": {"dtype": "F32", "shape": [1], "data_offsets": [0, 4], "x": 1}},
+                   b"\0" * 4), "exactly dtype, shape and data_offsets"),
+    (struct.pack("<Q", 9) + b'{"a": NaN}', "NaN"),
+    (struct.pack("<Q", 2) + b"\xff\xfe", "not UTF-8"),
+])
+def test_malformed_headers_are_refused(tmp_path, raw, words):
+    p = tmp_path / "w.safetensors"
+    p.write_bytes(raw)
+    with pytest.raises(ArchitectureError, match=words.replace("(", r"\(")) as e:
+        read_header(p)
+    assert "\n" not in str(e.value)
+
+
+def test_oversized_file_is_refused_from_its_size(tmp_path):
+    p = tmp_path / "w.safetensors"
+    with open(p, "wb") as f:                              # sparse: no disk, no memory
+        f.truncate(MAX_WEIGHTS_BYTES + 1)
+    with pytest.raises(ArchitectureError, match="weight files are at most"):
+        read_header(p)
+
+
+# ------------------------------------------------------------------------ rules vs networks
+def test_every_policy_class_has_a_rule():
+    from resbench.baselines.methods import POLICY_LOADERS
+    assert set(arch.RULES) == set(POLICY_LOADERS)
+
+
+@pytest.mark.parametrize("config", [{"net_arch": [8, 8]},
+                                    {"net_arch": [16, 4, 5], "residual_axes": "pose"},
+                                    {"net_arch": [6], "last_action_feature": False,
+                                     "residual_axes": "lateral"}])
+def test_sac_rule_is_the_real_actor(config):
+    """The loader's model (``build_model`` of the config as the loader parses it)."""
+    from resbench.baselines.sac.algorithm import build_model
+    meta = {"config": config}
+    model = build_model(arch._sac_config(meta), 0)
+    real = {k: tuple(v.shape) for k, v in model.actor.state_dict().items()}
+    assert arch.RULES["residual-sac"].shapes(meta) == real
+
+
+def test_sac_rule_reads_an_old_policy_as_its_loader_does():
+    """A policy.json without residual_axes is a pose (6-action) policy (the committed one)."""
+    meta = json.loads((COMMITTED / "rvg-pybullet" / "policy.json").read_text())
+    check_architecture("residual-sac", meta,
+                       read_header(COMMITTED / "rvg-pybullet" / "policy.safetensors"))
+    assert arch.RULES["residual-sac"].shapes(meta)["mu.weight"] == (6, 256)
+
+
+@pytest.mark.parametrize("hidden", [(8, 4), (5,)])
+def test_bc_rule_is_the_real_network(hidden):
+    from resbench.baselines.priors.bc_policy import BcConfig, BcPolicy
+    policy = BcPolicy(11, 3, BcConfig(hidden_sizes=hidden))
+    real = {k: tuple(v.shape) for k, v in policy.state_dict().items()}
+    meta = {"obs_dim": 11, "act_dim": 3, "config": {"hidden_sizes": list(hidden)}}
+    assert arch.RULES["bc"].shapes(meta) == real
+
+
+def test_caps_hold_the_suite_s_policies_with_room():
+    """The committed residual-SAC policy: 77,580 parameters, 310,952 bytes; the caps are
+    ≈ 50× and ≈ 100× that."""
+    f = COMMITTED / "rvg-pybullet" / "policy.safetensors"
+    n = arch.parameter_count(read_header(f))
+    assert n == 77_580 and MAX_POLICY_PARAMETERS >= 50 * n
+    assert f.stat().st_size == 310_952 and MAX_WEIGHTS_BYTES >= 100 * f.stat().st_size
+
+
+def test_residual_ppo_is_refused_with_its_reason():
+    with pytest.raises(ArchitectureError, match="prior/"):
+        check_architecture("residual-ppo", {}, {"w": arch.TensorInfo("F32", (1,))})
+
+
+# ------------------------------------------------------------------------ hostile policies
+def _only_problem(sub: Path) -> str:
+    got, problems = validate_file(sub)
+    assert got is None and len(problems) == 1, problems
+    assert problems[0][0] == "artifact"
+    return problems[0][1]
+
+
+def test_wide_net_arch_is_refused_without_allocating(submission):
+    _with_policy_json(submission, net_arch=WIDE)
+    _only_problem(submission)          # imports its modules first: the peak is the check's own
+    tracemalloc.start()
+    try:
+        msg = _only_problem(submission)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert "net_arch [200000, 200000] describes a network of at least 40,000,400,000 " \
+           "parameters; at most 4,000,000" in msg
+    assert peak < 5 * 2 ** 20, f"validate allocated {peak} bytes"    # 160 GB would be asked
+    print(f"200000-wide policy refused by validate: peak traced allocation {peak} bytes")
+
+
+def test_wide_net_arch_exits_2_with_one_line_and_small_rss(submission, tmp_path):
+    """`benchmark leaderboard verify` of the 200000-wide policy in its own process: exit 2, one
+    line on stderr, and the process's peak RSS stays that of its imports."""
+    _with_policy_json(submission, net_arch=WIDE)
+    secret = tmp_path / "secret"
+    secret.write_bytes(b"0123456789abcdef-operator")
+    code = ("import resource, sys\n"
+            "from resbench.cli import main\n"
+            "rc = main(sys.argv[1:])\n"
+            "print('maxrss_kib', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+            "sys.exit(rc)\n")
+    r = subprocess.run([sys.executable, "-c", code, "leaderboard", "verify", str(submission),
+                        "--secret-file", str(secret), "--out", str(tmp_path / "v.json")],
+                       capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "RESBENCH_DEBUG": ""})
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert len(r.stderr.strip().splitlines()) == 1 and "200000" in r.stderr
+    rss = int(r.stdout.split("maxrss_kib")[1]) * 1024
+    assert rss < 1 * 2 ** 30, f"verify's peak RSS {rss} bytes"
+    print(f"200000-wide policy: verify exit 2, peak RSS {rss / 2 ** 20:.0f} MiB")
+    assert not (tmp_path / "v.json").exists()
+
+
+def test_shape_mismatch_is_refused_with_the_tensor_named(submission):
+    _with_policy_json(submission, net_arch=[8, 16])
+    msg = _only_problem(submission)
+    assert msg == ("the weights' latent_pi.2.bias has shape [8], the network policy.json "
+                   "describes (net_arch [8, 16]) needs [16]")
+    _with_policy_json(submission, net_arch=[8, 8], residual_axes="pose")
+    assert "log_std.bias has shape [3], the network policy.json describes (net_arch [8, 8]) " \
+        "needs [6]" in _only_problem(submission)
+
+
+def test_other_tensors_or_too_many_parameters_are_refused(submission, tmp_path):
+    tensors = lh.sac_actor_tensors()
+    tensors["extra"] = np.zeros(2, np.float32)
+    p = tmp_path / "w.safetensors"
+    save_file(tensors, str(p))
+    lh.replace_artifact_file(submission, "policy.safetensors", p.read_bytes())
+    assert "hold unknown extra" in _only_problem(submission)
+    save_file({"big": np.zeros(MAX_POLICY_PARAMETERS + 1, np.uint8)}, str(p))
+    lh.replace_artifact_file(submission, "policy.safetensors", p.read_bytes())
+    assert "the weights hold 4,000,001 parameters; at most 4,000,000" in _only_problem(submission)
+
+
+@pytest.mark.parametrize("field, value", [("buffer_size", 10 ** 9), ("n_critics", 1000),
+                                          ("demos", {"n": 10 ** 6})])
+def test_other_allocating_fields_are_bounded(submission, field, value):
+    _with_policy_json(submission, **{field: value})
+    assert "the loader allocates by it" in _only_problem(submission)
+
+
+def test_a_config_the_class_does_not_know_is_refused(submission):
+    _with_policy_json(submission, net_arhc=[8, 8])
+    assert "unknown field 'net_arhc'" in _only_problem(submission)
