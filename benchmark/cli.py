@@ -385,6 +385,18 @@ def cmd_study(args) -> int:
                              "engine at a time)")
         from resbench.tasks.sim import check_engine_name
         check_engine_name(args.backend)
+    if args.arms:
+        unknown = [a for a in args.arms if a not in {arm.label for arm in study.arms}]
+        if unknown:
+            raise UsageError(f"--arms {' '.join(unknown)}: not an arm of {study.name}; its arms: "
+                             f"{', '.join(a.label for a in study.arms)}")
+        import dataclasses
+        study = dataclasses.replace(study, arms=tuple(a for a in study.arms
+                                                      if a.label in args.arms))
+    if args.eval_episodes is not None and not study.hooks.eval_episodes:
+        takes = ", ".join(s.name for s in studies.STUDIES.values() if s.hooks.eval_episodes)
+        raise UsageError(f"--eval-episodes is for {takes}; {study.name} scores on the "
+                         f"protocol's whole evaluation set")
     if args.analysis_only and study.hooks.analysis is None:
         owners = ", ".join(f"the {s.name} study ({s.hooks.analysis_about})"
                            for s in studies.STUDIES.values() if s.hooks.analysis is not None)
@@ -394,7 +406,8 @@ def cmd_study(args) -> int:
         backend=args.backend, out=args.out,
         seeds=None if args.seeds is None or args.table_only else tuple(parse_seeds(args.seeds)),
         budget_steps=args.budget_steps, workers=args.workers, reuse_stale=args.reuse_stale,
-        score_only=args.score_checkpoints, executor=lambda: _study_executor(args),
+        score_only=args.score_checkpoints, eval_episodes=args.eval_episodes,
+        executor=lambda: _study_executor(args),
         progress=Progress, say=say)
     if not args.table_only:
         md = steps.analyse(study, request)
@@ -525,6 +538,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "the studies with their arms and budgets.")
     s.add_argument("name", help="study name, `transfer` (block insertion across engines: "
                                 "trained on both, or on --backend only, scored on the other), "
+                                "`robustness` (trained policies under perturbations), "
                                 "or `list`")
     s.add_argument("--backend", default=None, help="physics engine: pybullet or sapien")
     s.add_argument("--out", default="runs/studies", help="root of the studies' records "
@@ -539,6 +553,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--executor", choices=("local", "ray"), default="local")
     s.add_argument("--address", default=None, help="Ray cluster address")
     s.add_argument("--reuse-stale", action="store_true")
+    s.add_argument("--arms", nargs="+", metavar="LABEL", default=None,
+                   help="run and table only these arms of the study (labels as `benchmark "
+                        "study list` prints them), e.g. block-insertion/promp")
+    s.add_argument("--eval-episodes", type=positive_int, default=None, metavar="N",
+                   help="robustness: score on the first N of the protocol's held-out "
+                        "episodes (a quick check; default the protocol's 50)")
     s.add_argument("--table-only", action="store_true",
                    help="write the table and figure from the records there, run nothing")
     s.add_argument("--analysis-only", action="store_true",

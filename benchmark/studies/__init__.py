@@ -40,7 +40,17 @@ And the object-centric residual RL study of block insertion (issue "block-insert
 50 training episodes, the seed study's numbers beside ours), and ``transfer``: the two gates
 trained on each engine (the block-insertion study's own cells, shared) and scored on the other
 with ``benchmark eval``'s machinery, a 2×2 table (train engine × eval engine) per method
-(``analyses.transfer``, its run and table hooks).
+(``analyses.transfer``, its run and table hooks). The block-insertion study's table also
+reports the final precision (median and 90th percentile of the block's position error in the
+hole frame and its lateral / axial parts, ``analyses.precision``); ``gate-sensitivity`` sweeps
+the distance gate's radius (1 / 2 / 5 / 10 cm) and the variance gate's ε (1 / 3 / 10 mm) on its
+seeds (its defaults' cells shared with it; ``analyses.gate_sensitivity`` draws success vs
+threshold).
+
+``robustness``: the trained policies of other studies' runs (block insertion's five methods,
+write-on-paper's bc-dart / residual-ppo / uncertainty-loss-ppo; trained through their source
+studies' cells where missing) each scored, without retraining, under the versioned perturbation
+set of ``perturbations`` (``analyses.robustness``, ``analyses.robustness_table``).
 
 Records of a study live under ``OUT/NAME/`` (one sweep per group of arms that share a task and
 overrides, all run in one pool; arms are told apart by method and overrides), so a study

@@ -66,6 +66,9 @@ class Hooks:
     table: str | None = None
     """Writes the study's outputs instead of ``steps.write_report``; returns ``(markdown,
     closing line or None)``."""
+    eval_episodes: bool = False
+    """The run and table hooks take ``--eval-episodes N`` (score on the first N of the
+    protocol's held-out episodes: a quick check); other studies refuse it."""
 
 
 class _Percent:
@@ -182,12 +185,29 @@ _BLOCK_INSERTION = Study(
     "at 50 training episodes: ProMP only {success[promp]:.0f} %, always-on residual "
     "{success[residual-always]:.0f} %, distance gate {success[residual-distance-gate]:.0f} %, "
     "variance gate {success[residual-variance-gate]:.0f} %", baseline="promp",
-    seeds=(0, 1, 2, 3, 4), train_episodes=50)
+    seeds=(0, 1, 2, 3, 4), train_episodes=50,
+    hooks=Hooks(table="resbench.studies.analyses.precision:table_hook"))
 
 TRANSFER_METHODS = ("residual-variance-gate", "residual-distance-gate")
 """The gates whose policies are moved across engines (``benchmark study transfer``)."""
 
 _T3 = Source(UNCERTAINTY_STUDY, "Table 3 (study 6)")
+
+ROBUSTNESS_ARMS = (("block-insertion-v1", ("promp", "residual-always", "residual-distance-gate",
+                                           "residual-variance-gate")),
+                   (_WOP, ("bc-dart", "residual-ppo", "uncertainty-loss-ppo")))
+"""The robustness study's policies: per task, the methods whose trained policies are scored
+under the perturbations (``resbench.studies.perturbations``)."""
+
+
+def _gate_arms() -> tuple[Arm, ...]:
+    """The gate-sensitivity arms: the distance gate's radius 1 / 2 / 5 / 10 cm and the
+    variance gate's ε 1 / 3 / 10 mm (5 cm and 3 mm are the defaults: the block-insertion
+    study's own cells, shared with it)."""
+    return (tuple(Arm(f"distance {r} cm", _BI, "residual-distance-gate",
+                      {"gate_radius": r / 100}) for r in (1, 2, 5, 10))
+            + tuple(Arm(f"variance {e} mm", _BI, "residual-variance-gate",
+                        {"gate_eps": e / 1000}) for e in (1, 3, 10)))
 
 STUDIES: dict[str, Study] = {s.name: s for s in (
     Study("noise", "Prior quality vs demonstration noise (study 1)", _noise_arms(),
@@ -243,6 +263,19 @@ STUDIES: dict[str, Study] = {s.name: s for s in (
           per_engine=False, cells_of=_BLOCK_INSERTION.name,
           hooks=Hooks(run="resbench.studies.analyses.transfer:run_hook",
                       table="resbench.studies.analyses.transfer:table_hook")),
+    Study("robustness", "Trained policies under model error: each scored, without retraining, "
+          "on the protocol's held-out episodes under named perturbations",
+          tuple(Arm(f"{task.removesuffix('-v1')}/{m}", task, m)
+                for task, methods in ROBUSTNESS_ARMS for m in methods),
+          "none to compare with (no benchmark in the field reports this side by side)",
+          hooks=Hooks(run="resbench.studies.analyses.robustness:run_hook",
+                      table="resbench.studies.analyses.robustness:table_hook",
+                      eval_episodes=True)),
+    Study("gate-sensitivity", "The block-insertion gates' thresholds: distance 1 / 2 / 5 / 10 "
+          "cm, variance 1 / 3 / 10 mm", _gate_arms(),
+          "the seed study uses 5 cm and 3 mm only (no sweep)",
+          seeds=_BLOCK_INSERTION.seeds, train_episodes=_BLOCK_INSERTION.train_episodes,
+          hooks=Hooks(table="resbench.studies.analyses.gate_sensitivity:table_hook")),
 )}
 
 

@@ -78,19 +78,22 @@ def load_checkpoint_scores(study: Study, backend: str, out: Path | str) -> dict:
 
 
 def queue_eval(policy_dir: str, task: str, backend: str, seed: int, name: str | None,
-               dest: Path, jobs: list) -> Path:
+               dest: Path, jobs: list, overrides: dict | None = None) -> Path:
     """The eval record path (under ``dest``) of the policy in ``policy_dir`` on ``seed``'s
     evaluation set of ``task`` on ``backend``; its ``run_evals`` job is added to ``jobs``
-    unless the record is there with the same spec (scored before, same policy and protocol).
-    ``name`` labels the eval cell (None: the policy's default name)."""
-    rc = resolve_eval_cell(task, backend, seed, locate_policy(policy_dir), name, {})
+    unless the record is there with the same spec (scored before, same policy, task config
+    and protocol). ``name`` labels the eval cell (None: the policy's default name);
+    ``overrides`` (``{"task": ..., "protocol": ...}``, as ``benchmark eval --set``) change the
+    evaluation task or protocol (the robustness study's perturbations)."""
+    overrides = overrides or {}
+    rc = resolve_eval_cell(task, backend, seed, locate_policy(policy_dir), name, overrides)
     path = record_path(dest, rc.cell)
     try:
         if spec_identity(load_record(path)["spec"]) == rc.spec_id:
             return path                                  # scored before
     except Exception:                                    # missing or unreadable: score it
         pass
-    jobs.append((policy_dir, task, backend, seed, name, path))
+    jobs.append((policy_dir, task, backend, seed, name, path, overrides))
     return path
 
 
@@ -196,19 +199,22 @@ EVAL_ENV_WORKERS = 2
 
 
 def eval_one(checkpoint: str, task: str, backend: str, seed: int,
-             name: str | None = None, env_workers: int = 0) -> dict:
+             name: str | None = None, env_workers: int = 0,
+             overrides: dict | None = None) -> dict:
     """Worker: the record of the saved policy ``checkpoint`` scored on ``backend`` (records
-    named ``name``, default the policy's own ``<method>@<engine>``), its episodes over
-    ``env_workers`` processes where the policy is stateless (``run_eval``)."""
+    named ``name``, default the policy's own ``<method>@<engine>``; ``overrides`` of the task
+    and protocol as ``queue_eval``'s), its episodes over ``env_workers`` processes where the
+    policy is stateless (``run_eval``)."""
     import torch
     torch.set_num_threads(1)
     ref = locate_policy(checkpoint)
-    return run_eval(resolve_eval_cell(task, backend, seed, ref, name, {}), ref,
+    return run_eval(resolve_eval_cell(task, backend, seed, ref, name, overrides or {}), ref,
                     workers=env_workers)
 
 
 def run_evals(jobs: list[tuple], workers: int, progress, describe) -> None:
-    """Score each job ``(checkpoint, task, backend, seed, name, path)`` with ``eval_one`` — in
+    """Score each job ``(checkpoint, task, backend, seed, name, path[, overrides])`` with
+    ``eval_one`` — in
     this process with ``workers <= 1`` (each job's episodes over ``EVAL_ENV_WORKERS`` env
     processes, so both cores work), else in a pool of ``workers`` spawned processes —
     writing each record atomically to ``path`` as it finishes, and telling ``progress`` (a
@@ -217,12 +223,15 @@ def run_evals(jobs: list[tuple], workers: int, progress, describe) -> None:
         write_json_atomic(job[5], rec)
         if progress is not None:
             progress.note(describe(i, job, rec))
+    def kw(job: tuple) -> dict:
+        """The job's overrides as ``eval_one``'s keyword (none where it has none)."""
+        return {"overrides": job[6]} if len(job) > 6 and job[6] else {}
     if jobs and workers <= 1:
         for i, job in enumerate(jobs, 1):
-            done(i, job, eval_one(*job[:5], env_workers=EVAL_ENV_WORKERS))
+            done(i, job, eval_one(*job[:5], env_workers=EVAL_ENV_WORKERS, **kw(job)))
     elif jobs:
         with cf.ProcessPoolExecutor(max_workers=workers,
                                     mp_context=mp.get_context("spawn")) as pool:
-            futures = {pool.submit(eval_one, *job[:5]): job for job in jobs}
+            futures = {pool.submit(eval_one, *job[:5], **kw(job)): job for job in jobs}
             for i, fut in enumerate(cf.as_completed(futures), 1):
                 done(i, futures[fut], fut.result())

@@ -49,6 +49,9 @@ class StudyRequest:
     """Keep and share records made by other code (the sweep's rule)."""
     score_only: bool = False
     """Train nothing: score the saved checkpoints of the records there (``--score-checkpoints``)."""
+    eval_episodes: int | None = None
+    """Score on the first N of the protocol's held-out episodes (``--eval-episodes``; a study
+    whose hooks take it, ``Hooks.eval_episodes``); None: the protocol's own (50)."""
     executor: Callable[[], object] | None = None
     """Makes the executor of the cells, when they are about to run (None: a local pool of
     ``workers``)."""

@@ -72,7 +72,8 @@ def test_published_numbers_are_numbers_with_their_source():
 def test_every_hook_loads():
     hooks = [(s.name, h) for s in studies.STUDIES.values()
              for h in (s.hooks.analysis, s.hooks.run, s.hooks.table) if h is not None]
-    assert {n for n, _ in hooks} == {"consistency", "transfer"}
+    assert {n for n, _ in hooks} == {"consistency", "transfer", "block-insertion",
+                                     "robustness", "gate-sensitivity"}
     for name, hook in hooks:
         assert callable(load_entry_point(hook)), (name, hook)
     for s in studies.STUDIES.values():
@@ -98,6 +99,22 @@ def test_the_studies_own_shared_arms_resolve_to_one_spec():
                                  overrides={"method": arm.method_overrides})).spec_hash
     assert spec("quality", "random 50") == spec("size", "random 50")
     assert spec("fit", "150 epochs") == spec("quality", "highest 50")
+
+
+def test_the_gate_sweep_at_the_default_thresholds_is_the_block_insertion_study_s_runs():
+    """gate-sensitivity's 5 cm and 3 mm arms resolve to the block-insertion study's cells (so
+    ``run.share_identical_cells`` copies those records instead of training again); the other
+    thresholds do not."""
+    def spec(study, label, m=None):
+        arm = studies.STUDIES[study].arm(label)
+        return resolve_cell(Cell(task=arm.task, method=arm.method, backend="sapien", seed=0,
+                                 train_episodes=50,
+                                 overrides={"method": arm.method_overrides})).spec_id
+    gs = "gate-sensitivity"
+    assert spec(gs, "distance 5 cm") == spec("block-insertion", "residual-distance-gate")
+    assert spec(gs, "variance 3 mm") == spec("block-insertion", "residual-variance-gate")
+    assert spec(gs, "distance 2 cm") != spec(gs, "distance 5 cm")
+    assert spec(gs, "variance 10 mm") != spec(gs, "variance 3 mm")
     assert spec("fit", "100 epochs") != spec("quality", "highest 50")
 
 
