@@ -18,9 +18,9 @@
 #     commit the records name, none of the working tree's uncommitted edits), torch's CPU wheel and
 #     the host's CA bundle mounted with --volume and named by the PIP_FIND_LINKS / PIP_CERT
 #     build arguments; the image's size from `podman image inspect`;
-#  3. in the image, as uid 1000, --network none, --read-only (so the run writes nothing but its
-#     mounted runs folder: every cache was built at build time): `benchmark run` of one cell per
-#     engine (block-insertion promp, EPISODES evaluation episodes);
+#  3. in the image, as uid 1000, --network none: `benchmark run` of one cell per engine
+#     (block-insertion promp, EPISODES evaluation episodes), and `podman diff` to check that the
+#     run changed nothing in the image's cache (every entry it reads was built at build time);
 #  4. `benchmark leaderboard verify` of a committed submission (VERIFY_SUBMISSION) and of one made
 #     in the image (residual SAC, 1 training episode, 3 seeds: a smoke, not a result) with a secret
 #     made here; its exit status is reported, not judged (0 verified, 1 not verified, 2 refused);
@@ -110,10 +110,28 @@ step() {
   record "$RESULT_NOTE"
 }
 
-ct() {  # ct NAME PODMAN-RUN-ARGS... -- ARGS: run the image as uid 1000, no network, read-only
-  local name=$1; shift
-  podman run --rm --name "resbench-check-$name" --network none --user 1000:1000 --read-only "$@"
+# ct NAME PODMAN-RUN-ARGS...: run the image as uid 1000 with no network, then list what the run
+# changed in the image's cache (`podman diff`; logs/cache-NAME.diff) and remove the container.
+# A run of a default task config must change nothing there: every cache it reads (assets,
+# demonstrations, the compiled kernels) was built at build time. (Not --read-only: numba refuses
+# to load its cache from a folder it cannot write, "no locator available".)
+CACHE_DIR=/opt/resbench-cache
+ct() {
+  local name=resbench-check-$1 rc=0; shift
+  podman rm -f "$name" >/dev/null 2>&1 || true
+  podman run --name "$name" --network none --user 1000:1000 "$@" || rc=$?
+  podman diff "$name" | { grep -E "^[ACD] $CACHE_DIR(/|$)" || true; } >"$WORK/logs/cache-$name.diff"
+  podman rm -f "$name" >/dev/null
+  if [ -s "$WORK/logs/cache-$name.diff" ]; then
+    echo "the run changed $(wc -l <"$WORK/logs/cache-$name.diff") entries of the image's cache" \
+         "(logs/cache-$name.diff):"; head -5 "$WORK/logs/cache-$name.diff"
+  else
+    echo "(nothing changed under $CACHE_DIR: every cache entry was in the image)"
+  fi
+  return "$rc"
 }
+# A cell run's record is only half the check: it must also have found every cache entry.
+cache_untouched() { ! cat "$WORK"/logs/cache-resbench-check-run-*.diff 2>/dev/null | grep -q .; }
 
 make_base() {
   if [ "${REBUILD_BASE:-0}" != 1 ] && podman image exists "$BASE"; then
@@ -175,7 +193,10 @@ run_cells() {  # run_cells WHERE OUT-DIR: the cells on every backend, in the ima
   done
   find "$out" -name '*.json' -not -path '*/.*'
 }
-image_runs() { run_cells image "$WORK/image-runs"; }
+image_runs() {
+  run_cells image "$WORK/image-runs"
+  cache_untouched || { RESULT_NOTE="ran, but wrote to the image's cache"; FAILED=1; }
+}
 
 # The host side: the same commit, installed (no deps) into a folder ahead of the host venv's
 # editable checkout on sys.path (setuptools' editable finder comes after the path finders), with

@@ -271,7 +271,7 @@ def test_the_warm_up_plan_covers_every_task_and_engine_with_no_git_on_path(tmp_p
     assert not (tmp_path / "c" / "demos").exists()             # the plan collects nothing
 
 
-# -- docker/build_and_check.sh (the real image, built with podman; not run in CI) -------------------
+# -- docker/build_and_check.sh (the real image, built with podman; not run in CI) ------------------
 BUILD_AND_CHECK = ROOT / "docker" / "build_and_check.sh"
 
 
@@ -306,7 +306,7 @@ def test_build_and_check_builds_from_the_dockerfile_with_the_image_user_and_no_n
     text = BUILD_AND_CHECK.read_text()
     assert "podman build --from" in text and "docker/Dockerfile" in text
     ct = re.search(r"^ct\(\) \{.*?^\}", text, re.S | re.M).group(0)
-    assert "--network none" in ct and "--user 1000:1000" in ct and "--read-only" in ct
+    assert "--network none" in ct and "--user 1000:1000" in ct and "podman diff" in ct
     # the build arguments it passes are ARGs of the Dockerfile (an undeclared one is ignored)
     declared = {a.split("=")[0] for k, a in instructions() if k == "ARG"}
     passed = set(re.findall(r"--build-arg \"?([A-Z_]+)=", text))
