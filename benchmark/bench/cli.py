@@ -134,6 +134,19 @@ def cmd_ppo_cost(args: argparse.Namespace) -> int:
     _resolve_tasks(args.tasks)
     from resbench.bench import ppo_cost as m
     out = Path(args.out)
+    if args.split:
+        from resbench.bench import ppo_split
+        from resbench.args import parse_set
+        over = parse_set(args.set or [])
+        for task in args.tasks:
+            for engine in args.engines:
+                r = ppo_split.measure(task, engine, args.steps, args.seed, out, over)
+                if args.json:
+                    m.append_json_line(args.json, r)
+                print("\n".join(ppo_split.lines(r)), flush=True)
+        return 0
+    if args.set:
+        raise UsageError("--set is for --split runs")
     print("\n".join(m.header(args.steps, args.budget)))
     for task in args.tasks:
         for engine in args.engines:
@@ -258,4 +271,11 @@ def add_parser(subparsers: Any) -> None:
     s.add_argument("--seed", type=non_negative_int, default=100)
     s.add_argument("--out", default="runs/ppo_cost", help="work dirs of the runs")
     s.add_argument("--json", metavar="FILE", help="append each measurement here (JSON lines)")
+    s.add_argument("--split", action="store_true",
+                   help="instead: one run per task x engine in one process (workers 0) with its "
+                        "time split into physics, env overhead, prior and sigma, policy "
+                        "inference, PPO update, evaluations, setup, and the floor on 2 cores")
+    s.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
+                   help="with --split: an override of the measured cell (repeatable), e.g. "
+                        "task.sapien_solver_iterations=4 for the after of a before/after")
     s.set_defaults(func=cmd_ppo_cost)
