@@ -123,7 +123,7 @@ def _solver_learner(args: argparse.Namespace, task: str) -> int:
         raise UsageError(f"--seeds {args.seeds}: the rule pairs at least 3 seeds")
     out = args.json or Path(args.out) / f"solver_learner_{task}_{args.backend}.json"
     result = m.measure(task, args.backend, candidates, Path(args.out) / "learner", out,
-                       seeds=seeds, episodes=args.train_episodes)
+                       seeds=seeds, episodes=args.train_episodes, run_missing=not args.no_run)
     print("\n".join(m.table(result)))
     print(f"fewest iterations passing the learner rule: "
           f"{result['fewest_passing_learner_rule']} (results in {out})")
@@ -255,6 +255,8 @@ def add_parser(subparsers: Any) -> None:
                    help="with --learner: root seeds no study uses (default 100-102)")
     s.add_argument("--train-episodes", type=positive_int, default=None,
                    help="with --learner: training episodes per run (default: 200k env steps)")
+    s.add_argument("--no-run", action="store_true",
+                   help="with --learner: score and table the records there are, run none")
     s.set_defaults(func=cmd_solver_iterations)
 
     s = sub.add_parser(

@@ -104,17 +104,18 @@ def _prior_alone(rec: dict, rc: ResolvedCell, evals: Path, workers: int) -> floa
 
 
 def verdict(per_seed: dict[int, dict[int, dict]], candidates: Sequence[int],
-            rng_seed: int = 0) -> dict:
+            seeds: Sequence[int] | None = None, rng_seed: int = 0) -> dict:
     """Per candidate count, from ``per_seed[count][seed] = {"final": x, "prior": y}``: the
     paired differences from count 0 of the final success and of the prior alone, their means
     and 95 % bootstrap CIs, and ``not_worse`` (both means ≥ −``NOT_WORSE_MARGIN``; None until
-    every seed of both has both numbers)."""
+    every seed of ``seeds`` — default those of count 0 — has both numbers at both counts)."""
     out = {}
     ref = per_seed.get(0, {})
     for n in candidates:
         row: dict = {}
         cand = per_seed.get(n, {})
-        complete = bool(ref) and set(cand) == set(ref) and all(
+        want = set(ref) if seeds is None else set(seeds)
+        complete = bool(want) and set(cand) == set(ref) == want and all(
             v.get(k) is not None for d in (ref, cand) for v in d.values()
             for k in ("final", "prior"))
         for what in ("final", "prior"):
@@ -141,10 +142,11 @@ def verdict(per_seed: dict[int, dict[int, dict]], candidates: Sequence[int],
 def measure(task: str, backend: str, candidates: Sequence[int], records: Path | str,
             out: Path | str, seeds: Sequence[int] = LEARNER_SEEDS,
             episodes: int | None = None, run: Callable | None = None, eval_workers: int = 2,
-            say: Callable[[str], None] = print) -> dict:
+            run_missing: bool = True, say: Callable[[str], None] = print) -> dict:
     """The learner half of the rule (module docstring), written to ``out`` (JSON). ``run``
-    (default ``run_sealed``) makes a missing record; the priors are scored over
-    ``eval_workers`` env processes."""
+    (default ``run_sealed``) makes a missing record, unless ``run_missing`` is False (then the
+    result holds the records there are, and says which are missing); the priors are scored
+    over ``eval_workers`` env processes."""
     from resbench.runner import work_dir_for
     from resbench.studies.run import task_episode_steps
     if run is None:
@@ -160,6 +162,10 @@ def measure(task: str, backend: str, candidates: Sequence[int], records: Path | 
     evals = records / "prior-evals"
     for (n, seed), rc in cells.items():
         rec = _kept(records, rc)
+        if rec is None and not run_missing:
+            result.setdefault("missing", []).append(f"{n}/{seed}")
+            say(f"{backend} {task} seed {seed} at {n or 'today'}'s iterations: no record yet")
+            continue
         if rec is None:
             say(f"{backend} {task} seed {seed} at {n or 'today'}'s iterations: running")
             rec = run(rc, work_dir=work_dir_for(records, rc))
@@ -172,11 +178,12 @@ def measure(task: str, backend: str, candidates: Sequence[int], records: Path | 
             "prior_alone": prior, "wall_time_s": rec.get("wall_time_s"),
             "train_success_rate": rec.get("extra", {}).get("train_success_rate"),
             "source_hash": rec.get("code", {}).get("source_hash")}
-        result["per_count"] = verdict(per_seed, candidates)
+        result["per_count"] = verdict(per_seed, candidates, seeds)
         write_json_atomic(out, result)
         say(f"{backend} {task} seed {seed} at {n or 'today'}'s iterations: final "
             f"{rec['success_rate']:.2f}, prior alone "
             f"{'-' if prior is None else f'{prior:.2f}'}")
+    result["per_count"] = verdict(per_seed, candidates, seeds)
     passing = [n for n in candidates if result["per_count"][str(n)]["not_worse"]]
     result["fewest_passing_learner_rule"] = min(passing) if passing else None
     write_json_atomic(out, result)

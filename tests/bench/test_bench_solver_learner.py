@@ -91,3 +91,17 @@ def test_the_cli_refuses_fewer_than_three_seeds_and_a_missing_teacher_result(tmp
         json.dumps({"fewest_passing_teacher_rule": None}))
     assert main(base) == 2
     assert "today's count stays" in capsys.readouterr().err
+
+
+def test_no_run_tables_the_records_there_are_and_names_the_missing(tmp_path, monkeypatch):
+    monkeypatch.setattr(m, "_prior_alone", lambda rec, rc, evals, workers: 0.2)
+    records = tmp_path / "records"
+    cells = m.learner_cells("write-on-paper", "sapien", [4], [100, 101, 102], 4)
+    from resbench.results.records import record_path, write_json_atomic
+    for key in ((0, 100), (4, 100)):
+        write_json_atomic(record_path(records, cells[key].cell), make_record(cells[key]))
+    res = m.measure("write-on-paper", "sapien", [4], records, tmp_path / "r.json", episodes=4,
+                    run=None, run_missing=False, say=lambda s: None)
+    assert sorted(res["missing"]) == ["0/101", "0/102", "4/101", "4/102"]
+    assert res["per_count"]["4"]["final"]["seeds"] == [100]
+    assert res["per_count"]["4"]["not_worse"] is None and res["fewest_passing_learner_rule"] is None
