@@ -39,10 +39,16 @@ other value it is part of it. (Whether the default really reproduces the old num
 the records' fingerprints check.)"""
 
 
+NEUTRAL_METHOD_FIELDS = {"residual_warmup_steps": 0}
+"""Method-config fields added after records were made, at the value that reproduces what
+those records ran (residual PPO's ``residual_warmup_steps`` 0: no warm-up), left out of the
+spec identity as ``NEUTRAL_TASK_FIELDS`` are."""
+
+
 def spec_identity(spec: dict) -> str:
     """Hash of a resolved ``spec`` without its code locations (``CODE_LOCATIONS``, in the
-    task's spec and the method block) and without task-config fields at their neutral value
-    (``NEUTRAL_TASK_FIELDS``): two records of one identity ran the same task config, method
+    task's spec and the method block) and without task- and method-config fields at their
+    neutral value (``NEUTRAL_TASK_FIELDS``, ``NEUTRAL_METHOD_FIELDS``): two records of one identity ran the same task config, method
     config, protocol, engine and budget, wherever the modules that ran them lived."""
     def strip(block: object) -> object:
         if not isinstance(block, dict):
@@ -55,7 +61,12 @@ def spec_identity(spec: dict) -> str:
             config = {k: v for k, v in config.items()
                       if not (k in NEUTRAL_TASK_FIELDS and v == NEUTRAL_TASK_FIELDS[k])}
         task = {**task, "spec": strip(task.get("spec")), "config": config}
-    return short_hash({**spec, "task": task, "method": strip(spec.get("method"))})
+    method = strip(spec.get("method"))
+    if isinstance(method, dict) and isinstance(method.get("config"), dict):
+        method = {**method, "config": {
+            k: v for k, v in method["config"].items()
+            if not (k in NEUTRAL_METHOD_FIELDS and v == NEUTRAL_METHOD_FIELDS[k])}}
+    return short_hash({**spec, "task": task, "method": method})
 
 
 class CellError(ValueError):

@@ -151,3 +151,13 @@ def test_the_finger_drive_scale_changes_how_the_fingers_move(backend):
 def test_bad_values_are_refused_naming_the_field(task, field, value):
     with pytest.raises((ConfigError, ValueError), match=field):
         make_task_config(task, {field: value})
+
+
+@pytest.mark.parametrize("path", sorted(SEALED.glob("*/*/*/*.json")), ids=lambda p: p.parent.name
+                         + "/" + p.parent.parent.name + "/" + p.parent.parent.parent.name)
+def test_the_sealed_records_keep_their_whole_spec_identity(path):
+    """Every field added since the sealed records were made (task perturbations, residual
+    PPO's warm-up) is neutral at its default: each record's whole resolved spec — task, method,
+    protocol — has today's identity, so no record goes stale by a new option alone."""
+    rec = json.loads(path.read_text())
+    assert spec_identity(rec["spec"]) == resolve_cell(Cell.from_dict(rec["cell"])).spec_id
