@@ -24,7 +24,7 @@
 #  4. `benchmark leaderboard verify` of a committed submission (VERIFY_SUBMISSION) and of one made
 #     in the image (residual SAC, 1 training episode, 3 seeds: a smoke, not a result) with a secret
 #     made here; its exit status is reported, not judged (0 verified, 1 not verified, 2 refused);
-#  5. the same cells on the host, from the same commit (installed from the archive into a folder
+#  5. the same cells (and the submission's, SUB_CELL) on the host, from the same commit (installed from the archive into a folder
 #     put ahead of the host venv's editable checkout) with a cache of their own, and
 #     docker/compare_records.py on the two sets of records.
 # Everything made (containers, images, the podman storage, the rootfs, the work dir) lives under
@@ -52,6 +52,9 @@ BASE=localhost/resbench-base:bookworm
 IMAGE=localhost/resbench:check
 TASK=block-insertion METHOD=promp
 CELL_ARGS=(--seeds 0 --set "protocol.eval_episodes=$EPISODES" --set protocol.curve_episodes=1)
+# The submission's cell (a learner: its records are compared too, training included).
+SUB_CELL=(block-insertion residual-variance-gate --train-episodes 1 --seeds 0 1 2
+          --set protocol.eval_episodes=3 --set protocol.curve_episodes=1)
 
 die() { echo "build_and_check: $*" >&2; exit 2; }
 # -- what it needs ---------------------------------------------------------------------------------
@@ -214,7 +217,13 @@ host_benchmark() {
     RESBENCH_GIT_COMMIT=$COMMIT OMP_NUM_THREADS=1 \
     "$HOST_PYTHON" -c 'import sys; from resbench.cli import main; sys.exit(main(sys.argv[1:]))' "$@"
 }
-host_runs() { run_cells host "$WORK/host-runs"; }
+host_runs() {
+  run_cells host "$WORK/host-runs"
+  if [ "$SMOKE_SUBMISSION" = 1 ]; then
+    echo "--- ${SUB_CELL[*]} (host)"
+    (cd "$WORK" && host_benchmark run "${SUB_CELL[@]}" --out "$WORK/host-runs")
+  fi
+}
 
 compare() {
   "$HOST_PYTHON" "$REPO/docker/compare_records.py" "$WORK/host-runs" "$WORK/image-runs" \
@@ -247,18 +256,18 @@ verify_committed() {
   make_secret
   verify_in_image committed "$REPO/$(dirname "$VERIFY_SUBMISSION")"
 }
-smoke_submission() {
+smoke_submission() {  # its records go beside the cells' (image-runs), compared with the host's
   local d=$WORK/smoke
   rm -rf "$d"; mkdir -p "$d"; chown 1000:1000 "$d"
   # shellcheck disable=SC2016  # expanded in the container
-  ct submission -v "$d:/work" --entrypoint bash "$IMAGE" -euo pipefail -c '
-    benchmark run block-insertion residual-variance-gate --train-episodes 1 --seeds 0 1 2 \
-      --out runs-sub --set protocol.eval_episodes=3 --set protocol.curve_episodes=1
-    rec=$(find runs-sub -name "seed0-*.json" -not -path "*/.*")
+  ct submission -v "$d:/work" -v "$WORK/image-runs:/work/runs-sub" --entrypoint bash "$IMAGE" \
+    -euo pipefail -c '
+    benchmark run "$@" --out runs-sub
+    rec=$(find runs-sub -name "seed0-*.json" -not -path "*/.*" -path "*/residual-variance-gate/*")
     mkdir -p sub
     benchmark submit "$(dirname "$rec")" --method-name image-smoke --artifact "$rec" \
       --out sub/submission.json
-    benchmark leaderboard validate sub/submission.json'
+    benchmark leaderboard validate sub/submission.json' bash "${SUB_CELL[@]}"
 }
 verify_smoke() {
   make_secret
@@ -271,10 +280,11 @@ summary() {
   echo; echo "=== build_and_check summary (commit $COMMIT)"
   awk -F'\t' '{ printf "%-34s %9.1f s  %s\n", $1, $2 / 1000, $3 }' "$STEPS"
   mkdir -p "$(dirname "$RESULT")"
-  "$HOST_PYTHON" - "$WORK" "$RESULT" "$rc" "$COMMIT" "$IMAGE" "$EPISODES" "$VERIFY_SUBMISSION" <<'EOF' || true
+  "$HOST_PYTHON" - "$WORK" "$RESULT" "$rc" "$COMMIT" "$IMAGE" "$EPISODES" "$VERIFY_SUBMISSION" \
+    "$([ "$SMOKE_SUBMISSION" = 1 ] && echo "${SUB_CELL[*]}")" "$BACKENDS" <<'EOF' || true
 import json, platform, subprocess, sys, time
 from pathlib import Path
-work, result, rc, commit, image, episodes, verify_sub = sys.argv[1:]
+work, result, rc, commit, image, episodes, verify_sub, sub_cell, backends = sys.argv[1:]
 work = Path(work)
 def tail(name, n=25):
     p = work / "logs" / f"{name}.log"
@@ -294,8 +304,12 @@ out = {
     "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     "machine": {"cpus": __import__("os").cpu_count(), "platform": platform.platform(),
                 "podman": podman},
-    "cells": {"task": "block-insertion", "method": "promp", "seeds": [0],
-              "eval_episodes": int(episodes)},
+    "cells": [f"benchmark run block-insertion promp --backend {b} --seeds 0 --set "
+              f"protocol.eval_episodes={episodes} --set protocol.curve_episodes=1"
+              for b in backends.split()] + ([f"benchmark run {sub_cell}"] if sub_cell else []),
+    "cache_changes": {p.name[len("cache-resbench-check-"):-len(".diff")]:
+                      len(p.read_text().splitlines())
+                      for p in sorted((work / "logs").glob("cache-*.diff"))},
     "steps": steps,
     "build_seconds": next((s["seconds"] for s in steps if s["step"] == "podman build"), None),
     "image_size_bytes": int(size) if size else None,

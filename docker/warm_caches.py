@@ -14,6 +14,13 @@ For every task in ``resbench.tasks.registry`` and every registered method, the c
   run's own seed, collected on first use). The ProMP itself is refitted from them in every run
   (milliseconds), so the demonstrations are its whole cache.
 
+Every run also replays a short fingerprint of itself (``resbench.results.fingerprint``) from a
+cache of its code's own, ``$RESBENCH_CACHE/fingerprint-<source hash>``; the image's code is
+fixed, so the same entries are built there too, by this script run again with ``RESBENCH_CACHE``
+pointed at that folder (a fresh process: nothing memoised in this one can skip an entry). Without
+it every run in the image rebuilt the robot files and demonstrations there (measured with
+``podman diff``, docker/build_and_check.sh). ``--no-fingerprint`` builds the first cache only.
+
 ``--plan`` resolves every entry and loads every entry point it would call, builds no env, compiles
 no kernel and collects no demonstration (resolving a cell derives the robots' files, as any
 resolution does), and prints the plan: what a new task or method would make the image's build do
@@ -31,6 +38,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import subprocess
 import sys
 import time
 from collections.abc import Iterator
@@ -113,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("tasks", nargs="*", help="task ids or aliases (default: every registered task)")
     p.add_argument("--plan", action="store_true",
                    help="resolve and load everything, build nothing, print the entries")
+    p.add_argument("--no-fingerprint", action="store_true",
+                   help="skip the second pass into the runs' fingerprint cache")
     args = p.parse_args(argv)
     if args.plan:
         for entry in warm(args.tasks, plan_only=True):
@@ -124,7 +134,21 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     n = len(warm(args.tasks))
     print(f"warm_caches: {n} cache entries ready under {os.environ['RESBENCH_CACHE']}")
-    return 0
+    if args.no_fingerprint:
+        return 0
+    return subprocess.run(
+        [sys.executable, os.path.abspath(__file__), *args.tasks, "--no-fingerprint"],
+        env={**os.environ, "RESBENCH_CACHE": fingerprint_cache()}).returncode
+
+
+def fingerprint_cache() -> str:
+    """The folder the runs' fingerprints read their caches from under this ``RESBENCH_CACHE``
+    (taken from ``resbench.results.fingerprint`` itself, so it is that module's by
+    construction)."""
+    from resbench.results.fingerprint import _own_cache
+
+    with _own_cache():
+        return os.environ["RESBENCH_CACHE"]
 
 
 if __name__ == "__main__":

@@ -386,3 +386,26 @@ def test_record_comparison_agrees_on_equal_records_and_finds_a_differing_episode
                                                   "t/m/sapien/seed0-k2.json"]
     assert [p["agree"] for p in out["pairs"]] == [True, False] and not out["agree"]
     assert cmp.main([str(tmp_path / "none1"), str(tmp_path / "none2")]) == 2
+
+
+def test_warm_caches_also_fills_the_runs_fingerprint_cache(tmp_path, monkeypatch):
+    """Every run replays its fingerprint from ``fingerprint-<source hash>`` under the cache; the
+    warm-up fills that folder too, in a second process (measured: without it each run in the
+    image rebuilt the robot files and demonstrations there)."""
+    spec = importlib.util.spec_from_file_location("warm_caches", ROOT / "docker" / "warm_caches.py")
+    warm = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(warm)
+    from resbench.provenance import source_hash
+
+    monkeypatch.setenv("RESBENCH_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(warm, "warm", lambda tasks, plan_only=False: [("assets",)])
+    calls = []
+    monkeypatch.setattr(warm.subprocess, "run", lambda cmd, env: calls.append((cmd, env))
+                        or subprocess.CompletedProcess(cmd, 0))
+    assert warm.main(["block-insertion"]) == 0
+    (cmd, env), = calls
+    assert cmd[1:] == [str(ROOT / "docker" / "warm_caches.py"), "block-insertion",
+                       "--no-fingerprint"]
+    assert env["RESBENCH_CACHE"] == str(tmp_path / "cache" / f"fingerprint-{source_hash()}")
+    calls.clear()
+    assert warm.main(["--no-fingerprint"]) == 0 and calls == []
