@@ -375,10 +375,20 @@ def cmd_study(args) -> int:
             for a in st.arms:
                 print(f"    {a.label}: {a.method} on {a.task} {json.dumps(a.method_overrides)}")
         return EXIT_OK
+    if args.name == "all":
+        return _study_all(args)
     try:
         study = studies.get_study(args.name)
     except ValueError as e:
         raise UsageError(str(e)) from None
+    return _one_study(study, args)
+
+
+def _one_study(study, args) -> int:
+    """``benchmark study NAME``: run ``study`` (its hooks, or the common steps), then its
+    table."""
+    from resbench import studies
+    from resbench.studies import steps
     if study.per_engine:
         if args.backend is None:
             raise UsageError("give --backend pybullet or --backend sapien (a study runs on one "
@@ -425,6 +435,74 @@ def cmd_study(args) -> int:
     if closing is not None:
         say(closing)
     return EXIT_OK
+
+
+def _study_all(args) -> int:
+    """``benchmark study all --backend B``: every study of ``studies.ALL`` on ``B`` in turn,
+    each resumable as on its own; per study its wall time, written with the machine's load and
+    speed (a write-on-paper teacher's env and raw steps/s on ``B``, measured first) to
+    ``OUT/all-B.json`` after each study, so the total of an interrupted run adds up on
+    resume."""
+    import os
+    import time
+
+    from resbench import studies
+    from resbench.results.records import write_json_atomic
+    if args.backend is None:
+        raise UsageError("give --backend pybullet or --backend sapien (`study all` runs every "
+                         "hand study on one engine)")
+    if args.arms or args.eval_episodes is not None or args.analysis_only:
+        raise UsageError("--arms, --eval-episodes and --analysis-only are for one study; "
+                         "`study all` runs every arm of each")
+    from resbench.tasks.sim import check_engine_name
+    check_engine_name(args.backend)
+    path = Path(args.out) / f"all-{args.backend}.json"
+    try:
+        log = json.loads(path.read_text())
+    except (OSError, ValueError):
+        log = {"backend": args.backend, "studies": {}}
+    if not args.table_only:
+        log.setdefault("machine", []).append({"at": time.strftime("%Y-%m-%dT%H:%M:%SZ",
+                                                                  time.gmtime()),
+                                              "cpus": os.cpu_count(),
+                                              **_machine_speed(args.backend)})
+    for name in studies.ALL:
+        study = studies.get_study(name)
+        if args.backend not in study.backends:
+            say(f"{name}: not run on {args.backend}")
+            continue
+        say(f"== study {name} ({len(study.arms)} arms x "
+            f"{len(study.seeds) if args.seeds is None else len(parse_seeds(args.seeds))} seeds)")
+        t0, load0 = time.perf_counter(), os.getloadavg()[0]
+        rc = _one_study(study, args)
+        entry = log["studies"].setdefault(name, {"runs": []})
+        entry["runs"].append({"wall_s": time.perf_counter() - t0, "exit": rc,
+                              "load_average_1min_start": load0,
+                              "load_average_1min_end": os.getloadavg()[0],
+                              "table_only": bool(args.table_only)})
+        entry["wall_s_total"] = sum(r["wall_s"] for r in entry["runs"] if not r["table_only"])
+        log["wall_s_total"] = sum(e["wall_s_total"] for e in log["studies"].values())
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(path, log)
+        if rc != EXIT_OK:
+            return rc
+    say(f"all studies on {args.backend}: {log.get('wall_s_total', 0) / 3600:.1f} h of wall time "
+        f"over this and earlier runs (-> {path})")
+    return EXIT_OK
+
+
+def _machine_speed(backend: str) -> dict:
+    """The machine's speed as the suite sees it: one write-on-paper teacher episode's env and
+    raw engine steps/s on ``backend`` (``benchmark bench hand-task``'s measure)."""
+    from resbench.bench.hand_task import step_rates
+    from resbench.bench.solver_iterations import build
+    env, teacher = build("write-on-paper", backend, 0)
+    try:
+        r = step_rates(env, teacher, 1)
+    finally:
+        env.close()
+    return {"reference": "write-on-paper teacher, 1 episode", "backend": backend,
+            "env_steps_per_s": r["env_steps_per_s"], "raw_steps_per_s": r["raw_steps_per_s"]}
 
 
 def _study_executor(args):
@@ -539,7 +617,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("name", help="study name, `transfer` (block insertion across engines: "
                                 "trained on both, or on --backend only, scored on the other), "
                                 "`robustness` (trained policies under perturbations), "
-                                "or `list`")
+                                "`all` (the six hand studies and study 6 from the stronger "
+                                "prior, in turn, timed), or `list`")
     s.add_argument("--backend", default=None, help="physics engine: pybullet or sapien")
     s.add_argument("--out", default="runs/studies", help="root of the studies' records "
                                                          "(default runs/studies)")

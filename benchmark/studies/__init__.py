@@ -61,7 +61,7 @@ the same ``OUT`` has already run is shared, not trained again (``run``).
 from resbench.studies.analyses.consistency import (consistency_analysis, consistency_markdown,
                                                    plot_consistency)
 from resbench.studies.analyses.transfer import run_transfer, transfer_table
-from resbench.studies.catalogue import (DEFAULT_BUDGET_STEPS, DEFAULT_SEEDS, STUDIES,
+from resbench.studies.catalogue import (ALL, DEFAULT_BUDGET_STEPS, DEFAULT_SEEDS, STUDIES,
                                         TRANSFER_METHODS, Arm, Hooks, Published, Source, Study,
                                         get_study, listed)
 from resbench.studies.records import arm_records, record_key
@@ -75,7 +75,7 @@ from resbench.studies.steps import MissingRecords, StudyRequest, run_and_score, 
 # The three steps themselves (``steps.analyse``, ``steps.run``, ``steps.report``) are called
 # through ``steps``: a package-level ``run`` would hide the ``run`` module.
 __all__ = [
-    "DEFAULT_BUDGET_STEPS", "DEFAULT_SEEDS", "EVAL_ENV_WORKERS", "STUDIES", "TRANSFER_METHODS",
+    "ALL", "DEFAULT_BUDGET_STEPS", "DEFAULT_SEEDS", "EVAL_ENV_WORKERS", "STUDIES", "TRANSFER_METHODS",
     "Arm", "Hooks", "MissingRecords", "Published", "Source", "Study", "StudyRequest",
     "arm_records", "checkpoint_dir", "consistency_analysis", "consistency_markdown", "get_study",
     "listed", "load_checkpoint_scores", "plot_consistency", "plot_study", "record_key",

@@ -13,7 +13,11 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass, field
 
-DEFAULT_SEEDS = (0, 1, 2)
+DEFAULT_SEEDS = (0, 1, 2, 3, 4)
+"""Seeds of a hand study by default: five (three could not rank study 6's arms: the paired
+differences' spread made the smallest detectable difference 0.41–0.82 on three seeds)."""
+STRONG_PRIOR_SEEDS = tuple(range(10))
+"""Study 6 from the stronger prior, the headline question: ten seeds."""
 DEFAULT_BUDGET_STEPS = 200_000
 
 
@@ -255,6 +259,17 @@ STUDIES: dict[str, Study] = {s.name: s for s in (
           "uncertainty-loss {success[uncertainty-loss-ppo]:.1f} % > uncertainty-reward "
           "{success[uncertainty-reward-ppo]:.1f} % > residual PPO {success[residual-ppo]:.1f} %",
           baseline="residual-ppo"),
+    Study("uncertainty-strong", "Study 6 from a prior at the published level: the same three "
+          "arms over BC on the 2,500-episode collection's successful pool episodes",
+          tuple(Arm(label, _WOP, label, {"prior": {**_POOL, "subset": "successful"}},
+                    published=Published(_T3, success))
+                for label, success in (("residual-ppo", 0.786), ("uncertainty-loss-ppo", 0.836),
+                                       ("uncertainty-reward-ppo", 0.801))),
+          "uncertainty-loss {success[uncertainty-loss-ppo]:.1f} % > uncertainty-reward "
+          "{success[uncertainty-reward-ppo]:.1f} % > residual PPO {success[residual-ppo]:.1f} % "
+          "(study 6 asks it from a bc-dart prior that alone succeeds on 18–46 %; this study from "
+          "study 5's 'all 500' prior)",
+          baseline="residual-ppo", seeds=STRONG_PRIOR_SEEDS),
     Study("transfer", "The block-insertion gates across engines: trained on each, scored on the "
           "other", tuple(_BLOCK_INSERTION.arm(m) for m in TRANSFER_METHODS),
           "none to compare with (a check of the suite's own: each engine's score beside the "
@@ -277,6 +292,11 @@ STUDIES: dict[str, Study] = {s.name: s for s in (
           seeds=_BLOCK_INSERTION.seeds, train_episodes=_BLOCK_INSERTION.train_episodes,
           hooks=Hooks(table="resbench.studies.analyses.gate_sensitivity:table_hook")),
 )}
+
+
+ALL = ("noise", "size", "quality", "fit", "consistency", "uncertainty", "uncertainty-strong")
+"""``benchmark study all``: the six hand studies and study 6 from the stronger prior, in this
+order (the block-insertion studies have their own budget and tables)."""
 
 
 def listed() -> list[Study]:

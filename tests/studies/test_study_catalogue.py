@@ -45,6 +45,9 @@ FINDINGS = {
     "block-insertion": "at 50 training episodes: ProMP only 0 %, always-on residual 20–30 %, "
                        "distance gate 0 %, variance gate 60–80 %",
     "uncertainty": "uncertainty-loss 83.6 % > uncertainty-reward 80.1 % > residual PPO 78.6 %",
+    "uncertainty-strong": "uncertainty-loss 83.6 % > uncertainty-reward 80.1 % > residual PPO "
+                          "78.6 % (study 6 asks it from a bc-dart prior that alone succeeds on "
+                          "18–46 %; this study from study 5's 'all 500' prior)",
 }
 """Each study's finding as the tables printed it when the numbers were written into the text
 by hand."""
@@ -57,7 +60,8 @@ def test_a_findings_numbers_come_from_its_arms_and_read_as_before(name):
 
 def test_published_numbers_are_numbers_with_their_source():
     pub = [(s, a) for s in studies.STUDIES.values() for a in s.arms if a.published is not None]
-    assert len(pub) == 6 + 4 + 4 + 3 + 2      # noise, consistency, seed study, Table 3, gates
+    # noise, consistency, seed study, Table 3 (study 6 from both priors), gates
+    assert len(pub) == 6 + 4 + 4 + 3 + 3 + 2
     for study, arm in pub:
         p = arm.published
         assert p.source.paper and p.source.where, (study.name, arm.label)

@@ -3,6 +3,7 @@ particular study; its messages and exit codes."""
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 
 import pytest
@@ -16,7 +17,7 @@ def test_cli_lists_studies_and_refuses_unknown_ones(capsys, tmp_path):
     assert main(["study", "list"]) == 0
     out = capsys.readouterr().out
     assert "uncertainty:" in out and "noise 0.005" in out
-    assert "5 seeds, 50 training episodes a run" in out and "3 seeds, 200000 env steps" in out
+    assert "5 seeds, 50 training episodes a run" in out and "5 seeds, 200000 env steps" in out
     assert "transfer" not in out                 # its runs are block-insertion's
     assert main(["study", "uncertanity", "--backend", "sapien"]) == 2
     assert "Did you mean uncertainty" in capsys.readouterr().err
@@ -72,3 +73,29 @@ def test_the_refusal_names_every_study_with_an_analysis(hooked, capsys, tmp_path
 def test_the_command_names_no_study():
     source = inspect.getsource(cli.cmd_study)
     assert not [name for name in studies.STUDIES if f'"{name}"' in source]
+
+
+def test_study_all_runs_each_study_in_turn_and_adds_up_its_wall_time(hooked, capsys, tmp_path,
+                                                                      monkeypatch):
+    """``study all --backend B``: every study of ``studies.ALL`` that runs on B, in order, each
+    as on its own; the log keeps every run's wall time with the machine's speed and load, and a
+    second run adds to it (an interrupted ``all`` resumes study by study)."""
+    import json
+    monkeypatch.setattr(studies, "ALL", ("hooked", "pybullet-only", "hooked-again"))
+    monkeypatch.setitem(studies.STUDIES, "hooked-again", dataclasses.replace(
+        study_helpers.HOOKED, name="hooked-again"))
+    monkeypatch.setitem(studies.STUDIES, "pybullet-only", dataclasses.replace(
+        study_helpers.HOOKED, name="pybullet-only", backends=("pybullet",)))
+    monkeypatch.setattr(cli, "_machine_speed", lambda b: {"env_steps_per_s": 123.0})
+    for _ in range(2):
+        assert main(["study", "all", "--backend", "sapien", "--out", str(tmp_path)]) == 0
+    assert [c[:2] for c in hooked if c[0] == "run"] == [("run", "hooked"),
+                                                        ("run", "hooked-again")] * 2
+    log = json.loads((tmp_path / "all-sapien.json").read_text())
+    assert set(log["studies"]) == {"hooked", "hooked-again"}
+    assert [m["env_steps_per_s"] for m in log["machine"]] == [123.0, 123.0]
+    runs = log["studies"]["hooked"]["runs"]
+    assert len(runs) == 2 and all(r["exit"] == 0 and r["wall_s"] >= 0 for r in runs)
+    assert log["wall_s_total"] == pytest.approx(
+        sum(r["wall_s"] for e in log["studies"].values() for r in e["runs"]))
+    assert "pybullet-only: not run on sapien" in capsys.readouterr().err
