@@ -2,21 +2,26 @@
 
 Every ``*.json`` under SUBMISSIONS_DIR (not under hidden folders or the output folder, not a
 symlink) is read with ``validate_file``; an invalid one is listed as skipped with the reason and
-never stops the build (JSON files that a valid submission lists as its artifact files are not
-submissions and are not listed). Per valid submission, from its per-seed success rates:
+never stops the build (JSON files that a valid submission lists as its policies' files are not
+submissions and are not listed). Per valid submission:
 
-- **IQM** across seeds and its **95 % stratified-bootstrap percentile CI**
-  (``resbench.results.stats``; the generator is seeded from the board seed and the submission
-  file's SHA-256, so a row's interval does not depend on the other rows);
-- **P(> promp)**: the probability of improvement ``P(X > Y) + ½ P(X = Y)`` over the ``promp``
-  submission (``spec.method.name``) of the same task spec, engine and protocol — scored on the
-  same episodes; with several, the one with most seeds, then the newest, then by file name;
-  none for the baseline itself or when there is none;
-- **verified**: from the verification file (``resbench.leaderboard.verifications``).
+- **score**: the IQM across seeds of the **re-measured** success rates (each seed's policy on its
+  hidden episodes, from the verification file, ``resbench.leaderboard.verifications``) with its
+  **95 % stratified-bootstrap percentile CI** (``resbench.results.stats``; the generator is
+  seeded from the board seed and the submission file's SHA-256, so a row's interval does not
+  depend on the other rows) — only where an entry vouches for this very file;
+- **claim**: the same IQM and CI of the claimed per-seed success rates (public episodes);
+- **P(> promp)**: the probability of improvement ``P(X > Y) + ½ P(X = Y)`` of the claims over
+  the ``promp`` submission (``spec.method.name``) of the same task spec, engine and protocol —
+  scored on the same public episodes; with several, the one with most seeds, then the newest,
+  then by file name; none for the baseline itself or when there is none;
+- **verification**: ``verified``, ``failed`` or ``none``.
 
-Rows are ranked per task by IQM (ties share a rank), then CI low end, method name and file.
-``out_dir`` receives ``board.json`` (``BOARD_SCHEMA``: the rows, skipped files, curve images),
-``index.html`` and ``curves/<task>.png`` (``resbench.leaderboard.render``). The site is built in a
+One table per task × engine. Its verified rows are ranked by score (ties share a rank), then CI
+low end, method name and file; rows that failed or were never verified follow, unranked (failed
+first, then by claim): a claim never ranks above a re-measurement. ``out_dir`` receives
+``board.json`` (``BOARD_SCHEMA``: the rows, skipped files, curve images), ``index.html`` and
+``curves/<task>--<engine>.png`` (``resbench.leaderboard.render``). The site is built in a
 temp folder beside ``out_dir`` and renamed into place; an existing ``out_dir`` is replaced only
 if it holds a board (``board.json``) or nothing.
 """
@@ -36,15 +41,15 @@ import numpy as np
 
 from resbench.args import UsageError
 from resbench.leaderboard import render
+from resbench.leaderboard.agreement import TEST_NAME
 from resbench.leaderboard.problems import safe_text
-from resbench.leaderboard.schema import Submission
+from resbench.leaderboard.schema import Submission, seed_folder
 from resbench.leaderboard.validate import validate_file
-from resbench.leaderboard.verifications import (CLAIM_TOL, VerificationEntry, claimed_score,
-                                                load_verifications)
+from resbench.leaderboard.verifications import VerificationEntry, load_verifications
 from resbench.results import stats
 from resbench.results.hashing import short_hash
 
-BOARD_SCHEMA = "resbench.board/1"
+BOARD_SCHEMA = "resbench.board/2"
 BASELINE = "promp"
 """The method (``spec.method.name``) every row is compared with."""
 MAX_SUBMISSION_FILES = 10_000
@@ -80,22 +85,33 @@ class BoardRow:
     """One submission on the board (the rows of ``board.json``)."""
 
     task: str
-    rank: int
-    """1 = best IQM of the task; ties share a rank."""
+    backend: str
+    """Engine: the board has one table per task × engine."""
+    rank: int | None
+    """1 = best re-measured IQM of the task × engine among verified rows (ties share a rank);
+    ``None`` for a row that is not verified (listed apart, never ranked)."""
+    verification: str
+    """``verified``; ``failed`` (re-measured, the claims disagree); ``none`` (never verified,
+    or its entry is of another file)."""
     method: str
     """Display name (raw text; escaped when rendered)."""
     method_id: str
     """The records' method (``spec.method.name``)."""
-    iqm: float
-    ci_low: float
-    ci_high: float
+    score: float | None
+    """IQM across seeds of the **re-measured** success rates (hidden episodes); ``None``
+    without a matching verification entry."""
+    score_ci: list[float] | None
+    """95 % stratified-bootstrap CI of ``score``."""
+    claim: float
+    """IQM across seeds of the claimed success rates (the public evaluation set)."""
+    claim_ci: list[float]
     poi: float | None
-    """P(> promp); ``None`` without a comparable baseline or for the baseline itself."""
+    """P(> promp) on the claims (the same public episodes as the baseline's); ``None`` without
+    a comparable baseline or for the baseline itself."""
     baseline_file: str | None
-    backend: str
     backend_version: str
-    verified: bool
-    remeasured_ci: list[float] | None
+    checked: str | None
+    """Day of the verification (ISO), if any."""
     date: str
     """Day the submission was created (ISO)."""
     links: list[str]
@@ -103,6 +119,9 @@ class BoardRow:
     seeds: int
     """Number of seeds."""
     eval_episodes: int
+    hidden_episodes: int | None
+    """Hidden episodes re-measured per seed (the smallest, if they differ)."""
+    has_policies: bool
     train_episodes: int
     protocol: str
     spec_hash: str
@@ -139,8 +158,9 @@ def read_submissions(submissions_dir: Path, exclude: Path | None = None
             bad.append((p, f"{path}: {msg}{more}"))
             continue
         entries.append(Entry(rel, hashlib.sha256(p.read_bytes()).hexdigest(), sub))
-    artifact_files = {(root / e.file).parent.resolve() / f.name
-                      for e in entries if e.sub.artifact for f in e.sub.artifact.files}
+    artifact_files = {(root / e.file).parent.resolve() / seed_folder(s.seed) / f.name
+                      for e in entries for s in e.sub.seeds if s.artifact
+                      for f in s.artifact.files}
     skipped = [Skipped(p.relative_to(root).as_posix(), safe_text(reason))
                for p, reason in bad if p.resolve() not in artifact_files]
     return entries, skipped
@@ -161,50 +181,62 @@ def _baselines(entries: list[Entry]) -> dict[tuple, Entry]:
     return out
 
 
-def _verified(e: Entry, iqm: float, v: VerificationEntry | None) -> bool:
-    """Whether entry ``v`` vouches for this very file and its numbers (``verifications``)."""
-    if v is None or not v.verified:
-        return False
-    want = claimed_score(v, {s.seed: s.success_rate for s in e.sub.seeds}, iqm)
-    return (want is not None and abs(v.claimed - want) <= CLAIM_TOL
-            and (v.submission_sha256 is None or v.submission_sha256 == e.sha256))
+def _matching(e: Entry, v: VerificationEntry | None) -> VerificationEntry | None:
+    """``v`` if it is about this very file and its claims (``verifications``), else ``None``."""
+    claimed = {s.seed: (sum(x.success for x in s.episodes), len(s.episodes)) for s in e.sub.seeds}
+    return v if v is not None and v.vouches_for(e.sha256, claimed) else None
+
+
+def _iqm_ci(x, seed: int, tag: str, sha: str, reps: int) -> tuple[float, list[float]]:
+    x = np.asarray(x, dtype=float)
+    rng = np.random.default_rng(stats.derive_seed(seed, tag, sha))
+    lo, hi = stats.stratified_bootstrap_ci(x, stats.iqm, rng, reps=reps, confidence=CONFIDENCE)
+    return stats.iqm(x), [lo, hi]
 
 
 def score_rows(entries: list[Entry], verifications: dict[str, VerificationEntry] | None = None,
                seed: int = 0, reps: int = BOOTSTRAP_REPS) -> list[BoardRow]:
-    """The board's rows (module docstring), sorted by task then rank."""
+    """The board's rows (module docstring), sorted by task, engine, then verified rows by rank
+    and the others after them by claim."""
     verifications = verifications or {}
     base = _baselines(entries)
     unranked = []
     for e in entries:
         sub = e.sub
-        x = np.asarray(sub.scores, dtype=float)
-        iqm = stats.iqm(x)
-        rng = np.random.default_rng(stats.derive_seed(seed, "board", e.sha256))
-        lo, hi = stats.stratified_bootstrap_ci(x, stats.iqm, rng, reps=reps,
-                                               confidence=CONFIDENCE)
+        claim, claim_ci = _iqm_ci(sub.scores, seed, "board", e.sha256, reps)
         b = base.get(_group(sub))
         poi = None if b is None or b is e else stats.probability_of_improvement(
-            x, np.asarray(b.sub.scores, dtype=float))
-        v = verifications.get(e.file)
+            np.asarray(sub.scores, dtype=float), np.asarray(b.sub.scores, dtype=float))
+        v = _matching(e, verifications.get(e.file))
+        score = score_ci = None
+        if v is not None:
+            by_seed = {c.seed: c for c in v.seeds}
+            score, score_ci = _iqm_ci([by_seed[s.seed].remeasured for s in sub.seeds], seed,
+                                      "board-remeasured", e.sha256, reps)
         unranked.append(BoardRow(
-            task=sub.task.id, rank=0, method=sub.method.name, method_id=sub.spec.method.name,
-            iqm=iqm, ci_low=lo, ci_high=hi, poi=poi,
-            baseline_file=None if poi is None else b.file,
-            backend=sub.backend.name, backend_version=sub.backend.version,
-            verified=_verified(e, iqm, v),
-            remeasured_ci=list(v.remeasured_ci) if v is not None and v.remeasured_ci else None,
+            task=sub.task.id, backend=sub.backend.name, rank=None,
+            verification="none" if v is None else "verified" if v.verified else "failed",
+            method=sub.method.name, method_id=sub.spec.method.name, score=score,
+            score_ci=score_ci, claim=claim, claim_ci=claim_ci, poi=poi,
+            baseline_file=None if poi is None else b.file, backend_version=sub.backend.version,
+            checked=None if v is None else v.checked.date().isoformat(),
             date=sub.created.date().isoformat(), links=list(sub.method.links),
             description=sub.method.description, seeds=len(sub.seeds),
-            eval_episodes=sub.protocol.eval_episodes, train_episodes=sub.spec.train_episodes,
+            eval_episodes=sub.protocol.eval_episodes,
+            hidden_episodes=None if v is None else min(c.hidden_episodes for c in v.seeds),
+            has_policies=sub.has_policies, train_episodes=sub.spec.train_episodes,
             protocol=sub.protocol.name, spec_hash=sub.task.spec_hash, file=e.file))
     rows: list[BoardRow] = []
-    for task in sorted({r.task for r in unranked}):
-        ordered = sorted((r for r in unranked if r.task == task),
-                         key=lambda r: (-r.iqm, -r.ci_low, r.method, r.file))
-        for i, r in enumerate(ordered):
-            rank = i + 1 if i == 0 or r.iqm != ordered[i - 1].iqm else rows[-1].rank
+    for task, backend in sorted({(r.task, r.backend) for r in unranked}):
+        group = [r for r in unranked if (r.task, r.backend) == (task, backend)]
+        ranked = sorted((r for r in group if r.verification == "verified"),
+                        key=lambda r: (-r.score, -r.score_ci[0], r.method, r.file))
+        for i, r in enumerate(ranked):
+            rank = i + 1 if i == 0 or r.score != ranked[i - 1].score else rows[-1].rank
             rows.append(BoardRow(**{**asdict(r), "rank": rank}))
+        rows.extend(sorted((r for r in group if r.verification != "verified"),
+                           key=lambda r: (r.verification != "failed", -r.claim, r.method,
+                                          r.file)))
     return rows
 
 
@@ -239,6 +271,7 @@ def build_board(submissions_dir: Path | str, out_dir: Path | str,
             "schema": BOARD_SCHEMA,
             "built": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "baseline": BASELINE,
+            "test": TEST_NAME,
             "bootstrap": {"seed": seed, "reps": reps, "confidence": CONFIDENCE},
             "rows": [asdict(r) for r in rows],
             "skipped": [asdict(s) for s in skipped],

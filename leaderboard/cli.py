@@ -1,7 +1,8 @@
 """Command-line parsers of the leaderboard, added to ``benchmark`` by ``add_leaderboard_parsers``.
 
 - ``benchmark submit RUNS_DIR --method-name NAME [--description TEXT] [--link URL ...]
-  [--artifact CHECKPOINT_DIR_OR_RECORD] --out submission.json``
+  [--policies] --out submission.json``: with ``--policies`` every seed's saved policy (each
+  record's ``extra.checkpoint``) goes into ``seed-<s>/`` beside the submission
 - ``benchmark leaderboard validate FILE``: exit 0 when valid, else 2 with every problem on its own
   line ``FILE: JSON_PATH: message`` (on stderr)
 - ``benchmark leaderboard build SUBMISSIONS_DIR --out site/ [--verifications FILE] [--seed N]``
@@ -27,8 +28,8 @@ EXIT_OK = 0
 
 
 def cmd_submit(args) -> int:
-    from resbench.leaderboard.submit import (SubmissionError, artifact_dir_of, build_submission,
-                                             write_submission)
+    from resbench.leaderboard.submit import (SubmissionError, build_submission,
+                                             policies_of_records, write_submission)
     from resbench.results.tables import load_cells
     root = Path(args.runs_dir)
     if not root.is_dir():
@@ -40,13 +41,17 @@ def cmd_submit(args) -> int:
         more = f" (and {len(skipped) - 1} more)" if len(skipped) > 1 else ""
         raise SubmissionError(f"{s.path}: {s.reason}{more}; a submission takes only the ok "
                               f"records of one configuration: rerun or move the others away")
-    artifact = artifact_dir_of(args.artifact) if args.artifact else None
+    if args.artifact:
+        say("--artifact is deprecated: a submission carries every seed's policy, each taken "
+            "from its record (what --policies does); the value given is not used")
+    policies = policies_of_records(records) if args.policies or args.artifact else None
     sub = build_submission(records, args.method_name, args.description or "", args.link or [],
-                           artifact_dir=artifact)
-    out = write_submission(sub, args.out, artifact_dir=artifact)
+                           policies=policies)
+    out = write_submission(sub, args.out, policies=policies)
     say(f"submission of {sub.task.id} / {sub.spec.method.name} / {sub.backend.name}: "
         f"{len(sub.seeds)} seeds × {sub.protocol.eval_episodes} episodes"
-        + (f", artifact of {len(sub.artifact.files)} files" if sub.artifact else ""))
+        + (f", every seed's {sub.policy_class} policy" if sub.has_policies else
+           ", no policies (claims only: it cannot be verified)"))
     print(out)
     return EXIT_OK
 
@@ -64,7 +69,8 @@ def cmd_validate(args) -> int:
         return EXIT_USAGE
     print(f"{name}: valid submission of {sub.task.id} / {safe_text(sub.method.name, 80)} / "
           f"{sub.backend.name}: {len(sub.seeds)} seeds"
-          + (f", artifact {sub.artifact.policy_class}" if sub.artifact else ""))
+          + (f", every seed's {sub.policy_class} policy" if sub.has_policies else
+             ", no policies"))
     return EXIT_OK
 
 
@@ -98,8 +104,10 @@ def add_leaderboard_parsers(subparsers, verify_cmd: Callable[[argparse.ArgumentP
     s.add_argument("--description", metavar="TEXT", help="what the method is (<= 1000 chars)")
     s.add_argument("--link", action="append", metavar="URL",
                    help="http(s) link (paper, code); repeatable, at most 10")
-    s.add_argument("--artifact", metavar="CHECKPOINT_DIR_OR_RECORD",
-                   help="include a saved policy: a learner's checkpoint directory or its record")
+    s.add_argument("--policies", action="store_true",
+                   help="include every seed's saved policy (each record's extra.checkpoint), so "
+                        "`leaderboard verify` can re-measure each seed")
+    s.add_argument("--artifact", metavar="IGNORED", help=argparse.SUPPRESS)
     s.add_argument("--out", required=True, metavar="submission.json",
                    help="where to write the submission (artifact files go beside it)")
     s.set_defaults(func=cmd_submit)

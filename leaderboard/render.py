@@ -1,20 +1,28 @@
 """The board's page and curve images, drawn from the ``board.json`` data only.
 
-``render_html(board)`` returns ``index.html``: one table per task (rank, method, IQM [95 % CI],
-P(> promp), engine, verified badge, date, links), sortable by clicking a column header, with the
-task's curve image below. Everything taken from a submission is escaped (``html.escape``); links
-are http(s) URLs (the schema refuses others). The page needs nothing else: no external asset, no
+``render_html(board)`` returns ``index.html``: a list of links to the sections, then one section
+per task × engine (``id="<task>--<engine>"``, linkable) holding the ranked table of its verified
+rows and, apart from it, the table of the rows that failed or were never verified (never ranked),
+then the section's learning curves. Columns: rank, method, score (re-measured IQM [95 % CI]),
+claim (claimed IQM [95 % CI]), P(> promp), verified state and date (one line), links; sortable
+by clicking a header. Tables scroll inside their own container, so the page itself fits a
+420 px-wide screen. Everything taken from a submission is escaped (``html.escape``); links are
+http(s) URLs (the schema refuses others). The page needs nothing else: no external asset, no
 server (it works from ``file://`` and from ``python -m http.server``); its inline script and style
 are the only ones allowed to run, by a Content-Security-Policy naming their SHA-256.
 
-Table markup the browser test relies on: ``<table class="board" data-task=TASK>``; each body row
-``<tr data-file=FILE>`` with one ``<td data-key=KEY data-value=VALUE>`` per column, KEY one of
-``COLUMNS``, VALUE the number or text sorted on (empty when there is none); each header
-``<th data-key=KEY aria-sort=...>`` holds a ``<button>``.
+Markup the browser test relies on: ``<section class="board-section" id=ID data-task=TASK
+data-engine=ENGINE>``; ``<table class="board" data-task=TASK data-engine=ENGINE
+data-status="verified|unverified">``; each body row ``<tr data-file=FILE data-verification=V>``
+with one ``<td data-key=KEY data-value=VALUE>`` per column, KEY one of ``COLUMNS``, VALUE the
+number or text sorted on (empty when there is none); each header ``<th data-key=KEY
+aria-sort=...>`` holds a ``<button>``; ``<img class="curves">`` carries ``data-legend`` (the
+legend's box) and ``data-ends`` (the lines' last points), in the image's pixels.
 
-``write_curves`` draws ``curves/<task>.png`` with matplotlib's Agg canvas (no display, no global
-pyplot state): per submission the IQM across seeds of the success rate at each curve point; a
-fixed method is a dashed horizontal line at its score.
+``write_curves`` draws ``curves/<task>--<engine>.png`` with matplotlib's Agg canvas (no display,
+no global pyplot state): per submission the IQM across seeds of the claimed success rate at each
+curve point; a fixed method is a dashed horizontal line at its score. The legend sits below the
+axes, outside them, so it covers no line.
 """
 
 from __future__ import annotations
@@ -22,35 +30,47 @@ from __future__ import annotations
 import base64
 import hashlib
 import html
+import json
 import re
 from pathlib import Path
 
 from resbench.leaderboard.schema import Submission
 from resbench.results import stats
 
-COLUMNS = ("rank", "method", "iqm", "poi", "engine", "verified", "date", "links")
-_HEADERS = {"rank": "Rank", "method": "Method", "iqm": "IQM [95% CI]", "poi": "P(&gt; promp)",
-            "engine": "Engine", "verified": "Verified", "date": "Date", "links": "Links"}
-_NUMERIC = {"rank", "iqm", "poi", "verified"}
-_FIRST_DESC = {"iqm", "poi", "verified", "date"}
+COLUMNS = ("rank", "method", "score", "claim", "poi", "verified", "links")
+_HEADERS = {"rank": "#", "method": "Method", "score": "Score [95% CI]",
+            "claim": "Claim [95% CI]", "poi": "P(&gt; promp)", "verified": "Verified",
+            "links": "Links"}
+_NUMERIC = {"rank", "score", "claim", "poi"}
+_FIRST_DESC = {"score", "claim", "poi", "verified"}
 """Columns whose first click sorts high to low."""
 MAX_LEGEND = 20
 
 _STYLE = """
-body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 72em; color: #222; }
-table.board { border-collapse: collapse; width: 100%; margin-bottom: 1em; }
+*, *::before, *::after { box-sizing: border-box; }
+body { font-family: system-ui, sans-serif; margin: 1.5em auto; padding: 0 1em; max-width: 72em;
+       color: #222; }
+h1 { font-size: 1.6em; } h2 { font-size: 1.25em; margin-top: 1.6em; } h3 { font-size: 1em; }
+p, li { overflow-wrap: anywhere; }
+nav ul { padding-left: 1.2em; }
+.scroll { overflow-x: auto; max-width: 100%; margin: 0 0 1em 0; }
+table.board { border-collapse: collapse; min-width: 100%; }
 th, td { border-bottom: 1px solid #ddd; padding: 0.35em 0.6em; text-align: left;
          vertical-align: top; }
+th { white-space: nowrap; }
 th button { font: inherit; font-weight: bold; background: none; border: none; cursor: pointer;
             padding: 0; }
 th[aria-sort="ascending"] button::after { content: " \\25B2"; }
 th[aria-sort="descending"] button::after { content: " \\25BC"; }
-td.num { font-variant-numeric: tabular-nums; white-space: nowrap; }
+td.num, td.state { font-variant-numeric: tabular-nums; white-space: nowrap; }
+td.method { min-width: 9em; }
 .desc { color: #666; font-size: 0.85em; }
 .badge { border-radius: 0.8em; padding: 0.1em 0.6em; font-size: 0.85em; white-space: nowrap; }
 .badge.verified { background: #d4f4dd; color: #135e2b; }
-.badge.unverified { background: #eee; color: #666; }
-img.curves { max-width: 100%; }
+.badge.failed { background: #fde2e1; color: #8a1c12; }
+.badge.none { background: #eee; color: #555; }
+.apart { color: #555; font-size: 0.9em; }
+img.curves { max-width: 100%; height: auto; display: block; }
 """
 
 _SCRIPT = """
@@ -119,37 +139,51 @@ def _fmt(x: float | None, digits: int = 2) -> str:
     return "—" if x is None else f"{x:.{digits}f}"
 
 
-def _cell(key: str, value: object, content: str, numeric: bool = False) -> str:
-    cls = ' class="num"' if numeric else ""
-    return f'<td data-key="{key}" data-value="{_e(value)}"{cls}>{content}</td>'
+def section_id(task: str, engine: str) -> str:
+    """The anchor of the task × engine section (ids are ``[a-z0-9-]`` already)."""
+    return f"{task_slug(task)}--{task_slug(engine)}"
+
+
+def _ci(x: float | None, ci: list[float] | None) -> str:
+    return "—" if x is None else f"{_fmt(x)} [{_fmt(ci[0])}, {_fmt(ci[1])}]"
+
+
+_STATE = {"verified": "✓ verified", "failed": "✗ failed", "none": "not verified"}
 
 
 def _row(r: dict) -> str:
     desc = f'<div class="desc">{_e(r["description"])}</div>' if r["description"] else ""
-    if r["verified"]:
-        lo, hi = r["remeasured_ci"] or (None, None)
-        badge = (f'<span class="badge verified" title="re-measured on hidden seeds: 95% CI '
-                 f'[{_fmt(lo)}, {_fmt(hi)}] holds the claimed score">verified</span>')
+    state = r["verification"]
+    if state == "none":
+        title = ("no policies: claims only" if not r["has_policies"] else
+                 "policies included, not re-measured yet")
     else:
-        badge = '<span class="badge unverified">unverified</span>'
+        title = (f"each seed's policy re-run on {r['hidden_episodes']} hidden episodes: the "
+                 f"claims " + ("agree" if state == "verified" else "disagree"))
+    when = f" {_e(r['checked'])}" if r["checked"] else ""
+    badge = f'<span class="badge {state}" title="{_e(title)}">{_STATE[state]}</span>{when}'
     links = " ".join(
         f'<a href="{_e(u)}" rel="nofollow noopener noreferrer">{_e(_link_text(u, i))}</a>'
         for i, u in enumerate(r["links"]))
-    iqm = f'{_fmt(r["iqm"])} [{_fmt(r["ci_low"])}, {_fmt(r["ci_high"])}]'
-    engine = f'{r["backend"]} {r["backend_version"]}'
     cells = [
-        _cell("rank", r["rank"], _e(r["rank"]), True),
-        _cell("method", r["method"], f'{_e(r["method"])}{desc}'),
-        _cell("iqm", repr(r["iqm"]), _e(iqm), True),
-        _cell("poi", "" if r["poi"] is None else repr(r["poi"]), _e(_fmt(r["poi"])), True),
-        _cell("engine", engine, _e(engine)),
-        _cell("verified", int(r["verified"]), badge),
-        _cell("date", r["date"], _e(r["date"])),
+        _cell("rank", "" if r["rank"] is None else r["rank"],
+              "—" if r["rank"] is None else _e(r["rank"]), "num"),
+        _cell("method", r["method"], f'{_e(r["method"])}{desc}', "method"),
+        _cell("score", "" if r["score"] is None else repr(r["score"]),
+              _e(_ci(r["score"], r["score_ci"])), "num"),
+        _cell("claim", repr(r["claim"]), _e(_ci(r["claim"], r["claim_ci"])), "num"),
+        _cell("poi", "" if r["poi"] is None else repr(r["poi"]), _e(_fmt(r["poi"])), "num"),
+        _cell("verified", state, badge, "state"),
         _cell("links", len(r["links"]), links),
     ]
-    return (f'<tr data-file="{_e(r["file"])}" title="{_e(r["file"])}: {r["seeds"]} seeds × '
-            f'{r["eval_episodes"]} episodes, {r["train_episodes"]} training episodes">'
-            + "".join(cells) + "</tr>")
+    return (f'<tr data-file="{_e(r["file"])}" data-verification="{state}" '
+            f'title="{_e(r["file"])}: {r["seeds"]} seeds × {r["eval_episodes"]} episodes, '
+            f'{r["train_episodes"]} training episodes">' + "".join(cells) + "</tr>")
+
+
+def _cell(key: str, value: object, content: str, cls: str = "") -> str:
+    c = f' class="{cls}"' if cls else ""
+    return f'<td data-key="{key}" data-value="{_e(value)}"{c}>{content}</td>'
 
 
 def _link_text(url: str, i: int) -> str:
@@ -169,21 +203,47 @@ def _header() -> str:
     return "<thead><tr>" + "".join(out) + "</tr></thead>"
 
 
+def _table(task: str, engine: str, status: str, rows: list[dict]) -> str:
+    return (f'<div class="scroll"><table class="board" data-task="{_e(task)}" '
+            f'data-engine="{_e(engine)}" data-status="{status}">{_header()}<tbody>'
+            + "".join(_row(r) for r in rows) + "</tbody></table></div>")
+
+
+def _section(task: str, engine: str, rows: list[dict], curve: dict | None) -> str:
+    sid = section_id(task, engine)
+    ranked = [r for r in rows if r["verification"] == "verified"]
+    apart = [r for r in rows if r["verification"] != "verified"]
+    versions = sorted({r["backend_version"] for r in rows})
+    parts = [f'<section class="board-section" id="{_e(sid)}" data-task="{_e(task)}" '
+             f'data-engine="{_e(engine)}"><h2><a href="#{_e(sid)}">{_e(task)} · {_e(engine)}'
+             f'</a></h2><p class="apart">{_e(engine)} {_e(", ".join(versions))}; ranked by the '
+             f're-measured score.</p>']
+    parts.append(_table(task, engine, "verified", ranked) if ranked else
+                 '<p class="apart">No verified entry yet.</p>')
+    if apart:
+        parts.append('<h3>Not verified: claims only, not ranked</h3>'
+                     + _table(task, engine, "unverified", apart))
+    if curve:
+        parts.append(f'<img class="curves" src="{_e(curve["src"])}" width="{curve["size"][0]}" '
+                     f'height="{curve["size"][1]}" data-legend="{_e(json.dumps(curve["legend"]))}"'
+                     f' data-ends="{_e(json.dumps(curve["ends"]))}" alt="Learning curves of '
+                     f'{_e(task)} on {_e(engine)}: IQM claimed success rate over training '
+                     f'episodes">')
+    return "".join(parts) + "</section>"
+
+
 def render_html(board: dict) -> str:
     """``index.html`` of ``board`` (the ``board.json`` data; module docstring)."""
-    tasks = sorted({r["task"] for r in board["rows"]})
+    keys = sorted({(r["task"], r["backend"]) for r in board["rows"]})
     parts = []
-    for task in tasks:
-        rows = [r for r in board["rows"] if r["task"] == task]
-        img = board["curves"].get(task)
-        fig = (f'<img class="curves" src="{_e(img)}" alt="Learning curves of {_e(task)}: IQM '
-               f'success rate over training episodes">' if img else "")
-        parts.append(
-            f'<section class="task" id="task-{_e(task_slug(task))}" data-task="{_e(task)}">'
-            f'<h2>{_e(task)}</h2>'
-            f'<table class="board" data-task="{_e(task)}">{_header()}<tbody>'
-            + "".join(_row(r) for r in rows) + f"</tbody></table>{fig}</section>")
-    if not tasks:
+    if keys:
+        items = "".join(f'<li><a href="#{_e(section_id(t, b))}">{_e(t)} · {_e(b)}</a></li>'
+                        for t, b in keys)
+        parts.append(f'<nav><ul>{items}</ul></nav>')
+    for task, engine in keys:
+        rows = [r for r in board["rows"] if (r["task"], r["backend"]) == (task, engine)]
+        parts.append(_section(task, engine, rows, board["curves"].get(section_id(task, engine))))
+    if not keys:
         parts.append('<p class="empty">No valid submissions yet.</p>')
     if board["skipped"]:
         items = "".join(f'<li><code>{_e(s["file"])}</code>: {_e(s["reason"])}</li>'
@@ -199,14 +259,15 @@ def render_html(board: dict) -> str:
         '<link rel="icon" href="data:,">'
         f"<title>ResBench leaderboard</title><style>{_STYLE}</style></head><body>"
         "<h1>ResBench leaderboard</h1>"
-        f'<p class="about">Built {_e(board["built"])}. Score: success rate on the protocol\'s '
-        f"held-out evaluation set per seed; IQM across seeds with its {boot['confidence']:.0%} "
-        f"stratified-bootstrap CI ({_e(boot['reps'])} resamples, seed {_e(boot['seed'])}); "
-        f"P(&gt; {_e(board['baseline'])}): probability of improvement over the "
-        f"{_e(board['baseline'])} submission scored on the same episodes. <em>Verified</em>: the "
-        f"submitted policy, re-run on hidden seeds, scored a CI that holds its claimed score. "
-        f"Data: "
-        f'<a href="board.json">board.json</a>.</p>'
+        f'<p class="about">Built {_e(board["built"])}. <em>Score</em>: each seed\'s policy '
+        f"re-run by the board operator on hidden episodes; IQM of those success rates across "
+        f"seeds with its {boot['confidence']:.0%} stratified-bootstrap CI ({_e(boot['reps'])} "
+        f"resamples, seed {_e(boot['seed'])}). <em>Claim</em>: the same on the protocol's "
+        f"public evaluation set, as submitted. <em>Verified</em>: the claims of all seeds agree "
+        f"with the re-measurements ({_e(board['test'])}). Only verified entries are ranked; "
+        f"the others are listed apart. P(&gt; {_e(board['baseline'])}): probability of "
+        f"improvement of the claims over the {_e(board['baseline'])} submission scored on the "
+        f'same episodes. Data: <a href="board.json">board.json</a>.</p>'
         + "".join(parts) + f"<script>{_SCRIPT}</script></body></html>\n")
 
 
@@ -219,41 +280,59 @@ def curve_series(sub: Submission) -> tuple[list[int], list[float]]:
     return xs, ys
 
 
-def write_curves(entries: list, rows: list, site: Path) -> dict[str, str]:
-    """Draw ``site/curves/<task>.png`` per task; returns task → relative path."""
+def write_curves(entries: list, rows: list, site: Path) -> dict[str, dict]:
+    """Draw ``site/curves/<task>--<engine>.png`` per section; returns section id → ``{"src",
+    "size": [w, h], "legend": [x0, y0, x1, y1], "ends": [[x, y], ...]}`` (image pixels, origin
+    top left: the legend's box and each line's last point)."""
     from matplotlib import colormaps, rc_context
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     by_file = {e.file: e for e in entries}
-    out: dict[str, str] = {}
-    for task in sorted({r.task for r in rows}):
-        task_rows = [r for r in rows if r.task == task]
+    out: dict[str, dict] = {}
+    dpi = 90
+    for task, engine in sorted({(r.task, r.backend) for r in rows}):
+        sec_rows = [r for r in rows if (r.task, r.backend) == (task, engine)][:MAX_LEGEND]
+        n_legend_rows = (len(sec_rows) + 1) // 2
+        height = 3.4 + 0.22 * n_legend_rows
         with rc_context({"text.parse_math": False, "text.usetex": False}):
-            fig = Figure(figsize=(7.5, 4.2))
-            FigureCanvasAgg(fig)
-            ax = fig.subplots()
-            fixed = []
+            fig = Figure(figsize=(7.0, height), dpi=dpi)
+            canvas = FigureCanvasAgg(fig)
+            legend_h = (0.22 * n_legend_rows + 0.35) / height
+            ax = fig.add_axes((0.1, legend_h + 0.12 / height * 3, 0.87,
+                               1 - legend_h - 0.12 / height * 3 - 0.3 / height))
             colors = colormaps["tab10"]
-            for i, r in enumerate(task_rows[:MAX_LEGEND]):
+            ends = []
+            for i, r in enumerate(sec_rows):
                 sub = by_file[r.file].sub
-                label = f"{r.method[:40]} ({r.backend})"
+                label = f"{r.method[:40]}" + ("" if r.verification == "verified" else
+                                               " (not verified)")
                 xs, ys = curve_series(sub)
                 if sub.spec.method.learns and len(xs) > 1:
                     ax.plot(xs, ys, marker="o", markersize=3, label=label, color=colors(i % 10))
+                    ends.append((xs[-1], ys[-1]))
                 else:
-                    fixed.append((ys[-1], label, colors(i % 10)))
-            for y, label, color in fixed:
-                ax.axhline(y, linestyle="--", linewidth=1.2, label=label, color=color)
+                    ax.axhline(ys[-1], linestyle="--", linewidth=1.2, label=label,
+                               color=colors(i % 10))
+                    ends.append(("right", ys[-1]))
             ax.set_xlabel("training episodes")
-            ax.set_ylabel("success rate (IQM across seeds)")
+            ax.set_ylabel("success (IQM of claims)")
             ax.set_ylim(-0.03, 1.03)
-            ax.set_title(task)
+            ax.set_title(f"{task} · {engine}")
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=7, loc="lower right")
-            fig.subplots_adjust(left=0.1, right=0.97, bottom=0.13, top=0.91)
-            rel = f"curves/{task_slug(task)}.png"
+            legend = fig.legend(loc="lower center", bbox_to_anchor=(0.5, 0.01), ncol=2,
+                                fontsize=8, frameon=True)
+            canvas.draw()
+            w, h = canvas.get_width_height()
+            box = legend.get_window_extent()
+            pts = [ax.transData.transform((ax.get_xlim()[1] if x == "right" else x, y))
+                   for x, y in ends]
+            rel = f"curves/{section_id(task, engine)}.png"
             (site / "curves").mkdir(exist_ok=True)
-            fig.savefig(site / rel, dpi=90)
-        out[task] = rel
+            fig.savefig(site / rel, dpi=dpi)
+        out[section_id(task, engine)] = {
+            "src": rel, "size": [w, h],
+            "legend": [round(box.x0, 1), round(h - box.y1, 1), round(box.x1, 1),
+                       round(h - box.y0, 1)],
+            "ends": [[round(float(px), 1), round(h - float(py), 1)] for px, py in pts]}
     return out

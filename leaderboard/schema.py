@@ -3,27 +3,33 @@
 A submission is data — what a researcher claims, in a form anyone can check: the task and its
 resolved spec (hashed), the protocol, per seed the per-episode outcomes on the protocol's held-out
 evaluation set and the learning curve, the code and package versions that produced them, and
-optionally a policy artifact (safetensors weights + JSON files naming one of the suite's policy
-classes) stored beside the submission JSON. Nothing in it is ever executed or unpickled.
+optionally, per seed, that seed's policy (safetensors weights + JSON files naming one of the
+suite's policy classes) stored in the folder ``seed-<seed>/`` beside the submission JSON, so that
+``leaderboard verify`` can re-measure every seed it claims. Nothing in it is ever executed or
+unpickled.
 
-Layout (``schema_version = "resbench.submission/1"``)::
+Layout (``schema_version = "resbench.submission/2"``)::
 
     {
-      "schema_version": "resbench.submission/1",
+      "schema_version": "resbench.submission/2",
       "task": {"id": "block-insertion-v1", "version": 1, "spec_hash": "…12 hex…"},
       "protocol": {"name": "resbench-eval/1", "version": 1, "eval_episodes": 50},
       "method": {"name": "any text", "description": "…", "links": ["https://…"]},
       "backend": {"name": "pybullet", "version": "3.2.7"},
       "seeds": [{"seed": 0, "train_episodes": 200, "success_rate": 0.62,
                  "episodes": [{"seed", "success", "return", "length"}, …],
-                 "curve": [{"train_episodes", "success_rate", "eval_episodes"}, …]}, …],
+                 "curve": [{"train_episodes", "success_rate", "eval_episodes"}, …],
+                 "artifact": null | {"policy_class": "residual-sac",      # in seed-0/
+                                     "files": [{"name": "policy.json", "sha256": "…",
+                                                "bytes": 1330}, …]}}, …],
       "versions": {"numpy": "2.4.6", "ray": null, …},
       "code": {"source_hash": "…", "git_commit": "…" | null, "git_dirty": false},
       "created": "2025-01-01T00:00:00Z",
-      "spec": {"task": {…}, "method": {…}, "protocol": {…}, "backend", "train_episodes"},
-      "artifact": null | {"policy_class": "residual-sac",
-                          "files": [{"name": "policy.json", "sha256": "…", "bytes": 1330}, …]}
+      "spec": {"task": {…}, "method": {…}, "protocol": {…}, "backend", "train_episodes"}
     }
+
+Format ``/1`` carried one policy for the whole submission (of one seed), so the other seeds'
+claims could not be re-measured; it is refused with what to do.
 
 ``spec`` is the records' resolved spec (task spec and config, method config, protocol, engine,
 budget) and ``task.spec_hash`` its hash (``resbench.results.hashing.short_hash``), the same as the
@@ -36,7 +42,8 @@ than the suite's; summary fields (``task``, ``protocol``, ``backend``) that disa
 ``spec``; a ``task.spec_hash`` that is not the hash of ``spec``; per seed, a budget other than the
 spec's, episodes that are not exactly the protocol's evaluation set for that seed
 (``Protocol.eval_seeds``), a success rate that does not follow from the episodes, and a curve
-that does not increase or does not end at the score; seeds listed twice.
+that does not increase or does not end at the score; seeds listed twice; policies for some seeds
+but not all, or of more than one policy class.
 
 The JSON Schema of these models is committed as ``submission.schema.json`` beside this module and
 a test checks that it equals ``Submission.model_json_schema()``. After changing a model, regenerate
@@ -63,7 +70,7 @@ from resbench.protocol import (INDEX_LIMIT, PROTOCOL_NAME, PROTOCOL_VERSION, ROO
                                Protocol, ProtocolError)
 from resbench.results.hashing import short_hash
 
-SCHEMA_VERSION = "resbench.submission/1"
+SCHEMA_VERSION = "resbench.submission/2"
 SCHEMA_PATH = Path(__file__).with_name("submission.schema.json")
 """The committed JSON Schema (regenerate: ``python -m resbench.leaderboard.schema``)."""
 
@@ -222,6 +229,16 @@ EpisodeCount = Annotated[StrictInt, Field(ge=1, le=MAX_EPISODES)]
 JsonObject = Annotated[dict[str, JsonValue], AfterValidator(_bounded_json)]
 
 
+def _current_format(v: Any) -> Any:
+    """Format ``/1`` (one policy for all seeds) is refused with what to do."""
+    if v == "resbench.submission/1":
+        raise PydanticCustomError(
+            "schema_version", "format resbench.submission/1 carried one seed's policy only; "
+            "rebuild the submission with `benchmark submit RUNS --policies` (format "
+            "resbench.submission/2: every seed's policy, each re-measured by verify)")
+    return v
+
+
 def _iso_text(v: Any) -> Any:
     """A date-time is written as ISO 8601 text; a bare number (a Unix time?) is refused."""
     if not isinstance(v, str):
@@ -301,32 +318,6 @@ class CurvePoint(_Model):
     """Evaluation episodes of this point (the protocol's curve subset; the last: the full set)."""
 
 
-class SeedResult(_Model):
-    """One root seed: its evaluation episodes and learning curve."""
-
-    seed: RootSeed
-    """Root seed in [0, 2³²)."""
-    train_episodes: Count
-    """Training budget (0 for fixed methods)."""
-    success_rate: Rate
-    """Success rate over ``episodes``: the seed's score."""
-    episodes: Annotated[list[Episode], Field(min_length=1, max_length=MAX_EPISODES)]
-    """The protocol's evaluation set, in order."""
-    curve: Annotated[list[CurvePoint], Field(min_length=1, max_length=MAX_CURVE_POINTS)]
-    """Learning curve; its last point is the score at the budget."""
-
-
-class CodeRef(_Model):
-    """The code that produced the records (``resbench.provenance.code_identity``)."""
-
-    source_hash: SourceHash
-    """Hash of the suite's source files."""
-    git_commit: GitCommit | None = None
-    """Commit, or null outside a git checkout."""
-    git_dirty: StrictBool = False
-    """Whether the tree had uncommitted changes."""
-
-
 class ArtifactFile(_Model):
     """One file of the policy artifact, stored beside the submission JSON."""
 
@@ -359,6 +350,40 @@ class Artifact(_Model):
             raise PydanticCustomError("artifact", "an artifact holds policy.json and "
                                                   "policy.safetensors")
         return self
+
+
+def seed_folder(seed: int) -> str:
+    """The folder beside the submission that holds seed ``seed``'s policy files."""
+    return f"seed-{seed}"
+
+
+class SeedResult(_Model):
+    """One root seed: its evaluation episodes, learning curve and (optionally) policy."""
+
+    seed: RootSeed
+    """Root seed in [0, 2³²)."""
+    train_episodes: Count
+    """Training budget (0 for fixed methods)."""
+    success_rate: Rate
+    """Success rate over ``episodes``: the seed's score."""
+    episodes: Annotated[list[Episode], Field(min_length=1, max_length=MAX_EPISODES)]
+    """The protocol's evaluation set, in order."""
+    curve: Annotated[list[CurvePoint], Field(min_length=1, max_length=MAX_CURVE_POINTS)]
+    """Learning curve; its last point is the score at the budget."""
+    artifact: Artifact | None = None
+    """This seed's saved policy, its files in the folder ``seed-<seed>/`` beside the submission
+    (every seed has one, or none has)."""
+
+
+class CodeRef(_Model):
+    """The code that produced the records (``resbench.provenance.code_identity``)."""
+
+    source_hash: SourceHash
+    """Hash of the suite's source files."""
+    git_commit: GitCommit | None = None
+    """Commit, or null outside a git checkout."""
+    git_dirty: StrictBool = False
+    """Whether the tree had uncommitted changes."""
 
 
 class TaskSpec(_Model):
@@ -421,7 +446,7 @@ class ResolvedSpec(_Model):
 class Submission(_Model):
     """A leaderboard submission (module docstring)."""
 
-    schema_version: Literal["resbench.submission/1"]
+    schema_version: Annotated[Literal["resbench.submission/2"], BeforeValidator(_current_format)]
     """Format of this file."""
     task: TaskRef
     """Task and spec hash."""
@@ -441,8 +466,6 @@ class Submission(_Model):
     """When the submission was built (ISO 8601 with a time zone)."""
     spec: ResolvedSpec
     """The records' resolved spec (hashed into ``task.spec_hash``)."""
-    artifact: Artifact | None = None
-    """Optional saved policy, for re-evaluation by ``leaderboard verify``."""
 
     @model_validator(mode="after")
     def _consistent(self) -> "Submission":
@@ -463,6 +486,16 @@ class Submission(_Model):
     def scores(self) -> list[float]:
         """Per-seed success rates, in ``seeds`` order."""
         return [s.success_rate for s in self.seeds]
+
+    @property
+    def has_policies(self) -> bool:
+        """Whether the submission carries every seed's policy (``verify`` can re-measure it)."""
+        return all(s.artifact is not None for s in self.seeds)
+
+    @property
+    def policy_class(self) -> str | None:
+        """The seeds' policy class, or ``None`` without policies."""
+        return self.seeds[0].artifact.policy_class if self.has_policies else None
 
 
 # ----------------------------------------------------------------------------- cross-field checks
@@ -504,6 +537,15 @@ def consistency_problems(sub: Submission) -> list[tuple[str, str]]:
     except ProtocolError as e:
         out.append(("spec.protocol", str(e)))
         return out
+    with_policy = [s.seed for s in sub.seeds if s.artifact is not None]
+    if with_policy and len(with_policy) != len(sub.seeds):
+        missing = [s.seed for s in sub.seeds if s.artifact is None]
+        out.append(("seeds", f"seeds {with_policy} carry a policy and seeds {missing} do not: "
+                    f"give every seed's policy (verify re-measures each) or none"))
+    classes = sorted({s.artifact.policy_class for s in sub.seeds if s.artifact is not None})
+    if len(classes) > 1:
+        out.append(("seeds", f"the seeds' policies are of {len(classes)} classes "
+                    f"({', '.join(classes)}); one configuration has one policy class"))
     seen: dict[int, int] = {}
     for i, s in enumerate(sub.seeds):
         where = f"seeds[{i}]"

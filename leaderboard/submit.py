@@ -7,16 +7,18 @@ records, records of mixed configurations or code, a seed given twice, and fewer 
 ``MIN_SEEDS`` (3) seeds: an IQM and its bootstrap CI over one or two runs say nothing, and the
 board would rank on noise.
 
-An optional artifact is a learner's checkpoint directory (a record's ``extra.checkpoint``): its
-``policy.json`` must name a registered policy class and come from the same spec as the records
-(or, for records of ``benchmark eval``, the spec the evaluated policy was trained under). Only its
-plain ``*.json`` and ``*.safetensors`` files are taken (never pickles or other files);
-``.safetensors`` files must parse as safetensors.
+Optionally every seed's policy (``policies``: seed → a learner's checkpoint directory, a
+record's ``extra.checkpoint``): each ``policy.json`` must name a registered policy class, the
+seed it is given for, and come from the same spec as the records (or, for records of ``benchmark
+eval``, the spec the evaluated policy was trained under). Only its plain ``*.json`` and
+``*.safetensors`` files are taken (never pickles or other files); the weights must be the network
+``policy.json`` describes (``architecture``). Policies for some seeds only are refused: ``verify``
+re-measures every seed a submission claims.
 
-``write_submission`` writes the artifact files beside the submission (each via a temp file, its
-SHA-256 checked again) and then the submission JSON, atomically; a reader who sees the JSON sees
-its artifact. It refuses to overwrite a different file of the same name (another submission's):
-give each submission its own folder.
+``write_submission`` writes seed ``s``'s files into ``seed-<s>/`` beside the submission (each via
+a temp file, its SHA-256 checked again) and then the submission JSON, atomically; a reader who
+sees the JSON sees its policies. It refuses to overwrite a different file of the same name
+(another submission's): give each submission its own folder.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import os
 import re
 import stat
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, Mapping, Sequence
 
 from pydantic import ValidationError
 
@@ -36,7 +38,7 @@ from resbench.args import UsageError
 from resbench.leaderboard.problems import error_problems
 from resbench.leaderboard.schema import (ARTIFACT_SUFFIXES, FILE_NAME_PATTERN, MAX_ARTIFACT_BYTES,
                                          MAX_FILES, MIN_SEEDS, POLICY_SIDECAR, SCHEMA_VERSION,
-                                         Submission)
+                                         Submission, seed_folder)
 from resbench.leaderboard.validate import (MAX_SIDECAR_BYTES, accepted_policy_specs,
                                            read_json_file, safetensors_problem)
 from resbench.results.records import RecordError, spec_difference, validate_record
@@ -59,7 +61,8 @@ def _one(records: Sequence[dict], what: str, get, hint: str) -> object:
 
 
 def build_submission(records: Iterable[dict], method_name: str, description: str = "",
-                     links: Sequence[str] = (), artifact_dir: Path | str | None = None,
+                     links: Sequence[str] = (),
+                     policies: Mapping[int, Path | str] | None = None,
                      created: dt.datetime | None = None) -> Submission:
     """The submission of ``records`` (module docstring), shown as ``method_name``.
 
@@ -68,7 +71,7 @@ def build_submission(records: Iterable[dict], method_name: str, description: str
         method_name: display name on the board (any text up to 80 characters).
         description: what the method is (up to 1000 characters).
         links: http(s) URLs (paper, code), at most 10.
-        artifact_dir: a checkpoint directory of one of the records' runs, or ``None``.
+        policies: seed → checkpoint directory of that seed's run, for every seed; or ``None``.
         created: submission time (default: now, UTC).
     """
     recs = list(records)
@@ -135,20 +138,25 @@ def build_submission(records: Iterable[dict], method_name: str, description: str
                  "git_dirty": any(bool(r["code"].get("git_dirty")) for r in recs)},
         "created": (created or dt.datetime.now(dt.timezone.utc)).isoformat(),
         "spec": first["spec"],
-        "artifact": None,
     }
     try:
         sub = Submission.model_validate(data)
     except ValidationError as e:
         raise SubmissionError(_first_problems(e, "the records do not make a valid submission")) \
             from None
-    if artifact_dir is None:
+    if policies is None:
         return sub
-    artifact = _artifact(Path(artifact_dir), sub)
+    missing = sorted(set(seeds) - set(policies))
+    if missing or set(policies) - set(seeds):
+        raise SubmissionError(f"policies for seeds {sorted(policies)}, records of seeds "
+                              f"{sorted(seeds)}: give every seed's policy (missing {missing})")
+    data = sub.to_json_dict()
+    for entry in data["seeds"]:
+        entry["artifact"] = _artifact(Path(policies[entry["seed"]]), sub, entry["seed"])
     try:
-        return Submission.model_validate({**sub.to_json_dict(), "artifact": artifact})
+        return Submission.model_validate(data)
     except ValidationError as e:
-        raise SubmissionError(_first_problems(e, f"--artifact {artifact_dir}")) from None
+        raise SubmissionError(_first_problems(e, "the policies")) from None
 
 
 def _first_problems(e: ValidationError, what: str) -> str:
@@ -185,6 +193,21 @@ def artifact_dir_of(path: Path | str) -> Path:
     return path
 
 
+def policies_of_records(records: Iterable[dict]) -> dict[int, Path]:
+    """Seed → the checkpoint directory its record names (``extra.checkpoint``); every record
+    must name one (``SubmissionError`` otherwise)."""
+    out: dict[int, Path] = {}
+    for r in records:
+        ckpt = (r.get("extra") or {}).get("checkpoint")
+        seed = r["cell"]["seed"]
+        if not ckpt:
+            raise SubmissionError(f"--policies: the record of seed {seed} names no saved policy "
+                                  f"(fixed methods, and runs without --out, save none); submit "
+                                  f"without --policies (claims only) or rerun that seed")
+        out[seed] = Path(ckpt)
+    return out
+
+
 def artifact_files(folder: Path, listed: object) -> list[Path]:
     """The files an artifact takes from a checkpoint directory: ``policy.json`` and the files
     it lists (``files``: the saved policy, not the training state), each a plain regular file
@@ -216,8 +239,8 @@ def _sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def _artifact(folder: Path, sub: Submission) -> dict:
-    where = f"--artifact {folder}"
+def _artifact(folder: Path, sub: Submission, seed: int) -> dict:
+    where = f"seed {seed}'s policy {folder}"
     meta, problems = read_json_file(folder / POLICY_SIDECAR, MAX_SIDECAR_BYTES)
     if problems or not isinstance(meta, dict):
         why = problems[0][1] if problems else "not a JSON object"
@@ -233,6 +256,9 @@ def _artifact(folder: Path, sub: Submission) -> dict:
         raise SubmissionError(f"{where}: the policy was trained on {meta.get('task')!r} spec "
                               f"{meta.get('spec_hash')!r}, not by these records' runs "
                               f"({sub.task.id} spec {' or '.join(sorted(allowed))})")
+    if meta.get("seed") != seed:
+        raise SubmissionError(f"{where}: the policy of seed {meta.get('seed')!r}, given for seed "
+                              f"{seed}")
     files = artifact_files(folder, meta.get("files"))
     if len(files) > MAX_FILES:
         raise SubmissionError(f"{where}: {len(files)} files; an artifact holds at most "
@@ -255,9 +281,10 @@ def _artifact(folder: Path, sub: Submission) -> dict:
 
 
 def write_submission(sub: Submission, out_path: Path | str,
-                     artifact_dir: Path | str | None = None) -> Path:
-    """Write ``sub`` to ``out_path`` (``.json``) and, if it has an artifact, copy the artifact's
-    files from ``artifact_dir`` beside it (module docstring). Returns ``out_path``."""
+                     policies: Mapping[int, Path | str] | None = None) -> Path:
+    """Write ``sub`` to ``out_path`` (``.json``) and, if it carries policies, copy seed ``s``'s
+    files from ``policies[s]`` into ``seed-<s>/`` beside it (module docstring). Returns
+    ``out_path``."""
     out = Path(out_path)
     if out.suffix != ".json":
         raise SubmissionError(f"--out {out}: a submission is a .json file")
@@ -265,22 +292,26 @@ def write_submission(sub: Submission, out_path: Path | str,
         raise SubmissionError(f"--out {out}: is a directory; give a file name like "
                               f"{out}/submission.json")
     copies: list[tuple[Path, Path, str, int]] = []
-    if sub.artifact is not None:
-        if artifact_dir is None:
-            raise SubmissionError("the submission has an artifact: pass the checkpoint "
-                                  "directory it was built from")
-        src_dir = Path(artifact_dir)
-        for f in sub.artifact.files:
-            src, dest = src_dir / f.name, out.parent / f.name
-            if dest.name == out.name:
-                raise SubmissionError(f"--out {out}: the name of an artifact file; name the "
-                                      f"submission otherwise (e.g. submission.json)")
-            if os.path.lexists(dest):
-                if dest.is_symlink() or not dest.is_file() or _sha256_file(dest) != f.sha256:
-                    raise SubmissionError(f"{dest} exists and is not this artifact's "
-                                          f"{f.name}; write each submission into its own folder")
-            else:
-                copies.append((src, dest, f.sha256, f.bytes))
+    if sub.has_policies:
+        if policies is None:
+            raise SubmissionError("the submission carries policies: pass the checkpoint "
+                                  "directories it was built from")
+        for s in sub.seeds:
+            src_dir, dest_dir = Path(policies[s.seed]), out.parent / seed_folder(s.seed)
+            if dest_dir.is_symlink() or (dest_dir.exists() and not dest_dir.is_dir()):
+                raise SubmissionError(f"{dest_dir} exists and is not a folder; write each "
+                                      f"submission into its own folder")
+            for f in s.artifact.files:
+                src, dest = src_dir / f.name, dest_dir / f.name
+                if os.path.lexists(dest):
+                    if dest.is_symlink() or not dest.is_file() or _sha256_file(dest) != f.sha256:
+                        raise SubmissionError(f"{dest} exists and is not seed {s.seed}'s "
+                                              f"{f.name}; write each submission into its own "
+                                              f"folder")
+                else:
+                    copies.append((src, dest, f.sha256, f.bytes))
+    for _, dest, _, _ in copies:
+        dest.parent.mkdir(parents=True, exist_ok=True)
     for src, dest, digest, size in copies:
         _copy_checked(src, dest, digest, size)
     with atomic_write(out) as fh:

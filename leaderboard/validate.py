@@ -11,12 +11,14 @@ with a ``(json_path, message)`` problem instead of raising:
    not valid Unicode;
 3. the models (``resbench.leaderboard.schema``): every pydantic error with its JSON path, e.g.
    ``seeds[2].episodes[4].success``, and the consistency checks;
-4. the artifact (only for a schema-valid submission): the policy class is a key of
-   ``POLICY_LOADERS``; every file is a regular file (not a symlink) directly in the submission's
-   folder, of the stated size and SHA-256; ``.safetensors`` files have a well-formed header
+4. the seeds' policies (only for a schema-valid submission): the policy class is a key of
+   ``POLICY_LOADERS``; seed ``s``'s files are in ``seed-<s>/`` beside the submission, a real
+   folder (not a symlink) holding exactly the listed files, each a regular file (not a symlink)
+   of the stated size and SHA-256; ``.safetensors`` files have a well-formed header
    whose tensors tile the file (``architecture.read_header``: only the header is read — no tensor
    is loaded, nothing is unpickled or imported); ``.json`` files are JSON objects read as in
-   step 2; ``policy.json`` names the same class and, where it says, the same task and spec hash;
+   step 2; ``policy.json`` names the same class, the seed it is filed under and, where it says,
+   the same task and spec hash; no two seeds share one weight file;
 5. the architecture: the tensor shapes of ``policy.safetensors`` are exactly the network that
    ``policy.json`` describes, within the schema's parameter cap
    (``architecture.check_architecture``) — so a loader never allocates more than the weights
@@ -40,7 +42,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from resbench.leaderboard.problems import error_problems, json_path, safe_text
-from resbench.leaderboard.schema import POLICY_SIDECAR, POLICY_WEIGHTS, Submission
+from resbench.leaderboard.schema import POLICY_SIDECAR, POLICY_WEIGHTS, Submission, seed_folder
 
 MAX_SUBMISSION_BYTES = 20 * 2 ** 20
 """Largest submission file (20 MiB: 100 seeds × 1,000 episodes fit comfortably)."""
@@ -233,60 +235,93 @@ def safetensors_problem(path: Path) -> str | None:
 
 
 def artifact_problems(sub: Submission, folder: Path | str) -> list[Problem]:
-    """Problems of ``sub.artifact``'s files in ``folder`` (step 4 of the module docstring)."""
-    art = sub.artifact
-    if art is None:
-        return []
+    """Problems of the seeds' policies in ``folder`` (steps 4–5 of the module docstring): each
+    seed's files in ``folder/seed-<seed>/``, a real folder holding exactly those files; no two
+    seeds with the same weights (one policy claimed as several seeds' runs)."""
     from resbench.baselines.methods import POLICY_LOADERS
     out: list[Problem] = []
-    if art.policy_class not in POLICY_LOADERS:
-        out.append(("artifact.policy_class", f"{art.policy_class!r} is not a registered policy "
-                    f"class; known: {', '.join(sorted(POLICY_LOADERS))}"))
     folder = Path(folder)
-    real_folder = folder.resolve()
-    for i, f in enumerate(art.files):
-        where = f"artifact.files[{i}]"
-        p = folder / f.name
-        try:
-            st = os.lstat(p)
-        except FileNotFoundError:
-            out.append((f"{where}.name", f"no file {f.name} beside the submission (in "
-                        f"{safe_text(str(folder))})"))
+    weights: dict[str, int] = {}
+    for i, s in enumerate(sub.seeds):
+        art = s.artifact
+        if art is None:
             continue
-        except OSError as e:
-            out.append((f"{where}.name", f"cannot read {f.name}: {e.strerror}"))
+        where = f"seeds[{i}].artifact"
+        if art.policy_class not in POLICY_LOADERS:
+            out.append((f"{where}.policy_class", f"{art.policy_class!r} is not a registered "
+                        f"policy class; known: {', '.join(sorted(POLICY_LOADERS))}"))
             continue
-        if stat.S_ISLNK(st.st_mode) or not stat.S_ISREG(st.st_mode):
-            out.append((f"{where}.name", f"{f.name} is a symbolic link or not a regular file; "
-                        f"artifact files are plain files beside the submission"))
+        problems = _seed_folder_problems(sub, s, folder, where)
+        out.extend(problems)
+        if problems:
             continue
-        if p.resolve().parent != real_folder:
-            out.append((f"{where}.name", f"{f.name} resolves outside the submission's folder"))
-            continue
-        if st.st_size != f.bytes:
-            out.append((f"{where}.bytes", f"{f.name} has {st.st_size} bytes, {f.bytes} stated"))
-            continue
-        try:
-            fd = _open_plain(p)
-        except OSError as e:
-            out.append((f"{where}.name", f"cannot open {f.name}: {safe_text(str(e), 120)}"))
-            continue
-        try:
-            digest = sha256_of(fd)
-        finally:
-            os.close(fd)
-        if digest != f.sha256:
-            out.append((f"{where}.sha256", f"{f.name} has SHA-256 {digest}, not the stated one"))
-            continue
-        if f.name.endswith(".safetensors"):
-            why = safetensors_problem(p)
-            if why:
-                out.append((f"{where}.name", f"{f.name}: {why}"))
-        else:
-            out.extend(_sidecar_problems(sub, p, where))
-    if not out:
-        out.extend(architecture_problems(art.policy_class, folder, "artifact"))
+        digest = next(f.sha256 for f in art.files if f.name == POLICY_WEIGHTS)
+        if digest in weights:
+            out.append((f"{where}.files", f"seed {s.seed}'s weights are seed {weights[digest]}'s "
+                        f"(the same file): each seed's claim is its own run's policy"))
+        weights.setdefault(digest, s.seed)
     return out
+
+
+def _seed_folder_problems(sub: Submission, s, folder: Path, where: str) -> list[Problem]:
+    art = s.artifact
+    name = seed_folder(s.seed)
+    d = folder / name
+    try:
+        st = os.lstat(d)
+    except FileNotFoundError:
+        return [(where, f"no folder {name}/ beside the submission (in {safe_text(str(folder))})"
+                 f" holding seed {s.seed}'s policy")]
+    except OSError as e:
+        return [(where, f"cannot read {name}/: {e.strerror}")]
+    if stat.S_ISLNK(st.st_mode) or not stat.S_ISDIR(st.st_mode) \
+            or d.resolve().parent != folder.resolve():
+        return [(where, f"{name} is a symbolic link or not a folder; a seed's policy files are "
+                        f"plain files in a plain folder beside the submission")]
+    listed = {f.name for f in art.files}
+    try:
+        present = set(os.listdir(d))
+    except OSError as e:
+        return [(where, f"cannot list {name}/: {e.strerror}")]
+    if present != listed:
+        extra, missing = sorted(present - listed), sorted(listed - present)
+        what = "; ".join(x for x in (
+            f"unlisted {', '.join(safe_text(n, 40) for n in extra[:3])}" if extra else "",
+            f"missing {', '.join(missing[:3])}" if missing else "") if x)
+        return [(where, f"{name}/ must hold exactly the files listed ({what})")]
+    out: list[Problem] = []
+    for j, f in enumerate(art.files):
+        out.extend(_file_problems(sub, s, d, f, f"{where}.files[{j}]"))
+    if not out:
+        out.extend(architecture_problems(art.policy_class, d, where))
+    return out
+
+
+def _file_problems(sub: Submission, s, d: Path, f, where: str) -> list[Problem]:
+    p = d / f.name
+    try:
+        st = os.lstat(p)
+    except OSError as e:
+        return [(f"{where}.name", f"cannot read {f.name}: {e.strerror}")]
+    if stat.S_ISLNK(st.st_mode) or not stat.S_ISREG(st.st_mode):
+        return [(f"{where}.name", f"{f.name} is a symbolic link or not a regular file; "
+                 f"artifact files are plain files")]
+    if st.st_size != f.bytes:
+        return [(f"{where}.bytes", f"{f.name} has {st.st_size} bytes, {f.bytes} stated")]
+    try:
+        fd = _open_plain(p)
+    except OSError as e:
+        return [(f"{where}.name", f"cannot open {f.name}: {safe_text(str(e), 120)}")]
+    try:
+        digest = sha256_of(fd)
+    finally:
+        os.close(fd)
+    if digest != f.sha256:
+        return [(f"{where}.sha256", f"{f.name} has SHA-256 {digest}, not the stated one")]
+    if f.name.endswith(".safetensors"):
+        why = safetensors_problem(p)
+        return [(f"{where}.name", f"{f.name}: {why}")] if why else []
+    return _sidecar_problems(sub, s, p, where)
 
 
 def architecture_problems(policy_class: str, folder: Path, where: str) -> list[Problem]:
@@ -316,7 +351,7 @@ def accepted_policy_specs(sub: Submission) -> set[str]:
     return out
 
 
-def _sidecar_problems(sub: Submission, path: Path, where: str) -> list[Problem]:
+def _sidecar_problems(sub: Submission, s, path: Path, where: str) -> list[Problem]:
     obj, problems = read_json_file(path, MAX_SIDECAR_BYTES)
     if problems:
         return [(f"{where}.name", f"{path.name}: {m}") for _, m in problems]
@@ -325,14 +360,17 @@ def _sidecar_problems(sub: Submission, path: Path, where: str) -> list[Problem]:
     if path.name != POLICY_SIDECAR:
         return []
     out = []
-    art = sub.artifact
+    art = s.artifact
     if obj.get("policy_class") != art.policy_class:
         out.append((f"{where}.name", f"policy.json names policy class "
-                    f"{safe_text(repr(obj.get('policy_class')), 60)}, artifact.policy_class is "
-                    f"{art.policy_class!r}"))
+                    f"{safe_text(repr(obj.get('policy_class')), 60)}, the artifact's "
+                    f"policy_class is {art.policy_class!r}"))
     if "task" in obj and obj["task"] != sub.task.id:
         out.append((f"{where}.name", f"policy.json was trained on task "
                     f"{safe_text(repr(obj['task']), 60)}, the submission is of {sub.task.id}"))
+    if obj.get("seed") != s.seed:
+        out.append((f"{where}.name", f"policy.json is the policy of seed "
+                    f"{safe_text(repr(obj.get('seed')), 30)}, filed as seed {s.seed}'s"))
     allowed = accepted_policy_specs(sub)
     if "spec_hash" in obj and obj["spec_hash"] not in allowed:
         out.append((f"{where}.name", f"policy.json comes from spec "

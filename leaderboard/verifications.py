@@ -4,29 +4,27 @@ Format: one JSON object keyed by the submission's path relative to the board's S
 in POSIX form — for a flat folder simply its file name — each value an object::
 
     {
-      "alice.json": {
-        "verified": true,                  # the claimed score lies inside the re-measured CI
-        "claimed": 0.62,                   # the score the submission claims (see "seed")
-        "remeasured_ci": [0.55, 0.71],     # 95 % CI of the score re-measured on hidden seeds
-        "seed": 3,                         # optional: the seed whose policy (the artifact) was
-                                           #   re-measured; "claimed" is then that seed's
-                                           #   success rate, without it the IQM across seeds
-        "remeasured": 0.63,                # optional: the re-measured score
-        "hidden_episodes": 100,            # optional: hidden episodes re-measured
-        "submission_sha256": "…64 hex…",   # optional: SHA-256 of the submission file verified
-        "checked": "2025-01-01T00:00:00Z", # optional: when
-        "detail": "…"                      # optional: text, e.g. why it could not be verified
-      },
-      "bob/submission.json": {"verified": false, "claimed": 0.9, "remeasured_ci": null,
-                              "detail": "no artifact"}
+      "rvg/submission.json": {
+        "verified": true,                    # Holm rejects none of the seeds' hypotheses
+        "test": "fisher-exact per seed + exact stratified pooled, holm, alpha 0.05",
+        "alpha": 0.05,
+        "seeds": [{"seed": 0,
+                   "claimed_successes": 23, "public_episodes": 50,   # the submission's claim
+                   "hidden_successes": 95, "hidden_episodes": 200,  # the re-measurement
+                   "p_value": 0.71, "rejected": false}, …],         # every seed it claims
+        "pooled_p": 0.64,
+        "submission_sha256": "…64 hex…",     # the file that was verified
+        "checked": "2026-12-24T00:00:00Z",
+        "detail": "…"
+      }
     }
 
-Rules (checked when read): ``verified`` true needs ``remeasured_ci`` with
-``lo <= claimed <= hi``; rates lie in [0, 1] and ``lo <= hi``; unknown fields are refused. The
-board marks a row verified only if its entry says so, its ``claimed`` equals the submission's own
-number (the success rate of ``seed``, or the IQM the board computes) to 1e-9 and, when
-``submission_sha256`` is given, the file's SHA-256 matches — so an entry never vouches for a
-submission edited after it was verified.
+Rules (checked when read): unknown fields are refused; counts lie in ``[0, episodes]``; each seed
+once; ``verified`` is what ``agreement`` decides from the counts (a hand-edited ``true`` beside
+disagreeing counts is refused). The board marks a row verified only if its entry says so, its
+``submission_sha256`` is the file's and its seeds' claimed counts are the file's own — so an
+entry never vouches for a submission edited after it was verified. The board's score is the
+re-measured one: per seed ``hidden_successes / hidden_episodes``.
 """
 
 from __future__ import annotations
@@ -40,57 +38,89 @@ from pydantic import (AwareDatetime, BaseModel, ConfigDict, Field, RootModel, St
 from pydantic_core import PydanticCustomError
 
 from resbench.args import UsageError
+from resbench.leaderboard.agreement import SeedCounts, agreement
 from resbench.leaderboard.problems import error_problems
-from resbench.leaderboard.schema import Description, Rate, RootSeed, Sha256, check_text
+from resbench.leaderboard.schema import (MAX_EPISODES, MAX_SEEDS, Description, Rate, RootSeed,
+                                         Sha256, check_text)
 from resbench.core.atomic import atomic_write
 
-MAX_HIDDEN_EPISODES = 10 ** 7
+MAX_HIDDEN_EPISODES = 10 ** 6
 MAX_VERIFICATIONS_BYTES = 10 * 2 ** 20
 MAX_ENTRIES = 10_000
-CLAIM_TOL = 1e-9
-"""An entry's ``claimed`` must equal the submission's number to this tolerance."""
+Count = Annotated[StrictInt, Field(ge=0, le=MAX_HIDDEN_EPISODES)]
+Positive = Annotated[StrictInt, Field(ge=1, le=MAX_HIDDEN_EPISODES)]
 
 
-class VerificationEntry(BaseModel):
-    """The outcome of verifying one submission (module docstring)."""
-
+class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True)
 
+
+class SeedCheck(_Model):
+    """One seed's claim and re-measurement."""
+
+    seed: RootSeed
+    claimed_successes: Count
+    """Successes the submission claims on the public evaluation set."""
+    public_episodes: Annotated[StrictInt, Field(ge=1, le=MAX_EPISODES)]
+    hidden_successes: Count
+    """Successes of the seed's policy on its hidden episodes."""
+    hidden_episodes: Positive
+    p_value: Rate
+    """Two-sided Fisher exact p-value of this seed."""
+    rejected: StrictBool
+    """Whether Holm rejects this seed's hypothesis."""
+
+    @model_validator(mode="after")
+    def _counts(self) -> "SeedCheck":
+        if self.claimed_successes > self.public_episodes or \
+                self.hidden_successes > self.hidden_episodes:
+            raise PydanticCustomError("counts", "successes cannot exceed episodes")
+        return self
+
+    @property
+    def remeasured(self) -> float:
+        """The re-measured success rate."""
+        return self.hidden_successes / self.hidden_episodes
+
+
+class VerificationEntry(_Model):
+    """The outcome of verifying one submission (module docstring)."""
+
     verified: StrictBool
-    """True when the claimed score lies inside the re-measured confidence interval."""
-    claimed: Rate
-    """The score the submission claims: the success rate of ``seed``, or the IQM."""
-    remeasured_ci: tuple[Rate, Rate] | None = None
-    """``[lo, hi]``: the 95 % CI of the score re-measured on hidden seeds; null if none."""
-    seed: RootSeed | None = None
-    """The seed whose policy was re-measured (``claimed`` is its success rate); ``None``: the
-    claim is the IQM across seeds."""
-    remeasured: Rate | None = None
-    """The re-measured score."""
-    hidden_episodes: Annotated[StrictInt, Field(ge=1, le=MAX_HIDDEN_EPISODES)] | None = None
-    """Hidden evaluation episodes re-measured."""
-    submission_sha256: Sha256 | None = None
+    """True when the test rejects none of the seeds' claims (nor the pooled one)."""
+    test: Annotated[str, StringConstraints(max_length=200)]
+    """The test's name (``agreement.TEST_NAME``)."""
+    alpha: Annotated[float, Field(gt=0, lt=1)]
+    """Family-wise error level."""
+    seeds: Annotated[list[SeedCheck], Field(min_length=1, max_length=MAX_SEEDS)]
+    """Every seed the submission claims."""
+    pooled_p: Rate
+    """Two-sided p-value of the pooled test."""
+    submission_sha256: Sha256
     """SHA-256 of the submission file that was verified."""
-    checked: AwareDatetime | None = None
+    checked: AwareDatetime
     """When it was verified."""
     detail: Description = ""
-    """Free text (e.g. why verification failed)."""
+    """Free text: what was found."""
 
     @model_validator(mode="after")
     def _rules(self) -> "VerificationEntry":
-        ci = self.remeasured_ci
-        if ci is not None and ci[0] > ci[1]:
-            raise PydanticCustomError("ci", "remeasured_ci must be [lo, hi] with lo <= hi")
-        if self.verified and (ci is None or not ci[0] <= self.claimed <= ci[1]):
-            raise PydanticCustomError("verified", "verified is true only when claimed lies in "
-                                                  "remeasured_ci")
+        if len({s.seed for s in self.seeds}) != len(self.seeds):
+            raise PydanticCustomError("seeds", "each seed once")
+        decided = agreement([SeedCounts(s.seed, s.claimed_successes, s.public_episodes,
+                                        s.hidden_successes, s.hidden_episodes)
+                             for s in self.seeds], self.alpha).verified
+        if decided != self.verified:
+            raise PydanticCustomError("verified", "verified must be what the test decides from "
+                                                  "the counts ({decided})",
+                                      {"decided": decided})
         return self
 
-
-def claimed_score(entry: VerificationEntry, seeds: dict[int, float], iqm: float) -> float | None:
-    """What ``entry.claimed`` must equal for a submission with per-seed rates ``seeds`` and IQM
-    ``iqm``: the rate of ``entry.seed``, or the IQM; ``None`` if that seed is not listed."""
-    return iqm if entry.seed is None else seeds.get(entry.seed)
+    def vouches_for(self, sha256: str, claimed: dict[int, tuple[int, int]]) -> bool:
+        """Whether this entry is about the file with ``sha256`` whose seeds claim
+        ``claimed[seed] = (successes, episodes)``."""
+        return (self.submission_sha256 == sha256 and
+                {s.seed: (s.claimed_successes, s.public_episodes) for s in self.seeds} == claimed)
 
 
 class VerificationError(UsageError):

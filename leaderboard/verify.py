@@ -1,56 +1,80 @@
-"""``benchmark leaderboard verify``: re-measure a submission's policy on hidden seeds.
+"""``benchmark leaderboard verify``: re-measure every seed's policy on hidden episodes.
 
 What is checked
 ---------------
-A submission claims per-seed success rates on the protocol's public evaluation set; its
-optional artifact is the policy of one of those seeds (``policy.json`` says which). ``verify``
+A submission claims per seed the outcomes of the protocol's public evaluation episodes and
+carries each seed's policy (``seed-<s>/``, ``resbench.leaderboard.schema``). ``verify``
 
-1. validates the file and its artifact (``validate.validate_file``: nothing in it is executed or
-   unpickled; the policy class must be one of ``POLICY_LOADERS``);
+1. validates the file and its policies (``validate.validate_file``: nothing in it is executed or
+   unpickled; the policy class must be one of ``POLICY_LOADERS``; the weights must be the network
+   ``policy.json`` describes, within the schema's caps — ``architecture``);
 2. requires the submission's task spec to be the benchmark's own (the registered task with its
    default config, resolved now) — a policy scored on a modified task is not on this board;
-3. loads the policy with its registered loader and runs it, on the submission's engine, on
-   ``hidden_sets`` × ``eval_episodes`` **hidden** episodes: reset seeds of the protocol's HIDDEN
-   stream (``Protocol.hidden_seeds``) for roots derived from a secret the board operator holds::
+3. per seed ``s``, loads that seed's policy with its registered loader and runs it, on the
+   submission's engine, on ``hidden_sets`` × ``eval_episodes`` **hidden** episodes of its own:
+   reset seeds of the protocol's HIDDEN stream (``Protocol.hidden_seeds``) for roots derived from
+   a secret the board operator holds::
 
-       root_k = int.from_bytes(HMAC-SHA256(secret, "resbench-hidden/<task id>/<k>")[:4], "big")
+       root_{s,k} = int.from_bytes(HMAC-SHA256(secret, "resbench-hidden/<task>/seed-<s>/<k>")[:4],
+                                   "big")
 
    so neither the repository nor the submission can know them;
-4. computes the 95 % Wilson score interval of the re-measured success rate (a binomial
-   proportion over all hidden episodes; it is exact enough at 100 episodes and, unlike a
-   percentile bootstrap, not degenerate at 0 or 1), and marks the entry **verified** when the
-   claimed success rate of the artifact's seed lies inside it.
+4. tests the claims of all seeds against the re-measurements with one test that controls the
+   family-wise error over the seeds (``resbench.leaderboard.agreement``: per-seed Fisher exact
+   tests plus a pooled exact stratified test, Holm–Bonferroni at α = 0.05). The entry is
+   **verified** when no hypothesis is rejected.
+
+Hidden episodes per seed: ``HIDDEN_SETS`` × 50 = 200 by default. Measured by
+``python -m resbench.leaderboard.power`` (``results/leaderboard/verify_power.json``): with 200 the
+false-alarm rate on honest submissions is ≈ 1–4 % (≤ 5 % by construction), the partial-inflation
+cheat (seed 0 honest, the others claimed at 0.9) is caught in ≈ 100 % of trials, and a +0.1
+claim on every seed in ≈ 40–90 % only — the claims are themselves 50-episode samples, so no
+number of hidden episodes makes that cheat reliably visible (500 raise it by ≈ 0.05–0.15). The
+board never ranks the claim: its score is the re-measured one.
 
 The result is one entry of the verification file (``resbench.leaderboard.verifications``),
-written atomically and merged into an existing file.
+written atomically and merged into an existing file. Exit status (``cmd_verify``): 0 verified,
+1 not verified (the entry is written either way), 2 for a file that cannot be verified (invalid,
+no policies, another task config, a policy that does not load).
 """
 
 from __future__ import annotations
 
+import datetime as dt
 import hashlib
 import hmac
 import math
 import os
 from pathlib import Path
+from typing import Callable, Sequence
 
 from resbench.args import UsageError
-from resbench.leaderboard.schema import POLICY_SIDECAR
+from resbench.leaderboard.agreement import ALPHA, TEST_NAME, SeedCounts, agreement
+from resbench.leaderboard.schema import Submission, seed_folder
 from resbench.leaderboard.validate import validate_file
 
 SECRET_ENV = "RESBENCH_BOARD_SECRET"
 """Environment variable holding the operator's secret (or use ``--secret-file``)."""
+HIDDEN_SETS = 4
+"""Hidden sets of ``eval_episodes`` (50) episodes per seed: 200 hidden episodes (module
+docstring)."""
 Z95 = 1.959963984540054
+
+RunPolicy = Callable[[Submission, Path, int, Sequence[int]], list[bool]]
+"""``(submission, folder, seed, reset seeds) -> successes``: runs seed ``seed``'s policy."""
 
 
 class VerifyError(UsageError):
     """A submission that cannot be verified as asked; the message says why."""
 
 
-def hidden_root(secret: bytes, task_id: str, k: int) -> int:
-    """Root seed of hidden set ``k`` of ``task_id`` (module docstring), in [0, 2³²)."""
+def hidden_root(secret: bytes, task_id: str, seed: int, k: int) -> int:
+    """Root of hidden set ``k`` of seed ``seed``'s policy on ``task_id`` (module docstring), in
+    [0, 2³²)."""
     if not secret:
         raise VerifyError("the board secret is empty")
-    mac = hmac.new(secret, f"resbench-hidden/{task_id}/{k}".encode(), hashlib.sha256)
+    mac = hmac.new(secret, f"resbench-hidden/{task_id}/seed-{seed}/{k}".encode(),
+                   hashlib.sha256)
     return int.from_bytes(mac.digest()[:4], "big")
 
 
@@ -100,72 +124,96 @@ def _standard_task(sub) -> None:
                           f"its default config is verified")
 
 
-def verify_submission(path: Path | str, secret: bytes, hidden_sets: int = 2,
-                      progress=None) -> dict:
-    """Re-measure the submission at ``path``; return its verification entry (module docstring).
-
-    Raises ``VerifyError`` when the file is invalid, has no artifact, or is not on the
-    benchmark's task.
-    """
+def run_policy(sub: Submission, folder: Path, seed: int, reset_seeds: Sequence[int],
+               progress=None) -> list[bool]:
+    """Load seed ``seed``'s policy from ``folder/seed-<seed>/`` with its registered loader and
+    run it on the submission's engine on ``reset_seeds``; the episodes' successes."""
     from resbench.baselines.base import evaluate
     from resbench.baselines.methods import POLICY_LOADERS
     from resbench.cell import Cell, ResolvedCell
+    from resbench.core.entry_points import load_entry_point
     from resbench.datasets import demos_for
     from resbench.runner import build_task_config, make_env_factory
-    from resbench.core.entry_points import load_entry_point
-
-    path = Path(path)
-    if not 1 <= hidden_sets <= 20:
-        raise VerifyError(f"--hidden-sets {hidden_sets}: must be in [1, 20]")
-    raw = path.read_bytes() if path.is_file() else b""
-    sub, problems = validate_file(path)
-    if sub is None:
-        first = "; ".join(f"{p}: {m}" for p, m in problems[:3])
-        raise VerifyError(f"{path} is not a valid submission ({len(problems)} problem(s): "
-                          f"{first}); run `benchmark leaderboard validate {path}`")
-    if sub.artifact is None:
-        raise VerifyError(f"{path} has no policy artifact: only claimed numbers, nothing to "
-                          f"re-measure (benchmark submit --artifact CHECKPOINT)")
-    _standard_task(sub)
-    folder = path.parent
-    from resbench.leaderboard.validate import MAX_SIDECAR_BYTES, read_json_file
-    side = folder / POLICY_SIDECAR
-    meta, problems = read_json_file(side, MAX_SIDECAR_BYTES)
-    if problems or not isinstance(meta, dict):
-        raise VerifyError(f"{side}: {problems[:1] or 'not a JSON object'}")
-    seed = meta.get("seed")
-    claimed = {s.seed: s.success_rate for s in sub.seeds}
-    if seed not in claimed:
-        raise VerifyError(f"the artifact is the policy of seed {seed!r}, which the submission "
-                          f"does not list (seeds {sorted(claimed)})")
     spec = sub.spec.model_dump(mode="json", by_alias=True)
     rc = ResolvedCell(cell=Cell(task=spec["task"]["id"], method=spec["method"]["name"],
                                 backend=spec["backend"], seed=seed),
                       task=spec["task"], method=spec["method"], protocol=spec["protocol"])
     tspec, cfg = build_task_config(rc)
-    loader = load_entry_point(POLICY_LOADERS[sub.artifact.policy_class])
+    loader = load_entry_point(POLICY_LOADERS[sub.policy_class])
     try:
-        policy, _ = loader(folder, lambda n, s: demos_for(tspec, cfg, n, s),
-                           cfg.episode_steps)
+        policy, _ = loader(folder / seed_folder(seed),
+                           lambda n, s: demos_for(tspec, cfg, n, s), cfg.episode_steps)
     except ValueError as e:
-        raise VerifyError(f"{path}: the artifact does not load: {e}") from None
-    protocol = rc.protocol_obj
-    seeds = [s for k in range(hidden_sets)
-             for s in protocol.hidden_seeds(hidden_root(secret, rc.cell.task, k))]
+        raise VerifyError(f"seed {seed}'s policy does not load: {e}") from None
     env = make_env_factory(rc)()
     try:
-        outs = evaluate(env, policy, seeds, progress)
+        return [bool(o.success) for o in evaluate(env, policy, list(reset_seeds), progress)]
     finally:
         env.close()
-    wins = sum(o.success for o in outs)
-    lo, hi = wilson_interval(wins, len(outs))
-    c = claimed[seed]
-    return {"verified": bool(lo <= c <= hi), "claimed": c, "remeasured": wins / len(outs),
-            "remeasured_ci": [lo, hi], "hidden_episodes": len(outs), "seed": seed,
-            "submission_sha256": hashlib.sha256(raw).hexdigest(),
-            "detail": f"seed {seed}'s policy: claimed {c:.3f} on the public set, "
-                      f"{wins}/{len(outs)} on hidden episodes, 95% Wilson CI "
-                      f"[{lo:.3f}, {hi:.3f}]"}
+
+
+def entry_of(sub: Submission, submission_sha256: str,
+             hidden: dict[int, tuple[int, int]], checked: dt.datetime | None = None) -> dict:
+    """The verification entry (``verifications.VerificationEntry`` fields) of ``sub`` given the
+    re-measured ``hidden[seed] = (successes, episodes)`` of every seed."""
+    counts = [SeedCounts(s.seed, sum(e.success for e in s.episodes), len(s.episodes),
+                         *hidden[s.seed]) for s in sub.seeds]
+    a = agreement(counts, ALPHA)
+    seeds = [{"seed": c.seed, "claimed_successes": c.claimed_successes,
+              "public_episodes": c.public_episodes, "hidden_successes": c.hidden_successes,
+              "hidden_episodes": c.hidden_episodes, "p_value": p,
+              "rejected": c.seed in a.rejected_seeds}
+             for c, p in zip(counts, a.seed_p)]
+    shown = ", ".join(f"seed {c.seed} {c.claimed_successes}/{c.public_episodes} vs "
+                      f"{c.hidden_successes}/{c.hidden_episodes}" for c in counts[:6])
+    why = ("claims agree with the re-measurements" if a.verified else
+           "disagree: " + ", ".join([f"seed {s}" for s in a.rejected_seeds]
+                                    + (["pooled over the seeds"] if a.pooled_rejected else [])))
+    return {"verified": a.verified, "test": TEST_NAME, "alpha": a.alpha, "seeds": seeds,
+            "pooled_p": a.pooled_p, "submission_sha256": submission_sha256,
+            "checked": (checked or dt.datetime.now(dt.timezone.utc)).isoformat(),
+            "detail": f"{why} (claimed public vs hidden successes: {shown}"
+                      f"{', …' if len(counts) > 6 else ''}; smallest p "
+                      f"{min(a.seed_p + (a.pooled_p,)):.2g})"}
+
+
+def verify_submission(path: Path | str, secret: bytes, hidden_sets: int = HIDDEN_SETS,
+                      progress=None, runner: RunPolicy | None = None) -> dict:
+    """Re-measure every seed of the submission at ``path``; return its verification entry
+    (module docstring). ``runner`` runs one seed's policy (default ``run_policy``: its loader on
+    the real engine; tests pass a simulated one).
+
+    Raises ``VerifyError`` when the file is invalid, has no policies, or is not on the
+    benchmark's task.
+    """
+    path = Path(path)
+    if not 1 <= hidden_sets <= 40:
+        raise VerifyError(f"--hidden-sets {hidden_sets}: must be in [1, 40]")
+    sub, problems = validate_file(path)
+    if sub is None:
+        first = "; ".join(f"{p}: {m}" for p, m in problems[:3])
+        raise VerifyError(f"{path} is not a valid submission ({len(problems)} problem(s): "
+                          f"{first}); run `benchmark leaderboard validate {path}`")
+    if not sub.has_policies:
+        raise VerifyError(f"{path} carries no policies: only claimed numbers, nothing to "
+                          f"re-measure (benchmark submit RUNS --policies)")
+    raw = path.read_bytes()
+    _standard_task(sub)
+    from resbench.protocol import Protocol
+    p = sub.spec.protocol
+    protocol = Protocol(eval_episodes=p.eval_episodes, curve_every=p.curve_every,
+                        curve_episodes=p.curve_episodes)
+    run = runner or (lambda s, f, seed, seeds: run_policy(s, f, seed, seeds, progress))
+    hidden: dict[int, tuple[int, int]] = {}
+    for s in sub.seeds:
+        seeds = [x for k in range(hidden_sets)
+                 for x in protocol.hidden_seeds(hidden_root(secret, sub.task.id, s.seed, k))]
+        outcomes = run(sub, path.parent, s.seed, seeds)
+        if len(outcomes) != len(seeds):
+            raise VerifyError(f"seed {s.seed}: {len(outcomes)} outcomes for {len(seeds)} "
+                              f"hidden episodes")
+        hidden[s.seed] = (sum(bool(o) for o in outcomes), len(seeds))
+    return entry_of(sub, hashlib.sha256(raw).hexdigest(), hidden)
 
 
 def add_verify_args(p) -> None:
@@ -174,8 +222,9 @@ def add_verify_args(p) -> None:
     p.add_argument("file", metavar="SUBMISSION.json")
     p.add_argument("--secret-file", metavar="FILE",
                    help=f"the board operator's secret (default: ${SECRET_ENV})")
-    p.add_argument("--hidden-sets", type=positive_int, default=2, metavar="K",
-                   help="hidden sets of the protocol's eval_episodes each (default 2)")
+    p.add_argument("--hidden-sets", type=positive_int, default=HIDDEN_SETS, metavar="K",
+                   help=f"hidden sets of the protocol's eval_episodes per seed (default "
+                        f"{HIDDEN_SETS}: 200 hidden episodes per seed)")
     p.add_argument("--out", required=True, metavar="verifications.json",
                    help="verification file to write or update (read by leaderboard build)")
     p.add_argument("--key", metavar="NAME",
@@ -185,7 +234,8 @@ def add_verify_args(p) -> None:
 
 
 def cmd_verify(args) -> int:
-    """Verify one submission and merge its entry into ``--out``; prints the outcome."""
+    """Verify one submission and merge its entry into ``--out``; prints the outcome. Exit 0
+    verified, 1 not verified (a script can gate on it); refusals raise ``VerifyError`` (2)."""
     from resbench.leaderboard.verifications import (VerificationEntry, load_verifications,
                                                     write_verifications)
     secret = read_secret(args.secret_file)
@@ -193,8 +243,8 @@ def cmd_verify(args) -> int:
     entries = load_verifications(out) if out.exists() else {}
     entry = verify_submission(args.file, secret, args.hidden_sets)
     key = args.key or Path(args.file).name
-    entries[key] = VerificationEntry(**entry)
+    entries[key] = VerificationEntry.model_validate(entry)
     write_verifications(out, entries)
     print(f"{key}: {'VERIFIED' if entry['verified'] else 'NOT verified'} — {entry['detail']}")
     print(f"verification -> {out}")
-    return 0
+    return 0 if entry["verified"] else 1

@@ -28,5 +28,5 @@ def learner_records():
 
 @pytest.fixture
 def checkpoint(tmp_path, learner_records):
-    """A checkpoint directory of ``learner_records``' configuration."""
-    return lh.fake_checkpoint(tmp_path / "ckpt", learner_records[0])
+    """Seed → a checkpoint directory of that seed of ``learner_records``' configuration."""
+    return lh.checkpoints(tmp_path / "ckpt", learner_records)

@@ -65,11 +65,18 @@ def fake_checkpoint(folder: Path, rec: dict, policy_class: str = "residual-sac",
     return folder
 
 
+def checkpoints(folder: Path, recs: list[dict], **kw) -> dict[int, Path]:
+    """A fake checkpoint per record (``folder/seed<s>``), each seed's weights its own values."""
+    return {r["cell"]["seed"]: fake_checkpoint(Path(folder) / f"seed{r['cell']['seed']}", r,
+                                               fill=0.01 * (r["cell"]["seed"] + 1), **kw)
+            for r in recs}
+
+
 def write_sub(folder: Path, recs: list[dict], name: str = "sub.json", method_name: str = "M",
-              artifact: Path | None = None, **kw) -> Path:
+              policies: dict[int, Path] | None = None, **kw) -> Path:
     """Build and write a submission of ``recs`` into ``folder``; returns its path."""
-    sub = build_submission(recs, method_name, artifact_dir=artifact, **kw)
-    return write_submission(sub, folder / name, artifact_dir=artifact)
+    sub = build_submission(recs, method_name, policies=policies, **kw)
+    return write_submission(sub, folder / name, policies=policies)
 
 
 def sha256(path: Path) -> str:
@@ -82,13 +89,27 @@ def listing(root: Path) -> list[tuple[str, int]]:
                   for p in Path(root).rglob("*"))
 
 
-def replace_artifact_file(sub_path: Path, name: str, content: bytes) -> Path:
-    """Overwrite artifact file ``name`` beside the submission at ``sub_path`` with ``content``
-    and restate its SHA-256 and size in the submission (what a cheater can always do)."""
+def replace_artifact_file(sub_path: Path, name: str, content: bytes, seed: int = 0) -> Path:
+    """Overwrite seed ``seed``'s artifact file ``name`` (in ``seed-<seed>/`` beside the
+    submission at ``sub_path``) with ``content`` and restate its SHA-256 and size in the
+    submission (what a cheater can always do)."""
     sub_path = Path(sub_path)
-    (sub_path.parent / name).write_bytes(content)
+    (sub_path.parent / f"seed-{seed}" / name).write_bytes(content)
     data = json.loads(sub_path.read_text())
-    f = next(f for f in data["artifact"]["files"] if f["name"] == name)
+    art = next(s for s in data["seeds"] if s["seed"] == seed)["artifact"]
+    f = next(f for f in art["files"] if f["name"] == name)
     f["sha256"], f["bytes"] = hashlib.sha256(content).hexdigest(), len(content)
     sub_path.write_text(json.dumps(data))
     return sub_path
+
+
+def verification(sub_path: Path, rates: Sequence[float], hidden: int = 200):
+    """The verification entry of the submission at ``sub_path`` whose seed i's policy scored
+    ``rates[i]`` (in ``seeds`` order) on ``hidden`` hidden episodes."""
+    from resbench.leaderboard.validate import validate_file
+    from resbench.leaderboard.verifications import VerificationEntry
+    from resbench.leaderboard.verify import entry_of
+    sub, problems = validate_file(sub_path)
+    assert sub is not None, problems
+    counts = {s.seed: (round(r * hidden), hidden) for s, r in zip(sub.seeds, rates)}
+    return VerificationEntry.model_validate(entry_of(sub, sha256(sub_path), counts))

@@ -31,11 +31,11 @@ WIDE = [200_000, 200_000]
 @pytest.fixture
 def submission(tmp_path, learner_records, checkpoint):
     """A valid submission with a residual-SAC artifact of net_arch [8, 8]."""
-    return lh.write_sub(tmp_path / "sub", learner_records, artifact=checkpoint)
+    return lh.write_sub(tmp_path / "sub", learner_records, policies=checkpoint)
 
 
 def _policy_json(sub: Path) -> dict:
-    return json.loads((sub.parent / "policy.json").read_text())
+    return json.loads((sub.parent / "seed-0" / "policy.json").read_text())
 
 
 def _with_policy_json(sub: Path, **config) -> Path:
@@ -159,7 +159,7 @@ def test_residual_ppo_is_refused_with_its_reason():
 def _only_problem(sub: Path) -> str:
     got, problems = validate_file(sub)
     assert got is None and len(problems) == 1, problems
-    assert problems[0][0] == "artifact"
+    assert problems[0][0] == "seeds[0].artifact"
     return problems[0][1]
 
 

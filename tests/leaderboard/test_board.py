@@ -30,7 +30,7 @@ def subs(tmp_path, promp_records, learner_records, checkpoint):
     lh.write_sub(root, promp_records, name="promp.json", method_name="ProMP",
                  links=["https://example.org/promp"])
     lh.write_sub(root / "alice", learner_records, name="submission.json", method_name=EVIL,
-                 description="desc <b>bold</b>", artifact=checkpoint)
+                 description="desc <b>bold</b>", policies=checkpoint)
     lh.write_sub(root, lh.records("residual-distance-gate", [(1, 0, 1, 0)] * 4), name="gate.json",
                  method_name="Gate")
     lh.write_sub(root, lh.records("residual-always", [(1, 1, 1, 1)] * 3,
@@ -57,18 +57,19 @@ def test_scores_written_out(subs, tmp_path):
     out, board = build(subs, tmp_path)
     r = rows_by_file(board)
     # promp: per-seed 0.25, 0.5, 0.5, 0.75 -> IQM = mean of the middle two = 0.5
-    assert r["promp.json"]["iqm"] == 0.5 and r["promp.json"]["poi"] is None
+    assert r["promp.json"]["claim"] == 0.5 and r["promp.json"]["poi"] is None
     # learner: 0.75, 1.0, 0.75, 0.75 -> IQM 0.75; PoI vs promp: three 0.75 runs beat 3 of 4
     # promp runs and tie one (3.5 each), the 1.0 run beats all 4: (3 * 3.5 + 4) / 16 = 0.90625
     learner = r["alice/submission.json"]
-    assert learner["iqm"] == 0.75 and learner["poi"] == pytest.approx(0.90625)
+    assert learner["claim"] == 0.75 and learner["poi"] == pytest.approx(0.90625)
     assert learner["baseline_file"] == "promp.json"
     # gate: 0.5 each seed vs promp: ties with 2, beats 1, loses 1 per run -> (1 + 1) / 4 = 0.5
     assert r["gate.json"]["poi"] == pytest.approx(0.5)
     # another task config: scored on other episodes than promp's, so no PoI
     assert r["loose.json"]["poi"] is None and r["loose.json"]["baseline_file"] is None
     for row in board["rows"]:
-        assert row["ci_low"] <= row["iqm"] <= row["ci_high"]
+        assert row["claim_ci"][0] <= row["claim"] <= row["claim_ci"][1]
+        assert row["score"] is None and row["rank"] is None            # nothing verified
 
 
 def test_ci_is_the_documented_bootstrap(subs, tmp_path):
@@ -77,18 +78,33 @@ def test_ci_is_the_documented_bootstrap(subs, tmp_path):
     sha = hashlib.sha256((subs / "alice" / "submission.json").read_bytes()).hexdigest()
     rng = np.random.default_rng(stats.derive_seed(3, "board", sha))
     lo, hi = stats.stratified_bootstrap_ci([0.75, 1.0, 0.75, 0.75], stats.iqm, rng, reps=500)
-    assert (learner["ci_low"], learner["ci_high"]) == (lo, hi)
+    assert learner["claim_ci"] == [lo, hi]
     assert board["bootstrap"] == {"seed": 3, "reps": 500, "confidence": 0.95}
 
 
-def test_ranking_and_ties(subs, tmp_path):
-    _, board = build(subs, tmp_path)
-    task = [r for r in board["rows"] if r["task"] == "block-insertion-v1"]
-    assert [(r["rank"], r["file"]) for r in task][:1] == [(1, "loose.json")]     # IQM 1.0
-    ranks = {r["file"]: r["rank"] for r in task}
-    assert ranks["alice/submission.json"] == 2
-    assert ranks["promp.json"] == ranks["gate.json"] == 3                           # both 0.5
-    assert [r["iqm"] for r in task] == sorted((r["iqm"] for r in task), reverse=True)
+def test_ranking_and_ties(tmp_path):
+    """Verified rows ranked by the re-measured score (ties share a rank); the others after
+    them, unranked, failed first, whatever their claims."""
+    root = tmp_path / "subs"
+    made = {}
+    for name, claims in [("a", [40, 40, 40]), ("b", [10, 10, 10]), ("c", [25, 25, 25]),
+                         ("d", [50, 50, 50]), ("e", [45, 45, 45])]:
+        recs = lh.records("residual-always", [[1] * k + [0] * (50 - k) for k in claims])
+        made[name] = lh.write_sub(root, recs, name=f"{name}.json",
+                                  policies=lh.checkpoints(tmp_path / f"ck-{name}", recs))
+    ver = {"a.json": lh.verification(made["a"], [0.8] * 3),      # verified, score 0.8
+           "b.json": lh.verification(made["b"], [0.2] * 3),      # verified, score 0.2
+           "c.json": lh.verification(made["c"], [0.5] * 3),      # verified, score 0.5
+           "d.json": lh.verification(made["d"], [0.1] * 3)}      # claims 1.0: failed
+    assert [ver[k].verified for k in sorted(ver)] == [True, True, True, False]
+    vf = write_verifications(tmp_path / "ver.json", ver)
+    _, board = build(root, tmp_path, verifications=vf)
+    got = [(r["file"], r["rank"], r["verification"]) for r in board["rows"]]
+    assert got == [("a.json", 1, "verified"), ("c.json", 2, "verified"), ("b.json", 3, "verified"),
+                   ("d.json", None, "failed"), ("e.json", None, "none")]
+    r = rows_by_file(board)
+    assert r["a.json"]["score"] == pytest.approx(0.8) and r["d.json"]["score"] == pytest.approx(0.1)
+    assert r["d.json"]["claim"] == 1.0                           # the highest claim: not ranked
 
 
 def test_skipped_files_are_listed_and_artifacts_are_not(subs, tmp_path):
@@ -99,52 +115,50 @@ def test_skipped_files_are_listed_and_artifacts_are_not(subs, tmp_path):
 
 
 def test_verification_entries(subs, tmp_path):
-    sha = hashlib.sha256((subs / "alice" / "submission.json").read_bytes()).hexdigest()
+    alice = subs / "alice" / "submission.json"
+    good = lh.verification(alice, [0.75, 1.0, 0.75, 0.75])
     vf = write_verifications(tmp_path / "ver.json", {
-        "alice/submission.json": VerificationEntry(verified=True, claimed=0.75,
-                                                   remeasured_ci=(0.6, 0.9),
-                                                   submission_sha256=sha),
-        "gate.json": VerificationEntry(verified=True, claimed=0.7, remeasured_ci=(0.6, 0.9)),
-        "promp.json": VerificationEntry(verified=True, claimed=0.5, remeasured_ci=(0.4, 0.6),
-                                        submission_sha256="0" * 64),
-        "gone.json": VerificationEntry(verified=False, claimed=0.1, detail="no artifact"),
-        # the policy of seed 1 re-measured: its claim is that seed's rate (1.0), not the IQM
-        "loose.json": VerificationEntry(verified=True, claimed=1.0, seed=1,
-                                        remeasured_ci=(0.9, 1.0), hidden_episodes=100_000),
-        "many.json": VerificationEntry(verified=True, claimed=0.5, seed=1,
-                                       remeasured_ci=(0.4, 0.6)),
-    })
-    assert load_verifications(vf)["gone.json"].remeasured_ci is None
+        "alice/submission.json": good,
+        "gone.json": good,                                     # no such file on the board
+        # an entry of another file (edited after verification) vouches for nothing
+        "gate.json": good.model_copy(update={"submission_sha256": "0" * 64})})
     _, board = build(subs, tmp_path, verifications=vf)
     r = rows_by_file(board)
-    assert r["alice/submission.json"]["verified"] is True
-    assert r["alice/submission.json"]["remeasured_ci"] == [0.6, 0.9]
-    assert r["gate.json"]["verified"] is False       # claims another score than the file's
-    assert r["promp.json"]["verified"] is False      # verified another file
-    assert r["loose.json"]["verified"] is True       # seed 1's claimed rate
-    assert r["gate.json"]["remeasured_ci"] == [0.6, 0.9]
-    assert board["verifications_unmatched"] == ["gone.json", "many.json"]
+    assert r["alice/submission.json"]["verification"] == "verified"
+    assert r["alice/submission.json"]["rank"] == 1
+    assert r["alice/submission.json"]["score"] == pytest.approx(0.75)
+    assert r["alice/submission.json"]["hidden_episodes"] == 200
+    assert r["gate.json"]["verification"] == "none" and r["gate.json"]["score"] is None
+    assert board["verifications_unmatched"] == ["gone.json"]
+    assert load_verifications(vf)["gone.json"].seeds[1].hidden_successes == 200
 
 
-def test_a_seed_entry_must_claim_that_seed_s_rate(subs, tmp_path):
+def test_an_entry_must_hold_the_file_s_own_claims(subs, tmp_path):
+    alice = subs / "alice" / "submission.json"
+    entry = lh.verification(alice, [0.75, 1.0, 0.75, 0.75]).model_dump(mode="json")
+    entry["seeds"][0]["claimed_successes"] = 2            # the file claims 3 of 4
     vf = write_verifications(tmp_path / "ver.json", {
-        "promp.json": VerificationEntry(verified=True, claimed=0.5, seed=0,   # seed 0 has 0.25
-                                        remeasured_ci=(0.4, 0.6)),
-        "gate.json": VerificationEntry(verified=True, claimed=0.5, seed=9,    # no seed 9
-                                       remeasured_ci=(0.4, 0.6))})
+        "alice/submission.json": VerificationEntry.model_validate(entry)})
     _, board = build(subs, tmp_path, verifications=vf)
-    r = rows_by_file(board)
-    assert r["promp.json"]["verified"] is False and r["gate.json"]["verified"] is False
+    assert rows_by_file(board)["alice/submission.json"]["verification"] == "none"
+
+
+_SEED = ('{"seed": 0, "claimed_successes": 3, "public_episodes": 4, "hidden_successes": %s, '
+         '"hidden_episodes": 200, "p_value": 1.0, "rejected": false}')
+_ENTRY = ('{"a.json": {"verified": %s, "test": "t", "alpha": 0.05, "seeds": [%s], '
+          '"pooled_p": 1.0, "submission_sha256": "' + "0" * 64 + '", '
+          '"checked": "2026-01-01T00:00:00Z"%s}}')
 
 
 @pytest.mark.parametrize("text, words", [
-    ('{"a.json": {"verified": true, "claimed": 0.9, "remeasured_ci": [0.1, 0.2]}}',
-     "only when claimed lies in"),
-    ('{"a.json": {"verified": false, "claimed": 0.5, "remeasured_ci": [0.3, 0.2]}}', "lo <= hi"),
-    ('{"a.json": {"verified": "yes", "claimed": 0.5}}', '["a.json"].verified'),
-    ('{"a.json": {"verified": false, "claimed": 0.5, "extra": 1}}', "extra"),
-    ('{"../a.json": {"verified": false, "claimed": 0.5}}', "not a path relative"),
-    ('{"a.json": {"verified": false, "claimed": NaN}}', "NaN"),
+    (_ENTRY % ("true", _SEED % 10, ""), "what the test decides"),
+    (_ENTRY % ("true", _SEED % 500, ""), "successes cannot exceed episodes"),
+    (_ENTRY % ('"yes"', _SEED % 150, ""), '["a.json"].verified'),
+    (_ENTRY % ("true", _SEED % 150, ', "extra": 1'), "extra"),
+    (_ENTRY % ("true", _SEED % 150 + ", " + _SEED % 150, ""), "each seed once"),
+    ('{"../a.json": ' + _ENTRY.split(": ", 1)[1] % ("true", _SEED % 150, ""),
+     "not a path relative"),
+    (_ENTRY % ("true", _SEED % "NaN", ""), "NaN"),
     ("[1]", "valid dictionary"),
 ])
 def test_bad_verification_files_are_refused(subs, tmp_path, text, words):
@@ -183,14 +197,15 @@ def test_page_matches_board_json_and_escapes(subs, tmp_path):
     assert set(t.rows) == {r["file"] for r in board["rows"]}
     for r in board["rows"]:
         cells = t.rows[r["file"]]
-        assert cells["method"] == r["method"] and int(cells["rank"]) == r["rank"]
-        assert float(cells["iqm"]) == r["iqm"]
+        assert cells["method"] == r["method"]
+        assert cells["rank"] == ("" if r["rank"] is None else str(r["rank"]))
+        assert float(cells["claim"]) == r["claim"]
         assert cells["poi"] == ("" if r["poi"] is None else repr(r["poi"]))
-        assert cells["verified"] == str(int(r["verified"]))
+        assert cells["verified"] == r["verification"]
     assert EVIL not in page and "&lt;script&gt;alert(1)&lt;/script&gt;" in page
     assert "<b>bold</b>" not in page
     assert t.scripts == 1                                     # only the page's own
-    assert re.search(r'<th data-key="iqm"[^>]*><button', page)
+    assert re.search(r'<th data-key="score"[^>]*><button', page)
 
 
 def test_page_is_self_contained(subs, tmp_path):
@@ -204,7 +219,7 @@ def test_page_is_self_contained(subs, tmp_path):
                                                                   board["rows"]), [])):
                 assert not re.match(r"^[a-z]+:", a[attr]) or a[attr] == "data:,", (tag, a)
     img = [a["src"] for tag, a in t.tags if tag == "img"]
-    assert img == ["curves/block-insertion-v1.png"]
+    assert img == ["curves/block-insertion-v1--pybullet.png"]
     assert (out / img[0]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # The CSP allows exactly the inline script that is on the page.
     script = page.split("<script>")[1].split("</script>")[0]

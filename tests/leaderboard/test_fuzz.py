@@ -54,8 +54,8 @@ def base(tmp_path_factory) -> tuple[Path, dict, list[tuple]]:
     """(folder with a valid submission + artifact, its JSON, its leaf paths)."""
     folder = tmp_path_factory.mktemp("fuzz-base")
     recs = lh.records("residual-always", [(1, 1, 0), (0, 1, 1), (1, 1, 1)])
-    ckpt = lh.fake_checkpoint(folder / "ckpt", recs[0])
-    path = lh.write_sub(folder / "sub", recs, artifact=ckpt, method_name="Base",
+    ckpts = lh.checkpoints(folder / "ckpt", recs)
+    path = lh.write_sub(folder / "sub", recs, policies=ckpts, method_name="Base",
                         links=["https://example.org/x"])
     assert validate_file(path)[1] == []
     data = json.loads(path.read_text())
@@ -123,8 +123,10 @@ def hostile(draw, base):
     ``("symlink", target)``), the submission being ``sub.json``."""
     folder, data, leaves = base
     d = copy.deepcopy(data)
-    files: dict[str, object] = {n: (folder / n).read_bytes()
-                                for n in ("policy.json", "policy.safetensors")}
+    files: dict[str, object] = {f"seed-{s}/{n}": (folder / f"seed-{s}" / n).read_bytes()
+                                for s in range(3) for n in ("policy.json", "policy.safetensors")}
+    art = d["seeds"][0]["artifact"]             # the hostile changes go to seed 0's policy
+    arts = [s["artifact"] for s in data["seeds"]]
     kind = draw(st.sampled_from(KINDS))
     text = None
     if kind == "type":
@@ -174,10 +176,10 @@ def hostile(draw, base):
             d["task"]["spec_hash"] = draw(st.text("0123456789abcdef", min_size=12, max_size=12)
                                           .filter(lambda h: h != data["task"]["spec_hash"]))
         elif where == "sha256":
-            i = draw(st.integers(0, len(d["artifact"]["files"]) - 1))
-            d["artifact"]["files"][i]["sha256"] = draw(
+            i = draw(st.integers(0, len(art["files"]) - 1))
+            art["files"][i]["sha256"] = draw(
                 st.text("0123456789abcdef", min_size=64, max_size=64)
-                .filter(lambda h: h != data["artifact"]["files"][i]["sha256"]))
+                .filter(lambda h: h != arts[0]["files"][i]["sha256"]))
         else:
             d["spec"]["task"]["config"]["clearance"] = draw(
                 st.floats(0.0, 1.0).filter(lambda x: x != 0.002))
@@ -188,12 +190,12 @@ def hostile(draw, base):
                                      "C:\\x.json", "%2e%2e%2fx.json", "w.safetensors ",
                                      "p\u00f6licy.json", "x" * 200 + ".json", "",
                                      "~/.ssh/id_rsa", "CON.json\n"]))
-        d["artifact"]["files"][draw(st.integers(0, 1))]["name"] = name
+        art["files"][draw(st.integers(0, 1))]["name"] = name
     elif kind == "symlink":
         i = draw(st.integers(0, 1))
-        name = d["artifact"]["files"][i]["name"]
-        files[name] = ("symlink", draw(st.sampled_from(["/etc/passwd", "../sub.json",
-                                                        str(folder / name)])))
+        name = art["files"][i]["name"]
+        files[f"seed-0/{name}"] = ("symlink", draw(st.sampled_from(
+            ["/etc/passwd", "../sub.json", "../seed-1/" + name, str(folder / "seed-0" / name)])))
     elif kind == "pickle":
         payload = draw(st.sampled_from([
             pickle.dumps({"w": [1.0, 2.0]}),
@@ -203,8 +205,8 @@ def hostile(draw, base):
             struct.pack("<Q", 40) + b'{"w": {"dtype": "F32", "shape": [9',  # truncated header
             b"PK\x03\x04" + bytes(60),                                     # a zip (torch.save)
         ]))
-        files["policy.safetensors"] = payload
-        f = next(f for f in d["artifact"]["files"] if f["name"] == "policy.safetensors")
+        files["seed-0/policy.safetensors"] = payload
+        f = next(f for f in art["files"] if f["name"] == "policy.safetensors")
         f["sha256"], f["bytes"] = hashlib.sha256(payload).hexdigest(), len(payload)
     elif kind == "truncated":
         full = json.dumps(d)
@@ -233,7 +235,7 @@ def hostile(draw, base):
     elif kind in ("wide", "mismatch"):
         # The weights define the network: policy.json's architecture changed (hashes restated),
         # or weights of another shape; "wide" asks for ≈ 160 GB ([200000, 200000]) or more.
-        meta = json.loads(files["policy.json"])
+        meta = json.loads(files["seed-0/policy.json"])
         if kind == "wide":
             meta["config"]["net_arch"] = draw(st.sampled_from(
                 [[200_000, 200_000], [200_000], [8, 200_000], [10 ** 9], [4096] * 64]))
@@ -244,11 +246,11 @@ def hostile(draw, base):
             from safetensors.numpy import save
             arch = draw(st.lists(st.integers(1, 16), min_size=1, max_size=3)
                         .filter(lambda a: a != [8, 8]))
-            files["policy.safetensors"] = save(lh.sac_actor_tensors(arch))
-        files["policy.json"] = json.dumps(meta).encode()
-        for f in d["artifact"]["files"]:
-            f["sha256"] = hashlib.sha256(files[f["name"]]).hexdigest()
-            f["bytes"] = len(files[f["name"]])
+            files["seed-0/policy.safetensors"] = save(lh.sac_actor_tensors(arch))
+        files["seed-0/policy.json"] = json.dumps(meta).encode()
+        for f in art["files"]:
+            f["sha256"] = hashlib.sha256(files[f"seed-0/{f['name']}"]).hexdigest()
+            f["bytes"] = len(files[f"seed-0/{f['name']}"])
     elif kind == "root":
         text = draw(st.sampled_from(["[]", "null", "1", '"x"', "true", "{}",
                                      "[" + json.dumps(d) + "]"]))
@@ -260,6 +262,7 @@ def hostile(draw, base):
 def _materialize(folder: Path, files: dict) -> None:
     folder.mkdir()
     for name, content in files.items():
+        (folder / name).parent.mkdir(exist_ok=True)
         if isinstance(content, tuple):
             os.symlink(content[1], folder / name)
         else:
@@ -294,7 +297,7 @@ def test_hostile_submissions(base, tmp_path):
                                 for p, m in problems), (kind, problems)
         if kind in ("wide", "mismatch"):            # refused for its architecture, one line
             [(where, msg)] = problems
-            assert where == "artifact" and ("policy.json" in msg or "weights" in msg), msg
+            assert where == "seeds[0].artifact" and ("policy.json" in msg or "weights" in msg), msg
         args = parser.parse_args(["leaderboard", "validate", str(folder / "sub.json")])
         err = io.StringIO()
         with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):

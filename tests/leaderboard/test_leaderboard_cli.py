@@ -31,22 +31,29 @@ def run(argv, verify_cmd=None) -> int:
 def runs(tmp_path, learner_records, checkpoint):
     root = tmp_path / "runs"
     for r in learner_records:
-        write_record(root, dict(r, extra={"checkpoint": str(checkpoint)}))
+        write_record(root, dict(r, extra={"checkpoint": str(checkpoint[r["cell"]["seed"]])}))
     return root
 
 
 def test_submit_validate_build(tmp_path, runs, capsys):
-    rec = next(runs.rglob("seed0-*.json"))
     out = tmp_path / "subs" / "me" / "submission.json"
     assert run(["submit", runs, "--method-name", "Residual <SAC>", "--description", "mine",
                 "--link", "https://example.org/a", "--link", "http://example.org/b",
-                "--artifact", rec, "--out", out]) == 0
+                "--policies", "--out", out]) == 0
     assert capsys.readouterr().out.strip() == str(out)
     data = json.loads(out.read_text())
     assert data["method"]["links"] == ["https://example.org/a", "http://example.org/b"]
-    assert {f["name"] for f in data["artifact"]["files"]} <= {p.name for p in out.parent.iterdir()}
+    for s in data["seeds"]:
+        assert {f["name"] for f in s["artifact"]["files"]} == \
+            {p.name for p in (out.parent / f"seed-{s['seed']}").iterdir()}
     assert run(["leaderboard", "validate", out]) == 0
-    assert "valid submission of block-insertion-v1" in capsys.readouterr().out
+    assert "every seed's residual-sac policy" in capsys.readouterr().out
+    # the retired --artifact still works (as --policies), saying so
+    old = tmp_path / "old" / "submission.json"
+    rec = next(runs.rglob("seed0-*.json"))
+    assert run(["submit", runs, "--method-name", "M", "--artifact", rec, "--out", old]) == 0
+    assert "--artifact is deprecated" in capsys.readouterr().err
+    assert json.loads(old.read_text())["seeds"][3]["artifact"] is not None
     site = tmp_path / "site"
     assert run(["leaderboard", "build", tmp_path / "subs", "--out", site]) == 0
     assert capsys.readouterr().out.strip() == str(site / "index.html")
@@ -84,13 +91,16 @@ def test_validate_of_a_missing_or_broken_file(tmp_path, capsys):
      "no results directory"),
     (["submit", "{runs}", "--method-name", "M", "--link", "javascript:x", "--out",
       "{tmp}/s.json"], "method.links[0]"),
-    (["submit", "{runs}", "--method-name", "M", "--artifact", "{tmp}", "--out", "{tmp}/s.json"],
-     "no readable policy.json"),
+    (["submit", "{tmp}/bare", "--method-name", "M", "--policies", "--out", "{tmp}/s.json"],
+     "names no saved policy"),
     (["leaderboard", "build", "{tmp}/nothing", "--out", "{tmp}/site"], "no submissions folder"),
     (["leaderboard", "build", "{tmp}", "--out", "{tmp}/site", "--verifications",
       "{tmp}/none.json"], "no such file"),
 ])
-def test_bad_input_raises_a_one_line_usage_error(tmp_path, runs, argv, words):
+def test_bad_input_raises_a_one_line_usage_error(tmp_path, runs, argv, words,
+                                                 learner_records):
+    for r in learner_records:                             # records that name no checkpoint
+        write_record(tmp_path / "bare", r)
     argv = [a.format(runs=runs, tmp=tmp_path) for a in argv]
     with pytest.raises(UsageError) as e:
         run(argv)

@@ -166,20 +166,51 @@ def test_spec_and_summary_must_agree(good):
     assert "protocol.name" in paths(d)
 
 
+ART = {"policy_class": "residual-sac",
+       "files": [{"name": "policy.json", "sha256": "0" * 64, "bytes": 1},
+                 {"name": "policy.safetensors", "sha256": "1" * 64, "bytes": 1}]}
+
+
+def _with_art(good: dict, art: dict, seeds=None) -> dict:
+    d = copy.deepcopy(good)
+    for k, s in enumerate(d["seeds"]):
+        if seeds is None or k in seeds:
+            s["artifact"] = copy.deepcopy(art)
+    return d
+
+
 def test_artifact_file_names_are_plain(good):
-    art = {"policy_class": "residual-sac",
-           "files": [{"name": "policy.json", "sha256": "0" * 64, "bytes": 1},
-                     {"name": "policy.safetensors", "sha256": "1" * 64, "bytes": 1}]}
-    Submission.model_validate({**good, "artifact": art})
+    Submission.model_validate(_with_art(good, ART))
     for bad in ["../x.json", "/etc/passwd", "a/b.json", ".hidden.json", "a..json", "x.pkl",
                 "x\\y.json", "x.json\x00", "p\u00f6licy.json", "x" * 100 + ".json", "",
                 "C:x.json"]:
-        a = copy.deepcopy(art)
+        a = copy.deepcopy(ART)
         a["files"][1]["name"] = bad
-        assert "artifact.files[1].name" in paths({**good, "artifact": a}), bad
-    a = copy.deepcopy(art)
+        d = _with_art(good, ART)
+        d["seeds"][1]["artifact"] = a
+        assert "seeds[1].artifact.files[1].name" in paths(d), bad
+    a = copy.deepcopy(ART)
     a["files"] = a["files"][1:]
-    assert "artifact" in paths({**good, "artifact": a})            # no policy.json
+    assert "seeds[0].artifact" in paths(_with_art(good, a))            # no policy.json
+    a = copy.deepcopy(ART)
+    a["files"][1]["bytes"] = schema.MAX_WEIGHTS_BYTES + 1
+    assert "seeds[0].artifact.files[1].bytes" in paths(_with_art(good, a))
+
+
+def test_every_seed_or_none_carries_a_policy_of_one_class(good):
+    msgs = dict(problems(_with_art(good, ART, {0, 2})))
+    assert msgs["seeds"] == ("seeds [0, 2] carry a policy and seeds [1, 3] do not: give every "
+                             "seed's policy (verify re-measures each) or none")
+    d = _with_art(good, ART)
+    d["seeds"][3]["artifact"]["policy_class"] = "bc"
+    assert "2 classes (bc, residual-sac)" in dict(problems(d))["seeds"]
+
+
+def test_format_1_is_refused_with_what_to_do(good):
+    d = copy.deepcopy(good)
+    d["schema_version"] = "resbench.submission/1"
+    msg = dict(problems(d))["schema_version"]
+    assert "benchmark submit RUNS --policies" in msg and "one seed's policy" in msg
 
 
 def test_exported_schema_checks_submissions_outside_python(good):
@@ -191,6 +222,8 @@ def test_exported_schema_checks_submissions_outside_python(good):
     assert list(v.iter_errors(good)) == []
     bad = copy.deepcopy(good)
     bad["seeds"][0]["episodes"][0]["surprise"] = 1
-    bad["artifact"] = {"policy_class": "x", "files": [{"name": "../p.json", "sha256": "0" * 64,
-                                                       "bytes": 1}]}
-    assert {tuple(e.absolute_path)[:1] for e in v.iter_errors(bad)} == {("seeds",), ("artifact",)}
+    bad["seeds"][1]["artifact"] = {"policy_class": "x", "files": [
+        {"name": "../p.json", "sha256": "0" * 64, "bytes": 1}]}
+    bad["spec"]["surprise"] = 1
+    assert {tuple(e.absolute_path)[:3] for e in v.iter_errors(bad)} == {
+        ("seeds", 0, "episodes"), ("seeds", 1, "artifact"), ("spec",)}

@@ -23,7 +23,8 @@ def test_submission_holds_the_records_outcomes(promp_records):
     assert sub.task.spec_hash == promp_records[0]["spec_hash"]
     assert sub.seeds[1].episodes[1].success is True
     assert sub.seeds[1].episodes[1].seed == promp_records[1]["episodes"][1]["seed"]
-    assert sub.method.name == "ProMP <b>" and sub.artifact is None
+    assert sub.method.name == "ProMP <b>" and not sub.has_policies
+    assert sub.policy_class is None and all(s.artifact is None for s in sub.seeds)
     assert sub.versions == promp_records[0]["code"]["versions"]
 
 
@@ -86,25 +87,49 @@ def test_bad_display_fields_are_refused_with_their_path(promp_records):
         build_submission(promp_records, "")
 
 
-def test_artifact_is_copied_with_hashes_and_no_pickle(tmp_path, learner_records, checkpoint):
-    out = lh.write_sub(tmp_path / "site", learner_records, artifact=checkpoint)
+def test_every_seed_s_policy_is_copied_with_hashes_and_no_pickle(tmp_path, learner_records,
+                                                                  checkpoint):
+    out = lh.write_sub(tmp_path / "site", learner_records, policies=checkpoint)
     sub, problems = validate_file(out)
-    assert problems == []
-    names = sorted(f.name for f in sub.artifact.files)
-    assert names == ["policy.json", "policy.safetensors"]    # the policy, not the training state
-    assert sorted(p.name for p in out.parent.iterdir()) == names + ["sub.json"]  # no replay.pkl
-    for f in sub.artifact.files:
-        assert f.sha256 == lh.sha256(checkpoint / f.name) == lh.sha256(out.parent / f.name)
-        assert f.bytes == (checkpoint / f.name).stat().st_size
-    assert sub.artifact.policy_class == "residual-sac"
+    assert problems == [] and sub.has_policies
+    assert sorted(p.name for p in out.parent.iterdir()) == ["seed-0", "seed-1", "seed-2",
+                                                            "seed-3", "sub.json"]
+    for s in sub.seeds:
+        names = sorted(f.name for f in s.artifact.files)
+        assert names == ["policy.json", "policy.safetensors"]   # the policy, not the state
+        folder = out.parent / f"seed-{s.seed}"
+        assert sorted(p.name for p in folder.iterdir()) == names  # no replay.pkl
+        for f in s.artifact.files:
+            src = checkpoint[s.seed] / f.name
+            assert f.sha256 == lh.sha256(src) == lh.sha256(folder / f.name)
+            assert f.bytes == src.stat().st_size
+        assert s.artifact.policy_class == "residual-sac"
+
+
+def test_policies_come_from_every_record(learner_records, checkpoint):
+    from resbench.leaderboard.submit import policies_of_records
+    recs = [dict(r, extra={"checkpoint": str(checkpoint[r["cell"]["seed"]])})
+            for r in learner_records]
+    assert policies_of_records(recs) == checkpoint
+    recs[2] = dict(recs[2], extra={})
+    with pytest.raises(SubmissionError, match="the record of seed 2 names no saved policy"):
+        policies_of_records(recs)
+
+
+def test_policies_for_some_seeds_or_of_another_seed_are_refused(learner_records, checkpoint):
+    with pytest.raises(SubmissionError, match=r"give every seed's policy \(missing \[3\]\)"):
+        build_submission(learner_records, "M", policies={k: v for k, v in checkpoint.items()
+                                                         if k != 3})
+    with pytest.raises(SubmissionError, match="the policy of seed 0, given for seed 1"):
+        build_submission(learner_records, "M", policies={**checkpoint, 1: checkpoint[0]})
 
 
 def test_artifact_may_be_named_by_its_record(tmp_path, learner_records, checkpoint):
-    rec = dict(learner_records[0], extra={"checkpoint": str(checkpoint)})
+    rec = dict(learner_records[0], extra={"checkpoint": str(checkpoint[0])})
     lh_path = tmp_path / "seed0.json"
     lh_path.write_text(json.dumps(rec))
-    assert artifact_dir_of(lh_path) == checkpoint
-    assert artifact_dir_of(checkpoint) == checkpoint
+    assert artifact_dir_of(lh_path) == checkpoint[0]
+    assert artifact_dir_of(checkpoint[0]) == checkpoint[0]
     with pytest.raises(SubmissionError, match="names no saved policy"):
         p = tmp_path / "promp.json"
         p.write_text(json.dumps(synthetic_record()))
@@ -112,42 +137,46 @@ def test_artifact_may_be_named_by_its_record(tmp_path, learner_records, checkpoi
 
 
 def test_artifact_of_another_configuration_or_class_is_refused(tmp_path, learner_records,
-                                                                promp_records):
+                                                                promp_records, checkpoint):
     other = lh.fake_checkpoint(tmp_path / "other", promp_records[0])     # another spec hash
     with pytest.raises(SubmissionError, match="not by these records' runs"):
-        build_submission(learner_records, "M", artifact_dir=other)
+        build_submission(learner_records, "M", policies={**checkpoint, 0: other})
     alien = lh.fake_checkpoint(tmp_path / "alien", learner_records[0], policy_class="pickled")
     with pytest.raises(SubmissionError, match="not registered"):
-        build_submission(learner_records, "M", artifact_dir=alien)
+        build_submission(learner_records, "M", policies={**checkpoint, 0: alien})
     broken = lh.fake_checkpoint(tmp_path / "broken", learner_records[0])
     (broken / "policy.safetensors").write_bytes(b"\x80\x04\x95garbage pickle")
     with pytest.raises(SubmissionError, match="not a safetensors file"):
-        build_submission(learner_records, "M", artifact_dir=broken)
+        build_submission(learner_records, "M", policies={**checkpoint, 0: broken})
+    wide = lh.fake_checkpoint(tmp_path / "wide", learner_records[0])
+    meta = json.loads((wide / "policy.json").read_text())
+    meta["config"]["net_arch"] = [200_000, 200_000]
+    (wide / "policy.json").write_text(json.dumps(meta))
+    with pytest.raises(SubmissionError, match="40,000,400,000 parameters"):
+        build_submission(learner_records, "M", policies={**checkpoint, 0: wide})
 
 
 def test_write_refuses_to_overwrite_another_artifact(tmp_path, learner_records, checkpoint):
     folder = tmp_path / "subs"
-    lh.write_sub(folder, learner_records, name="a.json", artifact=checkpoint)
-    lh.write_sub(folder, learner_records, name="b.json", artifact=checkpoint)   # same files: ok
-    save_file(lh.sac_actor_tensors(fill=1.0), str(checkpoint / "policy.safetensors"))
+    lh.write_sub(folder, learner_records, name="a.json", policies=checkpoint)
+    lh.write_sub(folder, learner_records, name="b.json", policies=checkpoint)  # same files: ok
+    save_file(lh.sac_actor_tensors(fill=1.0), str(checkpoint[1] / "policy.safetensors"))
     with pytest.raises(SubmissionError, match="its own folder"):
-        lh.write_sub(folder, learner_records, name="c.json", artifact=checkpoint)
+        lh.write_sub(folder, learner_records, name="c.json", policies=checkpoint)
     assert not (folder / "c.json").exists()
-    with pytest.raises(SubmissionError, match="name of an artifact file"):
-        lh.write_sub(tmp_path / "x", learner_records, name="policy.json", artifact=checkpoint)
 
 
 def test_write_checks_the_artifact_again(tmp_path, learner_records, checkpoint):
-    sub = build_submission(learner_records, "M", artifact_dir=checkpoint)
-    save_file(lh.sac_actor_tensors(fill=7.0), str(checkpoint / "policy.safetensors"))
+    sub = build_submission(learner_records, "M", policies=checkpoint)
+    save_file(lh.sac_actor_tensors(fill=7.0), str(checkpoint[2] / "policy.safetensors"))
     with pytest.raises(SubmissionError, match="changed since"):
-        write_submission(sub, tmp_path / "out" / "s.json", artifact_dir=checkpoint)
+        write_submission(sub, tmp_path / "out" / "s.json", policies=checkpoint)
     assert not (tmp_path / "out" / "s.json").exists()
-    assert [p.name for p in (tmp_path / "out").iterdir() if p.name.endswith(".tmp")] == []
-    with pytest.raises(SubmissionError, match="pass the checkpoint directory"):
+    assert [p for p in (tmp_path / "out").rglob("*.tmp")] == []
+    with pytest.raises(SubmissionError, match="pass the checkpoint directories"):
         write_submission(sub, tmp_path / "out" / "s.json")
     with pytest.raises(SubmissionError, match=r"\.json file"):
-        write_submission(sub, tmp_path / "out" / "s.txt", artifact_dir=checkpoint)
+        write_submission(sub, tmp_path / "out" / "s.txt", policies=checkpoint)
 
 
 @pytest.fixture(scope="module")

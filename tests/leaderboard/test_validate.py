@@ -17,7 +17,7 @@ from resbench.leaderboard.validate import nesting_depth, validate_file
 @pytest.fixture
 def with_artifact(tmp_path, learner_records, checkpoint):
     """A valid submission with an artifact: (path, its JSON data)."""
-    path = lh.write_sub(tmp_path / "sub", learner_records, artifact=checkpoint)
+    path = lh.write_sub(tmp_path / "sub", learner_records, policies=checkpoint)
     return path, json.loads(path.read_text())
 
 
@@ -34,7 +34,7 @@ def only_paths(path) -> set[str]:
 
 def test_valid_file_validates(with_artifact):
     sub, problems = validate_file(with_artifact[0])
-    assert problems == [] and sub.artifact is not None
+    assert problems == [] and sub.has_policies and sub.policy_class == "residual-sac"
 
 
 @pytest.mark.parametrize("text, words", [
@@ -106,58 +106,114 @@ def test_root_that_is_not_an_object(tmp_path):
 
 def test_missing_artifact_file(with_artifact):
     path, _ = with_artifact
-    (path.parent / "policy.safetensors").unlink()
-    assert only_paths(path) == {"artifact.files[1].name"}
+    (path.parent / "seed-0" / "policy.safetensors").unlink()
+    assert only_paths(path) == {"seeds[0].artifact"}
+    sub, problems = validate_file(path)
+    assert "seed-0/ must hold exactly the files listed (missing policy.safetensors)" in \
+        problems[0][1]
+
+
+def test_seed_folder_must_be_a_plain_folder_of_exactly_the_listed_files(tmp_path, with_artifact):
+    path, _ = with_artifact
+    (path.parent / "seed-1" / "replay.pkl").write_bytes(b"\x80\x04N.")
+    sub, problems = validate_file(path)
+    assert sub is None and problems == [("seeds[1].artifact", "seed-1/ must hold exactly the "
+                                         "files listed (unlisted replay.pkl)")]
+    (path.parent / "seed-1" / "replay.pkl").unlink()
+    os.replace(path.parent / "seed-2", tmp_path / "elsewhere")
+    os.symlink(tmp_path / "elsewhere", path.parent / "seed-2")
+    sub, problems = validate_file(path)
+    assert sub is None and problems[0][0] == "seeds[2].artifact"
+    assert "symbolic link or not a folder" in problems[0][1]
+
+
+def test_one_policy_filed_as_two_seeds_is_refused(with_artifact):
+    path, data = with_artifact
+    for name in ("policy.safetensors",):
+        raw = (path.parent / "seed-0" / name).read_bytes()
+        lh.replace_artifact_file(path, name, raw, seed=1)
+    sub, problems = validate_file(path)
+    assert sub is None and problems == [("seeds[1].artifact.files", "seed 1's weights are seed "
+                                         "0's (the same file): each seed's claim is its own "
+                                         "run's policy")]
+
+
+def test_a_policy_filed_under_another_seed_is_refused(with_artifact):
+    path, _ = with_artifact
+    meta = json.loads((path.parent / "seed-1" / "policy.json").read_text())
+    meta["seed"] = 0
+    lh.replace_artifact_file(path, "policy.json", json.dumps(meta).encode(), seed=1)
+    msgs = dict(validate_file(path)[1])
+    assert msgs["seeds[1].artifact.files[0].name"] == ("policy.json is the policy of seed 0, "
+                                                       "filed as seed 1's")
 
 
 def test_artifact_symlink_is_refused_even_to_an_identical_file(tmp_path, with_artifact):
     path, _ = with_artifact
     target = tmp_path / "elsewhere.safetensors"
-    os.replace(path.parent / "policy.safetensors", target)
-    os.symlink(target, path.parent / "policy.safetensors")
+    os.replace(path.parent / "seed-0" / "policy.safetensors", target)
+    os.symlink(target, path.parent / "seed-0" / "policy.safetensors")
     sub, problems = validate_file(path)
     assert sub is None and "symbolic link" in problems[0][1]
 
 
 def test_artifact_hash_and_size_must_match(with_artifact):
     path, data = with_artifact
-    weights = path.parent / "policy.safetensors"
+    weights = path.parent / "seed-0" / "policy.safetensors"
     raw = bytearray(weights.read_bytes())
     raw[-1] ^= 1
     weights.write_bytes(bytes(raw))
-    assert only_paths(path) == {"artifact.files[1].sha256"}
+    assert only_paths(path) == {"seeds[0].artifact.files[1].sha256"}
     weights.write_bytes(bytes(raw) + b"x")
-    assert only_paths(path) == {"artifact.files[1].bytes"}
+    assert only_paths(path) == {"seeds[0].artifact.files[1].bytes"}
 
 
 def test_a_pickle_is_not_safetensors(with_artifact):
     path, data = with_artifact
     evil = pickle.dumps({"w": [1.0, 2.0]}) + b"cos\nsystem\n(S'echo never run'\ntR."
-    weights = path.parent / "policy.safetensors"
+    weights = path.parent / "seed-0" / "policy.safetensors"
     weights.write_bytes(evil)
-    f = data["artifact"]["files"][1]
+    f = data["seeds"][0]["artifact"]["files"][1]
     f["sha256"], f["bytes"] = hashlib.sha256(evil).hexdigest(), len(evil)
     rewrite(path, data)
     sub, problems = validate_file(path)
-    assert sub is None and problems[0][0] == "artifact.files[1].name"
+    assert sub is None and problems[0][0] == "seeds[0].artifact.files[1].name"
     assert "not a safetensors file" in problems[0][1]
 
 
 def test_policy_class_must_be_registered_and_agree(with_artifact):
     path, data = with_artifact
-    data["artifact"]["policy_class"] = "pickle-loader"
+    for s in data["seeds"]:
+        s["artifact"]["policy_class"] = "pickle-loader"
     rewrite(path, data)
     msgs = dict(validate_file(path)[1])
-    assert "not a registered policy class" in msgs["artifact.policy_class"]
-    assert "policy.json names policy class" in msgs["artifact.files[0].name"]
+    assert "not a registered policy class" in msgs["seeds[2].artifact.policy_class"]
+    for s in data["seeds"]:
+        s["artifact"]["policy_class"] = "bc"
+    rewrite(path, data)
+    msgs = dict(validate_file(path)[1])
+    assert "policy.json names policy class 'residual-sac', the artifact's policy_class is " \
+           "'bc'" in msgs["seeds[0].artifact.files[0].name"]
+    data["seeds"][0]["artifact"]["policy_class"] = "residual-sac"
+    rewrite(path, data)
+    assert "the seeds' policies are of 2 classes" in dict(validate_file(path)[1])["seeds"]
+
+
+def test_policies_for_some_seeds_only_are_refused(with_artifact):
+    path, data = with_artifact
+    data["seeds"][1]["artifact"] = None
+    rewrite(path, data)
+    msgs = dict(validate_file(path)[1])
+    assert msgs["seeds"].startswith("seeds [0, 2, 3] carry a policy and seeds [1] do not")
 
 
 def test_json_artifact_files_are_read_as_hostile_json(with_artifact):
     path, data = with_artifact
-    side = path.parent / "policy.json"
+    side = path.parent / "seed-0" / "policy.json"
     side.write_text('{"a": NaN}')
-    f = data["artifact"]["files"][0]
+    f = data["seeds"][0]["artifact"]["files"][0]
     f["sha256"], f["bytes"] = lh.sha256(side), side.stat().st_size
     rewrite(path, data)
     sub, problems = validate_file(path)
-    assert sub is None and "NaN" in problems[0][1] and problems[0][0] == "artifact.files[0].name"
+    assert sub is None and "NaN" in problems[0][1]
+    assert problems[0][0] == "seeds[0].artifact.files[0].name"

@@ -1,17 +1,29 @@
-"""``leaderboard verify``: a real learner's records → submission with its policy → validated →
-re-measured on hidden seeds → the board's verified badge."""
+"""``leaderboard verify``: every seed re-measured on its own hidden episodes, one test over all
+seeds (hand-computed p-values, Holm, the cheats of issue 36, the false-alarm rate by
+simulation), exit codes 0 / 1 / 2, and a real learner's records → submission with every seed's
+policy → validated → re-measured → the board."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
 
+import numpy as np
 import pytest
+from pydantic import ValidationError
 
+import leaderboard_helpers as lh
 from resbench.cli import main
+from resbench.leaderboard import verify
+from resbench.leaderboard.agreement import (ALPHA, SeedCounts, agreement, holm, pooled_p_value,
+                                            seed_p_value)
+from resbench.leaderboard.power import simulate
+from resbench.leaderboard.verifications import VerificationEntry
 from resbench.leaderboard.verify import hidden_root, wilson_interval
 from resbench.protocol import EVAL, HIDDEN, TRAIN, Protocol, episode_seed
 from resbench.results.records import iter_records
+
+SECRET = b"0123456789abcdef-operator"
 
 SMALL = ["--set", "protocol.eval_episodes=3", "--set", "protocol.curve_episodes=1",
          "--set", "protocol.curve_every=1"]
@@ -31,15 +43,163 @@ def test_wilson_interval_against_hand_values():
         wilson_interval(3, 2)
 
 
-def test_hidden_seeds_depend_on_the_secret_and_are_disjoint_from_the_public_streams():
+def test_hidden_seeds_depend_on_the_secret_the_seed_and_are_disjoint_from_the_public():
     a, b = b"s" * 16, b"t" * 16
-    assert hidden_root(a, "block-insertion-v1", 0) != hidden_root(b, "block-insertion-v1", 0)
-    assert hidden_root(a, "block-insertion-v1", 0) != hidden_root(a, "block-insertion-v1", 1)
-    assert hidden_root(a, "block-insertion-v1", 0) == hidden_root(a, "block-insertion-v1", 0)
-    hidden = Protocol().hidden_seeds(hidden_root(a, "block-insertion-v1", 0))
+    t = "block-insertion-v1"
+    assert hidden_root(a, t, 0, 0) != hidden_root(b, t, 0, 0)
+    assert hidden_root(a, t, 0, 0) != hidden_root(a, t, 0, 1)
+    assert hidden_root(a, t, 0, 0) != hidden_root(a, t, 1, 0)         # each seed its own
+    assert hidden_root(a, t, 0, 0) == hidden_root(a, t, 0, 0)
+    hidden = Protocol().hidden_seeds(hidden_root(a, t, 0, 0))
     public = {episode_seed(s, r, i) for s in (TRAIN, EVAL) for r in range(50) for i in range(60)}
     assert not set(hidden) & public
     assert all(s >> 56 == HIDDEN for s in hidden)
+
+
+# ------------------------------------------------------------------------------ the test
+def test_fisher_p_value_by_hand():
+    # k = 3 of n = 5 claimed, m = 1 of M = 5 re-measured: s = 4 of N = 10.
+    # P(K >= 3) = [C(4,3) C(6,2) + C(4,4) C(6,1)] / C(10,5) = (60 + 6) / 252; two-sided: x2
+    assert seed_p_value(SeedCounts(0, 3, 5, 1, 5)) == pytest.approx(2 * 66 / 252)
+    assert seed_p_value(SeedCounts(0, 2, 4, 2, 4)) == 1.0              # the middle: no evidence
+
+
+def test_pooled_p_value_of_one_seed_is_fisher_s():
+    c = SeedCounts(0, 9, 20, 3, 20)
+    assert pooled_p_value([c]) == pytest.approx(seed_p_value(c))
+
+
+def test_holm_by_hand():
+    # m = 4, alpha 0.05: 0.01 <= 0.05/4, 0.016 <= 0.05/3, 0.03 > 0.05/2 -> stop
+    assert holm([0.03, 0.01, 0.2, 0.016]) == [False, True, False, True]
+    assert holm([0.026, 0.5]) == [False, False]                        # 0.026 > 0.05 / 2
+    assert holm([0.0249, 0.5]) == [True, False]                        # 0.0249 <= 0.025
+
+
+RATES = (0.46, 0.64, 0.86, 0.80, 0.50)
+"""The block-insertion study's variance-gate seeds on PyBullet (results/README.md)."""
+
+
+def _counts(claims, rates, hidden=200):
+    """Seeds whose re-measurement is exactly their true rate (the typical outcome)."""
+    return [SeedCounts(i, k, 50, round(p * hidden), hidden)
+            for i, (k, p) in enumerate(zip(claims, rates))]
+
+
+def test_honest_claims_agree():
+    a = agreement(_counts([round(p * 50) for p in RATES], RATES))
+    assert a.verified and a.rejected_seeds == () and not a.pooled_rejected
+
+
+def test_partial_inflation_is_caught_and_its_seeds_named():
+    """Issue 36's cheat: seed 0 honest at a true 0.13, seeds 1 and 2 claimed at 0.9."""
+    a = agreement(_counts([7, 45, 45], [0.13] * 3))
+    assert not a.verified and a.rejected_seeds == (1, 2) and a.pooled_rejected
+
+
+def test_raising_every_seed_by_a_tenth_is_caught_by_the_pooled_test():
+    """+5 of 50 on every seed: no seed's own test rejects (p 0.07–0.27), the pooled one does
+    (p ≈ 0.0016 < 0.05 / 6). At the typical re-measurement; over random ones it is caught only
+    in ≈ 75 % of trials (test_false_alarm_rate_and_power_by_simulation)."""
+    a = agreement(_counts([min(50, round(p * 50) + 5) for p in RATES], RATES))
+    assert not a.verified and a.rejected_seeds == () and a.pooled_rejected
+    assert min(a.seed_p) > 0.05 and a.pooled_p < 0.05 / 6
+
+
+def test_a_policy_better_than_its_claims_is_caught_too():
+    """A policy trained beyond the budget scores above its claims: two-sided tests catch it."""
+    a = agreement(_counts([round(p * 50) for p in (0.2, 0.2, 0.2)], (0.6, 0.6, 0.6)))
+    assert not a.verified
+
+
+def test_false_alarm_rate_and_power_by_simulation():
+    """A small, seeded run of ``resbench.leaderboard.power`` (the full table:
+    results/leaderboard/verify_power.json): honest submissions are rarely refused, the partial
+    cheat always, the +0.1 cheat often but not reliably."""
+    rng = np.random.default_rng(0)
+    honest = simulate(RATES, 50, 200, 300, rng, "honest")
+    partial = simulate((0.13,) * 3, 50, 200, 100, rng, "partial")
+    plus10 = simulate(RATES, 50, 200, 300, rng, "plus10")
+    assert honest.rate <= ALPHA + 0.01, honest                # at most 5 % by construction
+    assert partial.rate == 1.0
+    assert 0.6 <= plus10.rate <= 0.9, plus10
+    print(f"simulated: false alarms {honest.rate:.3f}, partial caught {partial.rate:.3f}, "
+          f"+0.1 caught {plus10.rate:.3f}")
+
+
+# ------------------------------------------------------------- verify with a simulated policy
+def _submission(tmp_path, claims: list[int], name="sub"):
+    """A submission whose seed i claims claims[i] of 50 public successes, with policies."""
+    recs = lh.records("residual-always", [[1] * k + [0] * (50 - k) for k in claims])
+    return lh.write_sub(tmp_path / name, recs, policies=lh.checkpoints(tmp_path / f"{name}-ck",
+                                                                       recs))
+
+
+def _policy_with_rates(rates):
+    """A runner whose seed s's policy succeeds on exactly ``rates[s]`` of its episodes."""
+    def run(sub, folder, seed, reset_seeds):
+        n = round(rates[seed] * len(reset_seeds))
+        return [True] * n + [False] * (len(reset_seeds) - n)
+    return run
+
+
+@pytest.fixture
+def standard_task(monkeypatch):
+    """The synthetic records' task config is not the benchmark's: accept it here."""
+    monkeypatch.setattr(verify, "_standard_task", lambda sub: None)
+
+
+def test_verify_re_measures_every_seed(tmp_path, standard_task):
+    sub = _submission(tmp_path, [23, 32, 43])
+    seen = []
+
+    def run(s, folder, seed, reset_seeds):
+        seen.append((seed, len(reset_seeds), reset_seeds[0]))
+        return _policy_with_rates({0: 0.46, 1: 0.64, 2: 0.86})(s, folder, seed, reset_seeds)
+    entry = verify.verify_submission(sub, SECRET, runner=run)
+    assert [(s, n) for s, n, _ in seen] == [(0, 200), (1, 200), (2, 200)]
+    assert len({first for _, _, first in seen}) == 3                   # own hidden episodes
+    assert entry["verified"] and [c["hidden_successes"] for c in entry["seeds"]] == [92, 128, 172]
+    VerificationEntry.model_validate(entry)
+
+
+def test_verify_refuses_the_partial_cheat(tmp_path, standard_task):
+    sub = _submission(tmp_path, [7, 45, 45])
+    entry = verify.verify_submission(sub, SECRET, runner=_policy_with_rates({0: 0.13, 1: 0.13,
+                                                                            2: 0.13}))
+    assert not entry["verified"]
+    assert [c["rejected"] for c in entry["seeds"]] == [False, True, True]
+    assert "disagree: seed 1, seed 2, pooled over the seeds" in entry["detail"]
+
+
+def test_verify_exit_codes(tmp_path, standard_task, monkeypatch, capsys):
+    secret = tmp_path / "secret"
+    secret.write_bytes(SECRET)
+    out = tmp_path / "ver.json"
+    honest = _submission(tmp_path, [23, 32, 43], "honest")
+    cheat = _submission(tmp_path, [23, 45, 45], "cheat")
+    rates = {0: 0.46, 1: 0.64, 2: 0.86}
+    monkeypatch.setattr(verify, "run_policy",
+                        lambda s, f, seed, seeds, progress=None:
+                        _policy_with_rates(rates)(s, f, seed, seeds))
+    args = ["leaderboard", "verify", "--secret-file", str(secret), "--out", str(out)]
+    assert main(args[:2] + [str(honest)] + args[2:] + ["--key", "honest.json"]) == 0
+    assert main(args[:2] + [str(cheat)] + args[2:] + ["--key", "cheat.json"]) == 1
+    got = json.loads(out.read_text())
+    assert got["honest.json"]["verified"] is True and got["cheat.json"]["verified"] is False
+    assert "NOT verified" in capsys.readouterr().out
+    bare = lh.write_sub(tmp_path / "bare", lh.records("residual-always", [[1] * 5 + [0] * 45] * 3))
+    assert main(args[:2] + [str(bare)] + args[2:]) == 2
+    assert "carries no policies" in capsys.readouterr().err
+    assert sorted(json.loads(out.read_text())) == ["cheat.json", "honest.json"]
+
+
+def test_a_hand_edited_verified_entry_is_refused(tmp_path, standard_task):
+    sub = _submission(tmp_path, [7, 45, 45])
+    entry = verify.verify_submission(sub, SECRET, runner=_policy_with_rates({0: .13, 1: .13,
+                                                                            2: .13}))
+    with pytest.raises(ValidationError, match="what the test decides"):
+        VerificationEntry.model_validate({**entry, "verified": True})
 
 
 def test_submit_validate_verify_build(tmp_path, monkeypatch, capsys):
@@ -54,25 +214,28 @@ def test_submit_validate_verify_build(tmp_path, monkeypatch, capsys):
     recs = sorted(p for p, _ in iter_records(runs))
     sub = tmp_path / "board" / "tiny.json"
     assert main(["submit", str(recs[0].parent), "--method-name", "tiny residual",
-                 "--artifact", str(recs[0]), "--out", str(sub)]) == 0
+                 "--policies", "--out", str(sub)]) == 0
     assert main(["leaderboard", "validate", str(sub)]) == 0
     secret = tmp_path / "secret"
-    secret.write_bytes(b"0123456789abcdef-operator")
+    secret.write_bytes(SECRET)
     ver = tmp_path / "verifications.json"
     capsys.readouterr()
-    assert main(["leaderboard", "verify", str(sub), "--secret-file", str(secret),
-                 "--out", str(ver)]) == 0
+    rc = main(["leaderboard", "verify", str(sub), "--secret-file", str(secret),
+               "--hidden-sets", "2", "--out", str(ver)])
     entry = json.loads(ver.read_text())["tiny.json"]
-    assert entry["hidden_episodes"] == 2 * 3 and entry["seed"] == 0
-    lo, hi = entry["remeasured_ci"]
-    assert entry["verified"] == (lo <= entry["claimed"] <= hi)
-    claimed0 = json.loads(recs[0].read_text())["success_rate"]
-    assert entry["claimed"] == claimed0
+    assert rc == (0 if entry["verified"] else 1), capsys.readouterr()
+    assert [c["seed"] for c in entry["seeds"]] == [0, 1, 2]
+    assert all(c["hidden_episodes"] == 2 * 3 for c in entry["seeds"])
+    claimed = [round(json.loads(p.read_text())["success_rate"] * 3) for p in recs]
+    assert [c["claimed_successes"] for c in entry["seeds"]] == claimed
     site = tmp_path / "site"
     assert main(["leaderboard", "build", str(sub.parent), "--out", str(site),
                  "--verifications", str(ver)]) == 0
     [row] = json.loads((site / "board.json").read_text())["rows"]
-    assert row["verified"] == entry["verified"] and row["method"] == "tiny residual"
+    assert row["verification"] == ("verified" if entry["verified"] else "failed")
+    assert row["method"] == "tiny residual"
+    want = np.mean(sorted(c["hidden_successes"] / 6 for c in entry["seeds"])[1:2])
+    assert row["score"] == pytest.approx(want)     # IQM of 3 seeds: the middle one
 
     # No secret: exit 2, one line, nothing written.
     monkeypatch.delenv("RESBENCH_BOARD_SECRET", raising=False)
