@@ -173,7 +173,24 @@ build_image() {
     --volume "$HOST_WHEELS:/opt/host-wheels:ro" --volume "$WORK/ca:/opt/host-ca:ro" \
     --build-arg TORCH_INDEX_URL= --build-arg PIP_FIND_LINKS=/opt/host-wheels \
     --build-arg PIP_CERT=/opt/host-ca/ca.crt --build-arg "RESBENCH_GIT_COMMIT=$COMMIT" \
-    -f "$WORK/src/docker/Dockerfile" -t "$IMAGE" "$WORK/src"
+    -f "$WORK/src/docker/Dockerfile" -t "$IMAGE" "$WORK/src" 2>&1 | build_step_times
+}
+# Passes podman build's output through and writes out/build_steps.tsv: each Dockerfile STEP
+# (or the final commit) and its seconds, from the times its lines were read.
+build_step_times() {
+  local line t last="" t0
+  t0=$(date +%s)
+  : >"$WORK/out/build_steps.tsv"
+  while IFS= read -r line; do
+    printf '%s\n' "$line"
+    case $line in
+      "STEP "*|"COMMIT "*)
+        t=$(date +%s)
+        [ -z "$last" ] || printf '%s\t%s\n' "$last" "$((t - t0))" >>"$WORK/out/build_steps.tsv"
+        last=${line:0:100} t0=$t ;;
+    esac
+  done
+  [ -z "$last" ] || printf '%s\t%s\n' "$last" "$(( $(date +%s) - t0 ))" >>"$WORK/out/build_steps.tsv"
 }
 
 image_size() {
@@ -311,6 +328,8 @@ out = {
                       len(p.read_text().splitlines())
                       for p in sorted((work / "logs").glob("cache-*.diff"))},
     "steps": steps,
+    "build_steps": [{"step": a, "seconds": int(b)} for a, b in
+                    (l.split("\t") for l in (read("build_steps.tsv") or "").splitlines())],
     "build_seconds": next((s["seconds"] for s in steps if s["step"] == "podman build"), None),
     "image_size_bytes": int(size) if size else None,
     "image_runs_tail": tail("run in the image"),
