@@ -1,7 +1,9 @@
 """The board in a real browser: headless Chromium (driven by playwright) loads ``index.html`` from
-a local ``http.server`` and shows the rows of ``board.json``, sorts them when a column header is
-clicked, shows a hostile method name as text, runs no other script, loads its curve images and
-asks for nothing outside the local server.
+a local ``http.server`` and shows one linkable section per task × engine, verified rows ranked
+above the others (which are listed apart), state and date on one line, a page that fits a 420 px
+screen (tables scroll inside their own boxes), curves whose legend covers no line's end; it
+sorts rows when a column header is clicked, shows a hostile method name as text, runs no other
+script and asks for nothing outside the local server.
 
 Needs playwright's Python client (``requirements-test``) and a Chromium binary: ``apt-get install
 chromium`` (as root), or point ``RESBENCH_CHROMIUM`` at one; without them the tests are skipped.
@@ -59,56 +61,75 @@ def _chromium() -> str:
 
 
 # ---------------------------------------------------------------------------------------------
-# The board: six submissions on two tasks and two engines.
-#
-# block-insertion-v1 (4 evaluation episodes per seed; per-seed success rates):
-#   promp.json  ProMP               pybullet  0.25 0.5 0.5 0.75  IQM 0.5    PoI -      verified
-#   hostile.json  HOSTILE           pybullet  0.75 x4            IQM 0.75   PoI 0.875  verified
-#   gate.json   Distance gate       pybullet  0.5 0.75 0.25 1.0  IQM 0.625  PoI 0.625
-#   ms.json     Always (ManiSkill)  maniskill 1.0 x3             IQM 1.0    PoI - (no promp there)
-# PoI of hostile: each 0.75 beats 3 promp runs and ties 1: 3.5 / 4 = 0.875. PoI of gate:
-# 0.5 -> (1 + 2/2) / 4, 0.75 -> 3.5 / 4, 0.25 -> 0.5 / 4, 1.0 -> 4 / 4; mean 0.625.
-# peg-insertion-v1: peg_promp.json ProMP (IQM 0.25), peg_gate.json Gate (IQM 0.5).
+# The board: two tasks × two engines. block-insertion-v1 on pybullet (4 evaluation episodes per
+# seed; claimed per-seed success rates → re-measured on 200 hidden episodes):
+#   hostile.json  HOSTILE        residual-always   0.75 x4          → 0.75 x4         verified
+#   gate.json     Distance gate  residual-d-gate   .5 .75 .25 1.0   → the same        verified
+#   cheat.json    Inflated       residual-always   1.0 x3           → 0.1 x3          failed
+#   promp.json    ProMP          promp (no policies) .25 .5 .5 .75  → —               none
+# Verified rows ranked by score: gate (IQM 0.625) below hostile (0.75); cheat (claim 1.0, the
+# highest) and promp follow apart, unranked. Each other section holds one verified learner and
+# one promp row.
 # ---------------------------------------------------------------------------------------------
 
-RANKED = ["ms.json", "hostile.json", "gate.json", "promp.json"]
-"""block-insertion-v1's rows by rank (IQM 1.0, 0.75, 0.625, 0.5)."""
+SECTIONS = [(TASK, "pybullet"), (TASK, "sapien"), (OTHER_TASK, "pybullet"),
+            (OTHER_TASK, "sapien")]
+RANKED = ["hostile/hostile.json", "gate/gate.json"]
+APART = ["cheat/cheat.json", "promp.json"]
+"""Files by their path under the submissions folder (each with policies in its own folder)."""
+
+
+def _learner(subs, tmp, name, method, outcomes, rates, ver, **kw):
+    recs = lh.records(method, outcomes, **kw)
+    path = lh.write_sub(subs, recs, name=name, method_name=kw.pop("label", name),
+                        policies=lh.checkpoints(tmp / f"ck-{name}", recs))
+    ver[name] = lh.verification(path, rates)
 
 
 @pytest.fixture(scope="module")
 def site(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("board")
-    subs = root / "subs"
+    subs, ver = root / "subs", {}
     lh.write_sub(subs, lh.records("promp", [(1, 0, 0, 0), (1, 1, 0, 0), (0, 1, 1, 0),
                                             (1, 1, 1, 0)]), name="promp.json", method_name="ProMP",
                  links=["https://example.org/promp"])
-    lh.write_sub(subs, lh.records("residual-always", [(1, 1, 1, 0)] * 4), name="hostile.json",
-                 method_name=HOSTILE)
-    lh.write_sub(subs, lh.records("residual-distance-gate", [(1, 1, 0, 0), (1, 1, 1, 0),
-                                                             (1, 0, 0, 0), (1, 1, 1, 1)]),
-                 name="gate.json", method_name="Distance gate")
-    lh.write_sub(subs, lh.records("residual-always", [(1, 1, 1, 1)] * 3, backend="maniskill"),
-                 name="ms.json", method_name="Always (ManiSkill)")
-    lh.write_sub(subs, lh.records("promp", [(1, 0, 0, 0)] * 3, task=OTHER_TASK),
-                 name="peg_promp.json", method_name="ProMP")
-    lh.write_sub(subs, lh.records("residual-distance-gate", [(1, 1, 0, 0)] * 3, task=OTHER_TASK),
-                 name="peg_gate.json", method_name="Gate")
-    ver = write_verifications(root / "verifications.json", {
-        "promp.json": VerificationEntry(verified=True, claimed=0.5, remeasured_ci=(0.4, 0.6)),
-        "hostile.json": VerificationEntry(verified=True, claimed=0.75,
-                                          remeasured_ci=(0.6, 0.9))})
+    recs = lh.records("residual-always", [(1, 1, 1, 0)] * 4)
+    path = lh.write_sub(subs / "hostile", recs, name="hostile.json", method_name=HOSTILE,
+                        policies=lh.checkpoints(root / "ck-h", recs))
+    ver["hostile/hostile.json"] = lh.verification(path, [0.75] * 4)
+    recs = lh.records("residual-distance-gate", [(1, 1, 0, 0), (1, 1, 1, 0), (1, 0, 0, 0),
+                                                 (1, 1, 1, 1)])
+    path = lh.write_sub(subs / "gate", recs, name="gate.json", method_name="Distance gate",
+                        policies=lh.checkpoints(root / "ck-g", recs))
+    ver["gate/gate.json"] = lh.verification(path, [0.5, 0.75, 0.25, 1.0])
+    recs = lh.records("residual-variance-gate", [(1, 1, 1, 1)] * 3)
+    path = lh.write_sub(subs / "cheat", recs, name="cheat.json", method_name="Inflated claims",
+                        policies=lh.checkpoints(root / "ck-c", recs))
+    ver["cheat/cheat.json"] = lh.verification(path, [0.1] * 3)
+    for task, engine in SECTIONS[1:]:
+        tag = f"{task[:4]}-{engine}"
+        recs = lh.records("residual-always", [(1, 1, 0, 0), (1, 1, 1, 0), (1, 1, 0, 0)],
+                          task=task, backend=engine)
+        path = lh.write_sub(subs / tag, recs, name="always.json",
+                            method_name=f"Always ({engine})",
+                            policies=lh.checkpoints(root / f"ck-{tag}", recs))
+        ver[f"{tag}/always.json"] = lh.verification(path, [0.5, 0.75, 0.5])
+        lh.write_sub(subs, lh.records("promp", [(1, 0, 0, 0)] * 3, task=task, backend=engine),
+                     name=f"{tag}-promp.json", method_name="ProMP")
+    vf = write_verifications(root / "verifications.json", ver)
     out = root / "site"
     assert main(["leaderboard", "build", str(subs), "--out", str(out),
-                 "--verifications", str(ver)]) == 0
+                 "--verifications", str(vf)]) == 0
     return out
 
 
 @pytest.fixture(scope="module")
 def board(site) -> dict:
     b = json.loads((site / "board.json").read_text(encoding="utf-8"))
-    assert [r["file"] for r in b["rows"] if r["task"] == TASK] == RANKED
-    assert {r["file"] for r in b["rows"] if r["verified"]} == {"promp.json", "hostile.json"}
-    assert b["skipped"] == [] and set(b["curves"]) == {TASK, OTHER_TASK}
+    rows = [r for r in b["rows"] if (r["task"], r["backend"]) == (TASK, "pybullet")]
+    assert [r["file"] for r in rows] == RANKED + APART
+    assert [r["verification"] for r in rows] == ["verified", "verified", "failed", "none"]
+    assert b["skipped"] == [] and len(b["curves"]) == 4
     return b
 
 
@@ -165,7 +186,7 @@ class Visit:
         """Nothing outside was asked for, every local request was index.html or a curve and
         got a 200, no console error (CSP violations are console errors), no dialog."""
         assert self.outside == []
-        assert set(self.local) == {"/index.html"} | {"/" + p for p in curves.values()}
+        assert set(self.local) == {"/index.html"} | {"/" + c["src"] for c in curves.values()}
         assert self.bad_responses == []
         assert self.console_errors == []
         assert self.dialogs == []
@@ -206,77 +227,135 @@ _ROWS_JS = """
   const cell = (k) => tr.querySelector('td[data-key="' + k + '"]');
   const values = {};
   tr.querySelectorAll("td[data-key]").forEach((c) => { values[c.dataset.key] = c.dataset.value; });
-  const method = cell("method"), badge = cell("verified").querySelector(".badge");
-  return {file: tr.dataset.file, values: values, rank: cell("rank").textContent,
+  const method = cell("method"), state = cell("verified"), badge = state.querySelector(".badge");
+  const mids = [], walk = document.createTreeWalker(state, NodeFilter.SHOW_TEXT);
+  for (let n = walk.nextNode(); n; n = walk.nextNode()) {
+    const range = document.createRange();
+    range.selectNodeContents(n);
+    Array.from(range.getClientRects()).forEach((r) => mids.push((r.top + r.bottom) / 2));
+  }
+  const lines = mids.filter((m, i) => mids.findIndex((o) => Math.abs(o - m) < 4) === i);
+  return {file: tr.dataset.file, verification: tr.dataset.verification, values: values,
+          rank: cell("rank").textContent,
           method: method.firstChild ? method.firstChild.textContent : "",
-          method_elements: method.children.length, iqm: cell("iqm").textContent,
-          poi: cell("poi").textContent, engine: cell("engine").textContent,
-          badge: badge.textContent, badge_class: badge.className, badge_title: badge.title};
+          method_elements: method.children.length, score: cell("score").textContent,
+          claim: cell("claim").textContent, poi: cell("poi").textContent,
+          state: state.textContent, state_lines: lines.length,
+          badge_class: badge.className, badge_title: badge.title};
 })
 """
 
 
-def _table(page, task: str):
-    return page.locator(f'table.board[data-task="{task}"]')
+def _table(page, task: str, engine: str = "pybullet", status: str = "verified"):
+    return page.locator(f'table.board[data-task="{task}"][data-engine="{engine}"]'
+                        f'[data-status="{status}"]')
 
 
-def _rows(page, task: str) -> list[dict]:
-    return _table(page, task).evaluate(_ROWS_JS)
+def _rows(page, task: str, engine: str = "pybullet", status: str = "verified") -> list[dict]:
+    return _table(page, task, engine, status).evaluate(_ROWS_JS)
 
 
 def _f2(x: float | None) -> str:
     return "—" if x is None else f"{x:.2f}"
 
 
-def test_rows_match_board_json(visit, board):
+def _ci(x, ci) -> str:
+    return "—" if x is None else f"{_f2(x)} [{_f2(ci[0])}, {_f2(ci[1])}]"
+
+
+def test_one_linkable_section_per_task_and_engine(visit, board):
     page = visit.page
-    tasks = page.locator("table.board").evaluate_all("(ts) => ts.map((t) => t.dataset.task)")
-    assert tasks == [TASK, OTHER_TASK]
-    for task in tasks:
-        want = [r for r in board["rows"] if r["task"] == task]
-        got = _rows(page, task)
-        assert [g["file"] for g in got] == [r["file"] for r in want]     # in rank order
-        for g, r in zip(got, want):
-            assert g["method"] == r["method"] and g["method_elements"] == 0, g
-            assert int(g["rank"]) == int(g["values"]["rank"]) == r["rank"]
-            assert float(g["values"]["iqm"]) == r["iqm"]
-            assert g["iqm"] == f'{_f2(r["iqm"])} [{_f2(r["ci_low"])}, {_f2(r["ci_high"])}]'
-            assert g["poi"] == _f2(r["poi"])
-            assert g["engine"] == f'{r["backend"]} {r["backend_version"]}'
-            if r["verified"]:
-                lo, hi = r["remeasured_ci"]
-                assert (g["badge"], g["badge_class"]) == ("verified", "badge verified")
-                assert f"[{_f2(lo)}, {_f2(hi)}]" in g["badge_title"]
-            else:
-                assert (g["badge"], g["badge_class"]) == ("unverified", "badge unverified")
-    # The numbers written out above, as the page shows them.
-    got = {g["file"]: g for g in _rows(page, TASK)}
-    assert [got[f]["iqm"][:4] for f in RANKED] == ["1.00", "0.75", "0.62", "0.50"]
-    assert [got[f]["poi"] for f in RANKED] == ["—", "0.88", "0.62", "—"]
-    assert got["ms.json"]["engine"].startswith("maniskill ")
-    assert page.locator(".badge.verified").count() == 2
-    assert page.locator(f'table[data-task="{TASK}"] th[aria-sort]').evaluate_all(
-        "(hs) => hs.map((h) => [h.dataset.key, h.getAttribute('aria-sort')])"
-    ) == [["rank", "ascending"]]
+    got = page.locator("section.board-section").evaluate_all(
+        "(ss) => ss.map((s) => [s.dataset.task, s.dataset.engine, s.id])")
+    assert [g[:2] for g in got] == [list(k) for k in SECTIONS]
+    assert [g[2] for g in got] == [f"{t}--{e}" for t, e in SECTIONS]
+    links = page.locator("nav a").evaluate_all("(as) => as.map((a) => a.getAttribute('href'))")
+    assert links == [f"#{t}--{e}" for t, e in SECTIONS]
+    page.locator(f'nav a[href="#{OTHER_TASK}--sapien"]').click()
+    assert page.evaluate("location.hash") == f"#{OTHER_TASK}--sapien"
+    assert page.evaluate("document.querySelector(':target').id") == f"{OTHER_TASK}--sapien"
+    top = page.locator(f'section[id="{OTHER_TASK}--sapien"]').evaluate(
+        "(s) => s.getBoundingClientRect().top")
+    assert 0 <= top < 900 and page.evaluate("window.scrollY") > 0   # scrolled to it
     visit.assert_clean(board["curves"])
 
 
-# (column clicked, aria-sort it shows, block-insertion-v1's order after the click)
+def test_verified_rows_are_ranked_above_the_others(visit, board):
+    page = visit.page
+    for task, engine in SECTIONS:
+        want = [r for r in board["rows"] if (r["task"], r["backend"]) == (task, engine)]
+        ranked = _rows(page, task, engine, "verified")
+        apart = _rows(page, task, engine, "unverified")
+        assert [g["file"] for g in ranked + apart] == [r["file"] for r in want]
+        assert {g["verification"] for g in ranked} == {"verified"}
+        assert "verified" not in {g["verification"] for g in apart}
+        assert [g["rank"] for g in apart] == ["—"] * len(apart)
+        # the unverified table is below the verified one, in the same section
+        below = page.evaluate(
+            """([t, e]) => {
+              const q = (st) => document.querySelector(
+                'table.board[data-task="' + t + '"][data-engine="' + e + '"][data-status="' +
+                st + '"]').getBoundingClientRect();
+              return q("unverified").top - q("verified").bottom; }""", [task, engine])
+        assert below > 0
+        for g, r in zip(ranked + apart, want):
+            assert g["method"] == r["method"] and g["method_elements"] == 0, g
+            assert g["score"] == _ci(r["score"], r["score_ci"])
+            assert g["claim"] == _ci(r["claim"], r["claim_ci"])
+            assert g["poi"] == _f2(r["poi"])
+            assert g["state_lines"] == 1, g                        # state and date: one line
+            if r["checked"]:
+                assert g["state"].endswith(r["checked"])
+    got = {g["file"]: g for g in _rows(page, TASK) + _rows(page, TASK, status="unverified")}
+    assert [got[f]["rank"] for f in RANKED] == ["1", "2"]
+    assert [got[f]["score"][:4] for f in RANKED + APART] == ["0.75", "0.62", "0.10", "—"]
+    assert got["cheat/cheat.json"]["claim"].startswith("1.00")     # the best claim, unranked
+    assert got["cheat/cheat.json"]["badge_class"] == "badge failed"
+    assert "disagree" in got["cheat/cheat.json"]["badge_title"]
+    assert got["promp.json"]["badge_title"] == "no policies: claims only"
+    visit.assert_clean(board["curves"])
+
+
+def test_page_fits_a_420_px_screen(visit, board, tmp_path):
+    page = visit.page
+    page.set_viewport_size({"width": 420, "height": 900})
+    page.wait_for_timeout(100)
+    assert page.evaluate("document.documentElement.scrollWidth") <= 420
+    wide = page.evaluate("""() => Array.from(document.querySelectorAll("body *"))
+        .filter((el) => !el.closest(".scroll"))
+        .map((el) => [el.tagName, el.className, el.getBoundingClientRect()])
+        .filter(([t, c, r]) => r.width > 0 && (r.left < -0.5 || r.right > 420.5))
+        .map(([t, c, r]) => t + "." + c + " " + r.left + ".." + r.right)""")
+    assert wide == []
+    boxes = page.locator(".scroll").evaluate_all(
+        "(ds) => ds.map((d) => [d.getBoundingClientRect().left, d.getBoundingClientRect().right,"
+        " d.scrollWidth > d.clientWidth, getComputedStyle(d).overflowX])")
+    for left, right, overflows, overflow_x in boxes:
+        assert left >= 8 and right <= 412 and overflow_x == "auto"    # margins on both sides
+    assert any(o for _, _, o, _ in boxes)               # the tables do scroll in their boxes
+    shot = tmp_path / "narrow.png"
+    page.screenshot(path=str(shot), full_page=True)
+    assert _png_size(shot)[0] == 420
+    if os.environ.get("RESBENCH_BOARD_SCREENSHOT"):
+        dest = Path(os.environ["RESBENCH_BOARD_SCREENSHOT"])
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(shot, dest.with_name(dest.stem + "_420px" + dest.suffix))
+    visit.assert_clean(board["curves"])
+
+
+# (column clicked, aria-sort it shows, block-insertion-v1 · pybullet's verified order after)
 CLICKS = [
-    ("method", "ascending", ["hostile.json", "ms.json", "gate.json", "promp.json"]),  # "<" < "A"
-    ("method", "descending", ["promp.json", "gate.json", "ms.json", "hostile.json"]),
-    ("iqm", "descending", RANKED),                                 # scores sort high first
-    ("iqm", "ascending", ["promp.json", "gate.json", "hostile.json", "ms.json"]),
-    # rows without a PoI go last in either direction, in the order they had
-    ("poi", "descending", ["hostile.json", "gate.json", "promp.json", "ms.json"]),
-    ("poi", "ascending", ["gate.json", "hostile.json", "promp.json", "ms.json"]),
+    ("method", "ascending", RANKED),                                 # "<" sorts before "D"
+    ("method", "descending", RANKED[::-1]),
+    ("score", "descending", RANKED),                                 # scores sort high first
+    ("score", "ascending", RANKED[::-1]),
     ("rank", "ascending", RANKED),
 ]
 
 
 def test_clicking_headers_sorts_rows(visit, board):
     page = visit.page
-    other_before = [g["file"] for g in _rows(page, OTHER_TASK)]
+    other_before = [g["file"] for g in _rows(page, TASK, status="unverified")]
     for key, direction, order in CLICKS:
         _table(page, TASK).locator(f'th[data-key="{key}"] button').click()
         got = _rows(page, TASK)
@@ -285,23 +364,21 @@ def test_clicking_headers_sorts_rows(visit, board):
         assert sorted_on.count() == 1
         assert (sorted_on.get_attribute("data-key"), sorted_on.get_attribute("aria-sort")) \
             == (key, direction)
-        # the DOM order is sorted on the clicked column (values present first)
         vals = [g["values"][key] for g in got if g["values"][key] != ""]
         conv = str if key == "method" else float
         assert [conv(x) for x in vals] == sorted(map(conv, vals),
                                                  reverse=direction == "descending")
-    assert [g["file"] for g in _rows(page, OTHER_TASK)] == other_before   # its own table only
+    assert [g["file"] for g in _rows(page, TASK, status="unverified")] == other_before
     visit.assert_clean(board["curves"])
 
 
 def test_hostile_name_is_shown_as_text(visit, board):
     page = visit.page
-    cell = page.locator('tr[data-file="hostile.json"] td[data-key="method"]')
+    cell = page.locator('tr[data-file="hostile/hostile.json"] td[data-key="method"]')
     assert cell.inner_text() == HOSTILE
     assert cell.evaluate("(c) => c.children.length") == 0
-    # the only images are the curves; no element carries an inline handler; one script
     imgs = page.locator("img").evaluate_all("(is) => is.map((i) => i.getAttribute('src'))")
-    assert sorted(imgs) == sorted(board["curves"].values())
+    assert sorted(imgs) == sorted(c["src"] for c in board["curves"].values())
     assert page.locator("[onerror], img[src='x']").count() == 0
     assert page.locator("script").count() == 1
     page.wait_for_timeout(200)             # a fired onerror would have shown its alert by now
@@ -314,13 +391,29 @@ def _png_size(path: Path) -> tuple[int, int]:
     return struct.unpack(">II", head[16:24])
 
 
-def test_curves_load_and_screenshot(visit, board, site, tmp_path):
+_LEGEND_JS = """(img) => {
+  const r = img.getBoundingClientRect(), k = r.width / img.naturalWidth;
+  const box = JSON.parse(img.dataset.legend).map((v) => v * k);
+  const ends = JSON.parse(img.dataset.ends).map(([x, y]) => [x * k, y * k]);
+  return {box: box, ends: ends, shown: [r.width, r.height],
+          natural: [img.naturalWidth, img.naturalHeight], complete: img.complete};
+}"""
+
+
+def test_curves_load_with_a_legend_that_covers_no_line(visit, board, site, tmp_path):
     page = visit.page
-    for task, rel in board["curves"].items():
-        img = page.locator(f'section[data-task="{task}"] img.curves')
-        assert img.get_attribute("src") == rel
-        shown = img.evaluate("(i) => [i.complete, i.naturalWidth, i.naturalHeight]")
-        assert shown[0] and shown[1] > 0 and tuple(shown[1:]) == _png_size(site / rel)
+    for sid, curve in board["curves"].items():
+        img = page.locator(f'section[id="{sid}"] img.curves')
+        assert img.get_attribute("src") == curve["src"]
+        got = img.evaluate(_LEGEND_JS)
+        assert got["complete"] and tuple(got["natural"]) == _png_size(site / curve["src"])
+        assert got["shown"][0] <= 1280
+        x0, y0, x1, y1 = got["box"]
+        assert 0 <= x0 < x1 <= got["shown"][0] and 0 <= y0 < y1 <= got["shown"][1] + 0.5
+        assert got["ends"], sid
+        for x, y in got["ends"]:                       # every line's end, outside the legend
+            assert not (x0 <= x <= x1 and y0 <= y <= y1), (sid, (x, y), got["box"])
+            assert y < y0                              # the legend sits below the plot
     shot = tmp_path / "board.png"
     page.screenshot(path=str(shot), full_page=True)
     width, height = _png_size(shot)
