@@ -23,8 +23,9 @@ from resbench.leaderboard.architecture import ArchitectureError, check_architect
 from resbench.leaderboard.schema import MAX_POLICY_PARAMETERS, MAX_WEIGHTS_BYTES
 from resbench.leaderboard.validate import validate_file
 
-REPO = Path(__file__).resolve().parents[2]
-COMMITTED = REPO / "results" / "leaderboard" / "submissions"
+REAL = Path(__file__).resolve().parent / "data" / "residual-sac-seed0"
+"""A real policy: seed 0 of a residual-variance-gate run on block insertion (PyBullet, 50
+training episodes; formerly on the committed board)."""
 WIDE = [200_000, 200_000]
 
 
@@ -51,7 +52,7 @@ def _header_bytes(header: dict, body: bytes = b"") -> bytes:
 
 # ------------------------------------------------------------------------------- the header
 def test_header_matches_safetensors_own_reading(tmp_path):
-    files = sorted(COMMITTED.rglob("*.safetensors"))
+    files = sorted(REAL.glob("*.safetensors"))
     p = tmp_path / "t.safetensors"
     save_file({"a": np.zeros((3, 4), np.float32), "b": np.zeros(5, np.int64),
                "c": np.zeros((2, 0, 7), np.float16)}, str(p), metadata={"k": "v"})
@@ -126,9 +127,8 @@ def test_sac_rule_is_the_real_actor(config):
 
 def test_sac_rule_reads_an_old_policy_as_its_loader_does():
     """A policy.json without residual_axes is a pose (6-action) policy (the committed one)."""
-    meta = json.loads((COMMITTED / "rvg-pybullet" / "policy.json").read_text())
-    check_architecture("residual-sac", meta,
-                       read_header(COMMITTED / "rvg-pybullet" / "policy.safetensors"))
+    meta = json.loads((REAL / "policy.json").read_text())
+    check_architecture("residual-sac", meta, read_header(REAL / "policy.safetensors"))
     assert arch.RULES["residual-sac"].shapes(meta)["mu.weight"] == (6, 256)
 
 
@@ -142,9 +142,9 @@ def test_bc_rule_is_the_real_network(hidden):
 
 
 def test_caps_hold_the_suite_s_policies_with_room():
-    """The committed residual-SAC policy: 77,580 parameters, 310,952 bytes; the caps are
+    """The real residual-SAC policy: 77,580 parameters, 310,952 bytes; the caps are
     ≈ 50× and ≈ 100× that."""
-    f = COMMITTED / "rvg-pybullet" / "policy.safetensors"
+    f = REAL / "policy.safetensors"
     n = arch.parameter_count(read_header(f))
     assert n == 77_580 and MAX_POLICY_PARAMETERS >= 50 * n
     assert f.stat().st_size == 310_952 and MAX_WEIGHTS_BYTES >= 100 * f.stat().st_size
