@@ -26,9 +26,9 @@ carries each seed's policy (``seed-<s>/``, ``resbench.leaderboard.schema``). ``v
 
 Hidden episodes per seed: ``HIDDEN_SETS`` × 50 = 200 by default. Measured by
 ``python -m resbench.leaderboard.power`` (``results/leaderboard/verify_power.json``): with 200 the
-false-alarm rate on honest submissions is ≈ 1–4 % (≤ 5 % by construction), the partial-inflation
-cheat (seed 0 honest, the others claimed at 0.9) is caught in ≈ 100 % of trials, and a +0.1
-claim on every seed in ≈ 40–90 % only — the claims are themselves 50-episode samples, so no
+false-alarm rate on honest submissions is 2.0–3.4 % (≤ 5 % by construction), the
+partial-inflation cheat (seed 0 honest, the others claimed at 0.9) is caught in 99.6–100 % of
+trials, and a +0.1 claim on every seed in 42–89 % only (3–5 seeds; 2000 trials per case) — the claims are themselves 50-episode samples, so no
 number of hidden episodes makes that cheat reliably visible (500 raise it by ≈ 0.05–0.15). The
 board never ranks the claim: its score is the re-measured one.
 
