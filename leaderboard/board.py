@@ -1,7 +1,7 @@
 """The static leaderboard: ``build_board(submissions_dir, out_dir) -> out_dir``.
 
 Every ``*.json`` under SUBMISSIONS_DIR (not under hidden folders or the output folder, not a
-symlink) is read with ``validate_file``; an invalid one is listed as skipped with the reason and
+symlink, not named ``policy.json``: that name is a policy's, ``submit`` refuses it) is read with ``validate_file``; an invalid one is listed as skipped with the reason and
 never stops the build (JSON files that a valid submission lists as its policies' files are not
 submissions and are not listed). Per valid submission:
 
@@ -43,7 +43,7 @@ from resbench.args import UsageError
 from resbench.leaderboard import render
 from resbench.leaderboard.agreement import TEST_NAME
 from resbench.leaderboard.problems import safe_text
-from resbench.leaderboard.schema import Submission, seed_folder
+from resbench.leaderboard.schema import POLICY_SIDECAR, Submission, seed_folder
 from resbench.leaderboard.validate import validate_file
 from resbench.leaderboard.verifications import VerificationEntry, load_verifications
 from resbench.results import stats
@@ -138,8 +138,8 @@ def read_submissions(submissions_dir: Path, exclude: Path | None = None
     files = []
     for p in sorted(root.rglob("*.json")):
         rel = p.relative_to(root)
-        if any(part.startswith(".") for part in rel.parts):
-            continue
+        if any(part.startswith(".") for part in rel.parts) or p.name == POLICY_SIDECAR:
+            continue                  # policy.json is a policy's file, never a submission
         if excl is not None and (p.resolve() == excl or excl in p.resolve().parents):
             continue
         files.append((p, rel.as_posix()))
