@@ -1,4 +1,5 @@
 #!/usr/bin/env bash
+# shellcheck disable=SC2317  # 0.9 reads the functions inside the { } block as unreachable
 # Build docker/Dockerfile for real with podman, run it as the image's user with no network, and
 # check that its records equal the host's, episode by episode.
 #
@@ -38,6 +39,9 @@
 # results/leaderboard/submissions/rvg-pybullet/submission.json), HOST_PYTHON (default .venv/bin/python),
 # SMOKE_SUBMISSION=0 skips the submission made in the image, RESULT (the JSON summary's path).
 # Exit 0 when the image built, every step ran and the records agree; 1 otherwise.
+# The whole script is one { ... } block, read before any of it runs: editing the file while it
+# runs (a build takes minutes) cannot change what this run does.
+{
 set -euo pipefail
 REPO=$(cd "$(dirname "$0")/.." && pwd)
 WORK=${WORK:-/var/tmp/resbench-image-check}
@@ -385,3 +389,5 @@ fi
 step "host install (same commit)" host_install
 step "run on the host" host_runs
 step "compare host vs image" compare
+exit 0
+}
