@@ -81,9 +81,11 @@ def cmd_hand_task(args: argparse.Namespace) -> int:
 def cmd_solver_iterations(args: argparse.Namespace) -> int:
     from resbench.tasks.registry import resolve
     spec = resolve(args.task)
-    if not spec.teacher_entry_point:
-        raise UsageError(f"task {spec.id} has no scripted teacher; solver-iterations measures a "
-                         f"teacher's outcomes (the hand tasks have one)")
+    from resbench.bench.solver_iterations import REFERENCE_TEACHERS
+    if not spec.teacher_entry_point and spec.id not in REFERENCE_TEACHERS:
+        raise UsageError(f"task {spec.id} has no scripted teacher or reference controller; "
+                         f"solver-iterations measures a teacher's outcomes (the hand tasks have "
+                         f"one, block insertion its ProMP with an integral residual)")
     if args.iterations and len(set(args.iterations)) != len(args.iterations):
         raise UsageError(f"--iterations {args.iterations}: each count once, the reference first")
     if args.learner:

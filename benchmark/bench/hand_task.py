@@ -34,7 +34,7 @@ from resbench.tasks.sim.base import RenderUnavailable
 
 NOISES = (0.0, 0.005, 0.01, 0.02)
 """Teacher action noise levels (std, action units) whose success ``measure`` reports."""
-METRICS = ("max_tip_error", "coverage", "tip_error")
+METRICS = ("max_tip_error", "coverage", "tip_error", "pos_error_mm", "lateral_mm", "depth_mm")
 """End-of-episode info entries ``teacher_episodes`` keeps per episode (those the task reports)."""
 
 

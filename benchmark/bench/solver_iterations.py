@@ -9,6 +9,10 @@ seeds no study uses (prior alone and residual-PPO final score, with the paired d
 CI: ``benchmark run`` of those seeds with ``--set task.<engine>_solver_iterations=N``); if no
 count below today's passes both, today's stays. This command measures (1) and the speed.
 
+Block insertion has no scripted teacher (its demonstrations are kinematic): it runs its reference
+controller, the ProMP with a hand-written integral residual (``resbench.bench.insertion_reference``,
+``REFERENCE_TEACHERS``), which inserts on about 70 % of episodes.
+
 Per count (the first is the reference) the noise-free teacher runs the same episodes from the
 same resets — the protocol's training seeds of root 0, the strategy drawn as ``benchmark bench
 hand-task`` draws it — in an env built with ``task.<engine>_solver_iterations = count`` (a task
@@ -43,15 +47,29 @@ RULE_EPISODES = 100
 """Teacher episodes the rule asks for."""
 
 
+REFERENCE_TEACHERS = {"block-insertion-v1": "resbench.bench.insertion_reference:make_teacher"}
+"""The reference controller of a task without a scripted teacher (block insertion's
+demonstrations are kinematic): ``resbench.bench.insertion_reference``."""
+
+
+def teacher_entry_point(task: str) -> str:
+    """The entry point of ``task``'s reference teacher: its registered teacher, else its entry
+    in ``REFERENCE_TEACHERS``; ``ValueError`` for a task with neither."""
+    spec = resolve(task)
+    entry = spec.teacher_entry_point or REFERENCE_TEACHERS.get(spec.id, "")
+    if not entry:
+        raise ValueError(f"task {spec.id} has no scripted teacher (teacher_entry_point) and no "
+                         f"reference controller; the teacher half of the rule needs one")
+    return entry
+
+
 def build(task: str, backend: str, iterations: int):
     """The env of ``task`` with its engine built at ``iterations`` (a config override) and its
-    teacher (``ValueError`` for a task without one)."""
-    spec = resolve(task)
-    if not spec.teacher_entry_point:
-        raise ValueError(f"task {spec.id} has no scripted teacher (teacher_entry_point); the "
-                         f"teacher half of the rule needs one")
-    env = TaskEnv(spec.id, backend, overrides={f"{backend}_solver_iterations": iterations})
-    return env, load_entry_point(spec.teacher_entry_point)(env.task)
+    reference teacher (``teacher_entry_point``)."""
+    entry = teacher_entry_point(task)
+    env = TaskEnv(resolve(task).id, backend,
+                  overrides={f"{backend}_solver_iterations": iterations})
+    return env, load_entry_point(entry)(env.task)
 
 
 def compare(ref: list[dict], res: list[dict]) -> dict:

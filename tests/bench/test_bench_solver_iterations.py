@@ -37,3 +37,28 @@ def test_the_env_is_built_at_each_count():
         assert env.engine.solver_iterations == 6 and hasattr(teacher, "act")
     finally:
         env.close()
+
+
+def test_block_insertion_measures_its_reference_controller():
+    """Block insertion has no scripted teacher; its reference controller (the ProMP with the
+    integral residual of ``resbench.bench.insertion_reference``) is what the rule runs: built at
+    the count asked, it moves the block as ``experiments/scripted_residual.py``'s controller
+    does, to the same end, step for step."""
+    import importlib.util
+    from pathlib import Path
+
+    from resbench.bench.hand_task import teacher_episodes
+    env, teacher = m.build("block-insertion", "sapien", 4)
+    try:
+        assert env.engine.solver_iterations == 4
+        (ep,) = teacher_episodes(env, teacher, [1000])
+        assert {"pos_error_mm", "lateral_mm", "depth_mm"} <= set(ep)
+        path = Path(__file__).resolve().parents[2] / "experiments" / "scripted_residual.py"
+        spec = importlib.util.spec_from_file_location("scripted_residual", path)
+        exp = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(exp)
+        _, info = exp.run_episode(env, teacher.nominal, 1000, 0.5, 60)
+        assert bool(info["success"]) == ep["success"]
+        assert float(info["lateral_mm"]) == ep["lateral_mm"]
+    finally:
+        env.close()
