@@ -47,6 +47,9 @@ from scipy.stats import hypergeom
 
 ALPHA = 0.05
 """Family-wise error rate of the test over all seeds (and the pooled test)."""
+REPLAY_TOLERANCE = 1
+"""Public episodes a seed's replay may differ from its claim on and still verify
+(``resbench.leaderboard.verify``, step 5)."""
 TEST_NAME = "fisher-exact per seed + exact stratified pooled, holm, alpha 0.05"
 """How verification files name this test."""
 

@@ -38,7 +38,7 @@ from pydantic import (AwareDatetime, BaseModel, ConfigDict, Field, RootModel, St
 from pydantic_core import PydanticCustomError
 
 from resbench.args import UsageError
-from resbench.leaderboard.agreement import SeedCounts, agreement
+from resbench.leaderboard.agreement import REPLAY_TOLERANCE, SeedCounts, agreement
 from resbench.leaderboard.problems import error_problems
 from resbench.leaderboard.schema import (MAX_EPISODES, MAX_SEEDS, Description, Rate, RootSeed,
                                          Sha256, check_text)
@@ -69,6 +69,9 @@ class SeedCheck(_Model):
     """Two-sided Fisher exact p-value of this seed."""
     rejected: StrictBool
     """Whether Holm rejects this seed's hypothesis."""
+    replay_mismatches: Annotated[StrictInt, Field(ge=0, le=MAX_EPISODES)] | None = None
+    """Public episodes whose replayed success differs from the claim (None: an entry made
+    before the replay existed, which cannot be verified)."""
 
     @model_validator(mode="after")
     def _counts(self) -> "SeedCheck":
@@ -109,7 +112,9 @@ class VerificationEntry(_Model):
             raise PydanticCustomError("seeds", "each seed once")
         decided = agreement([SeedCounts(s.seed, s.claimed_successes, s.public_episodes,
                                         s.hidden_successes, s.hidden_episodes)
-                             for s in self.seeds], self.alpha).verified
+                             for s in self.seeds], self.alpha).verified and all(
+            s.replay_mismatches is not None and s.replay_mismatches <= REPLAY_TOLERANCE
+            for s in self.seeds)
         if decided != self.verified:
             raise PydanticCustomError("verified", "verified must be what the test decides from "
                                                   "the counts ({decided})",

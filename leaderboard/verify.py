@@ -21,16 +21,28 @@ carries each seed's policy (``seed-<s>/``, ``resbench.leaderboard.schema``). ``v
    so neither the repository nor the submission can know them;
 4. tests the claims of all seeds against the re-measurements with one test that controls the
    family-wise error over the seeds (``resbench.leaderboard.agreement``: per-seed Fisher exact
-   tests plus a pooled exact stratified test, Holm–Bonferroni at α = 0.05). The entry is
-   **verified** when no hypothesis is rejected.
+   tests plus a pooled exact stratified test, Holm–Bonferroni at α = 0.05);
+5. **replays the claimed public episodes**: each seed's policy is run again on the public reset
+   seeds its claim lists, and each episode's success is compared with the claimed one. The
+   suite's evaluation is deterministic (a record's episodes replay bit for bit from its policy
+   and seeds; the image check compares them across machines), so an honest claim replays
+   exactly; ``REPLAY_TOLERANCE`` (1 episode a seed) leaves room for an engine build whose floats
+   differ on one borderline episode.
+
+The entry is **verified** when the test rejects no hypothesis **and** no seed's replay differs
+from its claim on more than ``REPLAY_TOLERANCE`` episodes. The replay is what catches an
+inflation too small for any statistical test on 50-episode claims: a +0.1 claim on every seed
+is 5 flipped episodes a seed, caught every time; what stays undetectable is one flipped episode
+a seed (+0.02), which the tolerance allows.
 
 Hidden episodes per seed: ``HIDDEN_SETS`` × 50 = 200 by default. Measured by
 ``python -m resbench.leaderboard.power`` (``results/leaderboard/verify_power.json``): with 200 the
 false-alarm rate on honest submissions is 2.0–3.4 % (≤ 5 % by construction), the
 partial-inflation cheat (seed 0 honest, the others claimed at 0.9) is caught in 99.6–100 % of
-trials, and a +0.1 claim on every seed in 42–89 % only (3–5 seeds; 2000 trials per case) — the claims are themselves 50-episode samples, so no
-number of hidden episodes makes that cheat reliably visible (500 raise it by ≈ 0.05–0.15). The
-board never ranks the claim: its score is the re-measured one.
+trials, and a +0.1 claim on every seed by the test alone in 42–89 % only (3–5 seeds; 2000
+trials per case) — the claims are themselves 50-episode samples, so no number of hidden
+episodes makes that cheat reliably visible (500 raise it by ≈ 0.05–0.15); the replay (5.)
+catches it always. The board never ranks the claim: its score is the re-measured one.
 
 The result is one entry of the verification file (``resbench.leaderboard.verifications``),
 written atomically and merged into an existing file. Exit status (``cmd_verify``): 0 verified,
@@ -49,7 +61,8 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from resbench.args import UsageError
-from resbench.leaderboard.agreement import ALPHA, TEST_NAME, SeedCounts, agreement
+from resbench.leaderboard.agreement import (ALPHA, REPLAY_TOLERANCE, TEST_NAME, SeedCounts,
+                                            agreement)
 from resbench.leaderboard.schema import Submission, seed_folder
 from resbench.leaderboard.validate import validate_file
 
@@ -59,6 +72,7 @@ HIDDEN_SETS = 4
 """Hidden sets of ``eval_episodes`` (50) episodes per seed: 200 hidden episodes (module
 docstring)."""
 Z95 = 1.959963984540054
+REPLAY_RULE = f"public replay: at most {REPLAY_TOLERANCE} episode a seed differs"
 
 RunPolicy = Callable[[Submission, Path, int, Sequence[int]], list[bool]]
 """``(submission, folder, seed, reset seeds) -> successes``: runs seed ``seed``'s policy."""
@@ -153,23 +167,30 @@ def run_policy(sub: Submission, folder: Path, seed: int, reset_seeds: Sequence[i
 
 
 def entry_of(sub: Submission, submission_sha256: str,
-             hidden: dict[int, tuple[int, int]], checked: dt.datetime | None = None) -> dict:
+             hidden: dict[int, tuple[int, int]], replay: dict[int, int],
+             checked: dt.datetime | None = None) -> dict:
     """The verification entry (``verifications.VerificationEntry`` fields) of ``sub`` given the
-    re-measured ``hidden[seed] = (successes, episodes)`` of every seed."""
+    re-measured ``hidden[seed] = (successes, episodes)`` of every seed and ``replay[seed]``, the
+    public episodes whose replayed success differs from the claimed one."""
     counts = [SeedCounts(s.seed, sum(e.success for e in s.episodes), len(s.episodes),
                          *hidden[s.seed]) for s in sub.seeds]
     a = agreement(counts, ALPHA)
     seeds = [{"seed": c.seed, "claimed_successes": c.claimed_successes,
               "public_episodes": c.public_episodes, "hidden_successes": c.hidden_successes,
               "hidden_episodes": c.hidden_episodes, "p_value": p,
-              "rejected": c.seed in a.rejected_seeds}
+              "rejected": c.seed in a.rejected_seeds, "replay_mismatches": replay[c.seed]}
              for c, p in zip(counts, a.seed_p)]
     shown = ", ".join(f"seed {c.seed} {c.claimed_successes}/{c.public_episodes} vs "
                       f"{c.hidden_successes}/{c.hidden_episodes}" for c in counts[:6])
     why = ("claims agree with the re-measurements" if a.verified else
            "disagree: " + ", ".join([f"seed {s}" for s in a.rejected_seeds]
                                     + (["pooled over the seeds"] if a.pooled_rejected else [])))
-    return {"verified": a.verified, "test": TEST_NAME, "alpha": a.alpha, "seeds": seeds,
+    off = [(c.seed, replay[c.seed]) for c in counts if replay[c.seed] > REPLAY_TOLERANCE]
+    why += ("; the public episodes replay as claimed" if not off else
+            "; the public episodes do not replay as claimed: "
+            + ", ".join(f"seed {s} on {k} of {len(sub.seeds[0].episodes)}" for s, k in off))
+    return {"verified": a.verified and not off, "test": f"{TEST_NAME}; {REPLAY_RULE}",
+            "alpha": a.alpha, "seeds": seeds,
             "pooled_p": a.pooled_p, "submission_sha256": submission_sha256,
             "checked": (checked or dt.datetime.now(dt.timezone.utc)).isoformat(),
             "detail": f"{why} (claimed public vs hidden successes: {shown}"
@@ -205,7 +226,14 @@ def verify_submission(path: Path | str, secret: bytes, hidden_sets: int = HIDDEN
                         curve_episodes=p.curve_episodes)
     run = runner or (lambda s, f, seed, seeds: run_policy(s, f, seed, seeds, progress))
     hidden: dict[int, tuple[int, int]] = {}
+    replay: dict[int, int] = {}
     for s in sub.seeds:
+        public = [e.seed for e in s.episodes]
+        again = run(sub, path.parent, s.seed, public)
+        if len(again) != len(public):
+            raise VerifyError(f"seed {s.seed}: {len(again)} outcomes for {len(public)} "
+                              f"public episodes")
+        replay[s.seed] = sum(bool(o) != e.success for o, e in zip(again, s.episodes))
         seeds = [x for k in range(hidden_sets)
                  for x in protocol.hidden_seeds(hidden_root(secret, sub.task.id, s.seed, k))]
         outcomes = run(sub, path.parent, s.seed, seeds)
@@ -213,7 +241,7 @@ def verify_submission(path: Path | str, secret: bytes, hidden_sets: int = HIDDEN
             raise VerifyError(f"seed {s.seed}: {len(outcomes)} outcomes for {len(seeds)} "
                               f"hidden episodes")
         hidden[s.seed] = (sum(bool(o) for o in outcomes), len(seeds))
-    return entry_of(sub, hashlib.sha256(raw).hexdigest(), hidden)
+    return entry_of(sub, hashlib.sha256(raw).hexdigest(), hidden, replay)
 
 
 def add_verify_args(p) -> None:

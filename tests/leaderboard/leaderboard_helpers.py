@@ -103,13 +103,16 @@ def replace_artifact_file(sub_path: Path, name: str, content: bytes, seed: int =
     return sub_path
 
 
-def verification(sub_path: Path, rates: Sequence[float], hidden: int = 200):
+def verification(sub_path: Path, rates: Sequence[float], hidden: int = 200,
+                 replay_mismatches: int = 0):
     """The verification entry of the submission at ``sub_path`` whose seed i's policy scored
-    ``rates[i]`` (in ``seeds`` order) on ``hidden`` hidden episodes."""
+    ``rates[i]`` (in ``seeds`` order) on ``hidden`` hidden episodes and replayed its public
+    episodes with ``replay_mismatches`` differences a seed."""
     from resbench.leaderboard.validate import validate_file
     from resbench.leaderboard.verifications import VerificationEntry
     from resbench.leaderboard.verify import entry_of
     sub, problems = validate_file(sub_path)
     assert sub is not None, problems
     counts = {s.seed: (round(r * hidden), hidden) for s, r in zip(sub.seeds, rates)}
-    return VerificationEntry.model_validate(entry_of(sub, sha256(sub_path), counts))
+    replay = {s.seed: replay_mismatches for s in sub.seeds}
+    return VerificationEntry.model_validate(entry_of(sub, sha256(sub_path), counts, replay))

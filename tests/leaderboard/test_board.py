@@ -144,7 +144,7 @@ def test_an_entry_must_hold_the_file_s_own_claims(subs, tmp_path):
 
 
 _SEED = ('{"seed": 0, "claimed_successes": 3, "public_episodes": 4, "hidden_successes": %s, '
-         '"hidden_episodes": 200, "p_value": 1.0, "rejected": false}')
+         '"hidden_episodes": 200, "p_value": 1.0, "rejected": false, "replay_mismatches": 0}')
 _ENTRY = ('{"a.json": {"verified": %s, "test": "t", "alpha": 0.05, "seeds": [%s], '
           '"pooled_p": 1.0, "submission_sha256": "' + "0" * 64 + '", '
           '"checked": "2026-01-01T00:00:00Z"%s}}')

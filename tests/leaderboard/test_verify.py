@@ -157,10 +157,72 @@ def test_verify_re_measures_every_seed(tmp_path, standard_task):
         seen.append((seed, len(reset_seeds), reset_seeds[0]))
         return _policy_with_rates({0: 0.46, 1: 0.64, 2: 0.86})(s, folder, seed, reset_seeds)
     entry = verify.verify_submission(sub, SECRET, runner=run)
-    assert [(s, n) for s, n, _ in seen] == [(0, 200), (1, 200), (2, 200)]
-    assert len({first for _, _, first in seen}) == 3                   # own hidden episodes
+    # per seed its public episodes replayed, then its own 200 hidden ones
+    assert [(s, n) for s, n, _ in seen] == [(0, 50), (0, 200), (1, 50), (1, 200), (2, 50),
+                                            (2, 200)]
+    assert len({first for _, n, first in seen if n == 200}) == 3       # own hidden episodes
     assert entry["verified"] and [c["hidden_successes"] for c in entry["seeds"]] == [92, 128, 172]
+    assert [c["replay_mismatches"] for c in entry["seeds"]] == [0, 0, 0]
     VerificationEntry.model_validate(entry)
+
+
+def _deterministic_policy(rates):
+    """A runner whose seed s's policy succeeds on a fixed subset of reset seeds (a hash of the
+    reset seed below ``rates[s]``): deterministic, as the suite's evaluation is."""
+    import hashlib
+
+    def succeeds(seed, reset):
+        h = hashlib.sha256(f"{seed}/{reset}".encode()).digest()
+        return int.from_bytes(h[:4], "big") / 2 ** 32 < rates[seed]
+
+    def run(sub, folder, seed, reset_seeds):
+        return [succeeds(seed, r) for r in reset_seeds]
+    return run, succeeds
+
+
+def _claiming(tmp_path, rates, inflate=0, name="det"):
+    """A submission whose claims are the deterministic policy's own outcomes on the public
+    episodes, with ``inflate`` of each seed's failures claimed as successes."""
+    from resbench.protocol import Protocol
+    _, succeeds = _deterministic_policy(rates)
+    outcomes = []
+    for seed in sorted(rates):
+        o = [int(succeeds(seed, r)) for r in Protocol().eval_seeds(seed)]
+        for i in [i for i, x in enumerate(o) if not x][:inflate]:
+            o[i] = 1
+        outcomes.append(o)
+    recs = lh.records("residual-always", outcomes)
+    return lh.write_sub(tmp_path / name, recs,
+                        policies=lh.checkpoints(tmp_path / f"{name}-ck", recs))
+
+
+def test_the_public_replay_catches_a_small_inflation_of_every_seed(tmp_path, standard_task):
+    """The +0.1 cheat (5 failures of every seed claimed as successes), which the statistical
+    test alone catches in 42–89 % of trials, is caught by the replay of the public episodes;
+    the honest claims of the same policy replay exactly, and one flipped episode a seed (the
+    tolerance) still verifies."""
+    rates = {0: 0.13, 1: 0.5, 2: 0.7}
+    run, _ = _deterministic_policy(rates)
+    honest = verify.verify_submission(_claiming(tmp_path, rates, 0, "honest"), SECRET,
+                                      runner=run)
+    assert honest["verified"] and [c["replay_mismatches"] for c in honest["seeds"]] == [0, 0, 0]
+    assert "replay as claimed" in honest["detail"]
+    cheat = verify.verify_submission(_claiming(tmp_path, rates, 5, "cheat"), SECRET, runner=run)
+    assert not cheat["verified"]
+    assert [c["replay_mismatches"] for c in cheat["seeds"]] == [5, 5, 5]
+    assert "do not replay as claimed: seed 0 on 5 of 50, seed 1 on 5 of 50, seed 2 on 5 of 50" \
+        in cheat["detail"]
+    one = verify.verify_submission(_claiming(tmp_path, rates, 1, "one"), SECRET, runner=run)
+    assert [c["replay_mismatches"] for c in one["seeds"]] == [1, 1, 1]
+    assert one["verified"] == all(not c["rejected"] for c in one["seeds"]) and one["verified"]
+    for e in (honest, cheat, one):
+        VerificationEntry.model_validate(e)
+    with pytest.raises(ValidationError, match="what the test decides"):
+        VerificationEntry.model_validate({**cheat, "verified": True})
+    old = {**honest, "seeds": [{k: v for k, v in c.items() if k != "replay_mismatches"}
+                               for c in honest["seeds"]]}
+    with pytest.raises(ValidationError, match="what the test decides"):
+        VerificationEntry.model_validate(old)          # no replay recorded: not verified
 
 
 def test_verify_refuses_the_partial_cheat(tmp_path, standard_task):
@@ -226,6 +288,9 @@ def test_submit_validate_verify_build(tmp_path, monkeypatch, capsys):
     assert rc == (0 if entry["verified"] else 1), capsys.readouterr()
     assert [c["seed"] for c in entry["seeds"]] == [0, 1, 2]
     assert all(c["hidden_episodes"] == 2 * 3 for c in entry["seeds"])
+    # the real policies replay their claimed public episodes exactly (evaluation is
+    # deterministic): the replay that catches small inflations costs honest entries nothing
+    assert [c["replay_mismatches"] for c in entry["seeds"]] == [0, 0, 0]
     claimed = [round(json.loads(p.read_text())["success_rate"] * 3) for p in recs]
     assert [c["claimed_successes"] for c in entry["seeds"]] == claimed
     site = tmp_path / "site"
