@@ -273,9 +273,12 @@ make_secret() {
   [ -s "$WORK/secret" ] || head -c 32 /dev/urandom | base64 >"$WORK/secret"
   chmod 644 "$WORK/secret"   # readable by the container's uid 1000; removed with WORK
 }
-verify_committed() {
+verify_committed() {  # a copy readable by uid 1000 (atomic writes leave files 0600)
   make_secret
-  verify_in_image committed "$REPO/$(dirname "$VERIFY_SUBMISSION")"
+  rm -rf "$WORK/committed-sub"
+  cp -r "$REPO/$(dirname "$VERIFY_SUBMISSION")" "$WORK/committed-sub"
+  chmod -R a+rX "$WORK/committed-sub"
+  verify_in_image committed "$WORK/committed-sub"
 }
 smoke_submission() {  # its records go beside the cells' (image-runs), compared with the host's
   local d=$WORK/smoke
