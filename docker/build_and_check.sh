@@ -255,7 +255,9 @@ compare() {
 # crash. Kept in out/, never fatal here: the board's rules are the leaderboard's business.
 verify_in_image() {  # verify_in_image NAME SUBMISSION-DIR
   local name=$1 dir=$2 rc=0
-  mkdir -p "$WORK/verify-$name" && chown 1000:1000 "$WORK/verify-$name"
+  # a fresh output folder: verify updates an existing file, and one left by an earlier run
+  # (KEEP=1) may be of another format
+  rm -rf "$WORK/verify-$name"; mkdir -p "$WORK/verify-$name"; chown 1000:1000 "$WORK/verify-$name"
   ct "verify-$name" -v "$dir:/sub:ro" -v "$WORK/secret:/run/board-secret:ro" \
     -v "$WORK/verify-$name:/out" "$IMAGE" \
     leaderboard verify /sub/submission.json --secret-file /run/board-secret --hidden-sets 1 \
