@@ -14,7 +14,8 @@ task × engine takes the fewest iterations at which (1) the teacher keeps all it
   of ``benchmark run`` with the same seeds, budget and override are the same cells;
 - per record the prior alone (the run's frozen BC policy) scored on the same 50 held-out
   episodes at the same count (``benchmark eval``'s machinery), beside the final policy's
-  success;
+  success; block insertion's learner is residual SAC with the variance gate at its study's 50
+  episodes instead (``LEARNERS``), and its prior alone the ``promp`` cell at the same count;
 - per candidate the paired differences (candidate − today's) of both, their mean and the
   bootstrap CI over seeds, and the verdict: **not worse** when both means are ≥ −
   ``NOT_WORSE_MARGIN``.
@@ -43,6 +44,11 @@ from resbench.results import power
 from resbench.results.records import load_record, record_path, write_json_atomic
 
 LEARNER_METHOD = "residual-ppo"
+"""The hand tasks' learner (the studies' budget, ``BUDGET_STEPS``)."""
+LEARNERS = {"block-insertion-v1": ("residual-variance-gate", 50, "promp")}
+"""Tasks whose learner is another: ``(method, training episodes, the prior's method)`` — block
+insertion's is residual SAC with the variance gate at its study's 50 episodes, over the ProMP,
+whose score alone is its ``promp`` cell at the same count."""
 LEARNER_SEEDS = (100, 101, 102)
 """Seeds no study uses (the studies' are 0–9)."""
 BUDGET_STEPS = 200_000
@@ -51,17 +57,25 @@ NOT_WORSE_MARGIN = 0.05
 """Largest mean paired drop (success, absolute) that still counts as not worse (docstring)."""
 
 
+def learner_of(task: str) -> tuple[str, int | None, str | None]:
+    """``(method, training episodes or None for the studies' budget, prior method or None for
+    residual PPO's own saved prior)`` of ``task``'s learner half."""
+    from resbench.tasks.registry import resolve
+    return LEARNERS.get(resolve(task).id, (LEARNER_METHOD, None, None))
+
+
 def learner_cells(task: str, backend: str, candidates: Sequence[int], seeds: Sequence[int],
-                  episodes: int) -> dict[tuple[int, int], ResolvedCell]:
-    """``(count, seed) → resolved cell``: count 0 is today's (no override), the others set
-    ``task.<backend>_solver_iterations``."""
+                  episodes: int, method: str = LEARNER_METHOD
+                  ) -> dict[tuple[int, int], ResolvedCell]:
+    """``(count, seed) → resolved cell`` of ``method``: count 0 is today's (no override), the
+    others set ``task.<backend>_solver_iterations``."""
     field = f"{backend}_solver_iterations"
     out = {}
     for seed in seeds:
         for n in (0, *candidates):
             overrides = {"task": {field: int(n)}} if n else {}
             out[(int(n), int(seed))] = resolve_cell(Cell(
-                task=task, method=LEARNER_METHOD, backend=backend, seed=int(seed),
+                task=task, method=method, backend=backend, seed=int(seed),
                 train_episodes=episodes, overrides=overrides))
     return out
 
@@ -152,11 +166,15 @@ def measure(task: str, backend: str, candidates: Sequence[int], records: Path | 
     if run is None:
         from resbench.results.fingerprint import run_sealed as run
     records, out = Path(records), Path(out)
+    method, own_episodes, prior_method = learner_of(task)
     if episodes is None:
-        episodes = math.ceil(BUDGET_STEPS / task_episode_steps(task))
-    cells = learner_cells(task, backend, candidates, seeds, episodes)
+        episodes = own_episodes or math.ceil(BUDGET_STEPS / task_episode_steps(task))
+    cells = learner_cells(task, backend, candidates, seeds, episodes, method)
+    priors = learner_cells(task, backend, candidates, seeds, 0, prior_method) \
+        if prior_method else {}
     result = {"task": cells[(0, seeds[0])].cell.task, "backend": backend,
-              "method": LEARNER_METHOD, "seeds": list(seeds), "train_episodes": episodes,
+              "method": method, "prior_method": prior_method, "seeds": list(seeds),
+              "train_episodes": episodes,
               "candidates": list(candidates), "margin": NOT_WORSE_MARGIN, "records": {}}
     per_seed: dict[int, dict[int, dict]] = {}
     evals = records / "prior-evals"
@@ -171,7 +189,15 @@ def measure(task: str, backend: str, candidates: Sequence[int], records: Path | 
             rec = run(rc, work_dir=work_dir_for(records, rc))
             rec.pop("_policy", None)
             write_json_atomic(record_path(records, rc.cell), rec)
-        prior = _prior_alone(rec, rc, evals, eval_workers)
+        if prior_method:                      # the prior is a method of its own: its cell
+            prec = _kept(records, priors[(n, seed)])
+            if prec is None and run_missing:
+                prec = run(priors[(n, seed)], work_dir=work_dir_for(records, priors[(n, seed)]))
+                prec.pop("_policy", None)
+                write_json_atomic(record_path(records, priors[(n, seed)].cell), prec)
+            prior = None if prec is None else float(prec["success_rate"])
+        else:
+            prior = _prior_alone(rec, rc, evals, eval_workers)
         per_seed.setdefault(n, {})[seed] = {"final": float(rec["success_rate"]), "prior": prior}
         result["records"][f"{n}/{seed}"] = {
             "path": str(record_path(records, rc.cell)), "final": float(rec["success_rate"]),

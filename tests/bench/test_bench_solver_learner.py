@@ -105,3 +105,26 @@ def test_no_run_tables_the_records_there_are_and_names_the_missing(tmp_path, mon
     assert sorted(res["missing"]) == ["0/101", "0/102", "4/101", "4/102"]
     assert res["per_count"]["4"]["final"]["seeds"] == [100]
     assert res["per_count"]["4"]["not_worse"] is None and res["fewest_passing_learner_rule"] is None
+
+
+def test_block_insertion_pairs_the_variance_gate_with_its_promp_at_each_count(tmp_path):
+    """Block insertion's learner half: residual SAC with the variance gate at 50 episodes, its
+    prior alone the promp cell at the same count (both run once, then reused)."""
+    calls = []
+
+    def run(rc, work_dir=None):
+        calls.append((rc.cell.method, rc.cell.seed, rc.cell.overrides))
+        return make_record(rc)
+    res = m.measure("block-insertion", "pybullet", [5], tmp_path / "records",
+                    tmp_path / "bi.json", run=run, say=lambda s: None)
+    assert (res["method"], res["prior_method"], res["train_episodes"]) == (
+        "residual-variance-gate", "promp", 50)
+    assert sorted({c[0] for c in calls}) == ["promp", "residual-variance-gate"]
+    assert len(calls) == 12
+    promp5 = [c for c in calls if c[0] == "promp" and c[2]]
+    assert {c[2]["task"]["pybullet_solver_iterations"] for c in promp5} == {5}
+    assert all(r["prior_alone"] is not None for r in res["records"].values())
+    assert res["per_count"]["5"]["not_worse"] in (True, False)
+    m.measure("block-insertion", "pybullet", [5], tmp_path / "records", tmp_path / "bi.json",
+              run=run, say=lambda s: None)
+    assert len(calls) == 12                                   # all kept
