@@ -148,10 +148,15 @@ def run_policy(sub: Submission, folder: Path, seed: int, reset_seeds: Sequence[i
     from resbench.core.entry_points import load_entry_point
     from resbench.datasets import demos_for
     from resbench.runner import build_task_config, make_env_factory
+    from resbench.cell import resolve_cell
     spec = sub.spec.model_dump(mode="json", by_alias=True)
+    # the benchmark's task as resolved today (``_standard_task`` checked that the submission's
+    # is the same one): a submission made before a neutral field existed runs on it unchanged
+    today = resolve_cell(Cell(task=spec["task"]["id"], method="promp", backend=spec["backend"],
+                              seed=0)).task
     rc = ResolvedCell(cell=Cell(task=spec["task"]["id"], method=spec["method"]["name"],
                                 backend=spec["backend"], seed=seed),
-                      task=spec["task"], method=spec["method"], protocol=spec["protocol"])
+                      task=today, method=spec["method"], protocol=spec["protocol"])
     tspec, cfg = build_task_config(rc)
     loader = load_entry_point(POLICY_LOADERS[sub.policy_class])
     try:

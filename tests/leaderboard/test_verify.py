@@ -302,6 +302,31 @@ def test_submit_validate_verify_build(tmp_path, monkeypatch, capsys):
     want = np.mean(sorted(c["hidden_successes"] / 6 for c in entry["seeds"])[1:2])
     assert row["score"] == pytest.approx(want)     # IQM of 3 seeds: the middle one
 
+    # A submission made before the neutral task fields existed (solver iterations, the
+    # perturbations' fields) is the same task: it verifies as the same entry, no internal error.
+    from resbench.cell import NEUTRAL_TASK_FIELDS
+    from resbench.leaderboard.schema import ResolvedSpec, spec_hash
+    import shutil
+    shutil.copytree(sub.parent, tmp_path / "old-board")
+    old = tmp_path / "old-board" / "old.json"
+    d = json.loads(sub.read_text())
+    for k in NEUTRAL_TASK_FIELDS:
+        d["spec"]["task"]["config"].pop(k, None)
+    before, d["task"]["spec_hash"] = d["task"]["spec_hash"], spec_hash(
+        ResolvedSpec.model_validate(d["spec"]))
+    old.write_text(json.dumps(d))
+    for s in d["seeds"]:                   # each policy names the spec it was trained on
+        meta = json.loads((old.parent / f"seed-{s['seed']}" / "policy.json").read_text())
+        meta = {k: d["task"]["spec_hash"] if v == before else v for k, v in meta.items()}
+        lh.replace_artifact_file(old, "policy.json", json.dumps(meta).encode(), seed=s["seed"])
+    assert main(["leaderboard", "validate", str(old)]) == 0
+    ver_old = tmp_path / "v-old.json"
+    assert main(["leaderboard", "verify", str(old), "--secret-file", str(secret),
+                 "--hidden-sets", "2", "--out", str(ver_old)]) == rc
+    again = json.loads(ver_old.read_text())["old.json"]
+    assert [c["hidden_successes"] for c in again["seeds"]] == \
+        [c["hidden_successes"] for c in entry["seeds"]]
+
     # No secret: exit 2, one line, nothing written.
     monkeypatch.delenv("RESBENCH_BOARD_SECRET", raising=False)
     capsys.readouterr()
