@@ -337,7 +337,8 @@ def write_outputs(study: Study, backend: str, out: Path | str,
                    "published_finding": study.published_finding}, f, indent=1)
     buf = io.StringIO()
     if rows:
-        lists = ("per_seed", "seeds", "train_curve", "paired_seeds")    # in the JSON only
+        lists = ("per_seed", "seeds", "train_curve", "paired_seeds", "pairing",
+                 "pairing_check")                                      # in the JSON only
         names = list(dict.fromkeys(k for r in rows for k in r if k not in lists))
         w = csv.DictWriter(buf, fieldnames=names, restval="")
         w.writeheader()
