@@ -33,6 +33,7 @@ rerunning the command finishes an interrupted measurement.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Callable, Sequence
@@ -80,16 +81,25 @@ def learner_cells(task: str, backend: str, candidates: Sequence[int], seeds: Seq
     return out
 
 
-def _kept(records: Path, rc: ResolvedCell) -> dict | None:
+def _kept(records: Path, rc: ResolvedCell) -> tuple[dict, Path] | tuple[None, None]:
     """The record of ``rc`` under ``records`` when it is of the same resolved spec (whatever
-    code made it: the pair's two records are compared, and each names its code); else None."""
-    try:
-        rec = load_record(record_path(records, rc.cell))
-    except Exception:
-        return None
-    if rec.get("status") != "ok" or spec_identity(rec["spec"]) != rc.spec_id:
-        return None
-    return rec
+    code made it: the pair's two records are compared, and each names its code) with its path;
+    else ``(None, None)``.
+    Today's count is also found as the cell that sets it explicitly to 0 (``benchmark run
+    --set task.<engine>_solver_iterations=0``: another cell key, the same spec identity)."""
+    cells = [rc.cell]
+    if not rc.cell.overrides:
+        field = f"{rc.cell.backend}_solver_iterations"
+        cells.append(dataclasses.replace(rc.cell, overrides={"task": {field: 0}}))
+    for cell in cells:
+        path = record_path(records, cell)
+        try:
+            rec = load_record(path)
+        except Exception:
+            continue
+        if rec.get("status") == "ok" and spec_identity(rec["spec"]) == rc.spec_id:
+            return rec, path
+    return None, None
 
 
 def _prior_alone(rec: dict, rc: ResolvedCell, evals: Path, workers: int) -> float | None:
@@ -179,7 +189,7 @@ def measure(task: str, backend: str, candidates: Sequence[int], records: Path | 
     per_seed: dict[int, dict[int, dict]] = {}
     evals = records / "prior-evals"
     for (n, seed), rc in cells.items():
-        rec = _kept(records, rc)
+        rec, path = _kept(records, rc)
         if rec is None and not run_missing:
             result.setdefault("missing", []).append(f"{n}/{seed}")
             say(f"{backend} {task} seed {seed} at {n or 'today'}'s iterations: no record yet")
@@ -188,9 +198,9 @@ def measure(task: str, backend: str, candidates: Sequence[int], records: Path | 
             say(f"{backend} {task} seed {seed} at {n or 'today'}'s iterations: running")
             rec = run(rc, work_dir=work_dir_for(records, rc))
             rec.pop("_policy", None)
-            write_json_atomic(record_path(records, rc.cell), rec)
+            path = write_json_atomic(record_path(records, rc.cell), rec)
         if prior_method:                      # the prior is a method of its own: its cell
-            prec = _kept(records, priors[(n, seed)])
+            prec, _ = _kept(records, priors[(n, seed)])
             if prec is None and run_missing:
                 prec = run(priors[(n, seed)], work_dir=work_dir_for(records, priors[(n, seed)]))
                 prec.pop("_policy", None)
@@ -200,7 +210,7 @@ def measure(task: str, backend: str, candidates: Sequence[int], records: Path | 
             prior = _prior_alone(rec, rc, evals, eval_workers)
         per_seed.setdefault(n, {})[seed] = {"final": float(rec["success_rate"]), "prior": prior}
         result["records"][f"{n}/{seed}"] = {
-            "path": str(record_path(records, rc.cell)), "final": float(rec["success_rate"]),
+            "path": str(path), "final": float(rec["success_rate"]),
             "prior_alone": prior, "wall_time_s": rec.get("wall_time_s"),
             "train_success_rate": rec.get("extra", {}).get("train_success_rate"),
             "source_hash": rec.get("code", {}).get("source_hash")}

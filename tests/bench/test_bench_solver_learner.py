@@ -128,3 +128,22 @@ def test_block_insertion_pairs_the_variance_gate_with_its_promp_at_each_count(tm
     m.measure("block-insertion", "pybullet", [5], tmp_path / "records", tmp_path / "bi.json",
               run=run, say=lambda s: None)
     assert len(calls) == 12                                   # all kept
+
+
+def test_todays_count_is_found_as_the_cell_that_sets_it_to_zero(tmp_path, monkeypatch):
+    """``benchmark run ... --set task.sapien_solver_iterations=0`` is today's count under
+    another cell key: the measurement takes its record and does not run the cell again."""
+    from resbench.cell import Cell, resolve_cell
+    from resbench.results.records import record_path, write_json_atomic
+    monkeypatch.setattr(m, "_prior_alone", lambda rec, rc, evals, workers: 0.2)
+    records = tmp_path / "records"
+    paths = {}
+    for seed in (100, 101, 102):
+        rc = resolve_cell(Cell("write-on-paper", "residual-ppo", "sapien", seed, 4,
+                               {"task": {"sapien_solver_iterations": 0}}))
+        paths[seed] = write_json_atomic(record_path(records, rc.cell), make_record(rc))
+    res = m.measure("write-on-paper", "sapien", [4], records, tmp_path / "r.json", episodes=4,
+                    run=None, run_missing=False, say=lambda s: None)
+    assert sorted(res["missing"]) == ["4/100", "4/101", "4/102"]
+    assert {k: r["path"] for k, r in res["records"].items()} == {
+        f"0/{s}": str(p) for s, p in paths.items()}
