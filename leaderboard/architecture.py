@@ -20,8 +20,13 @@ weight file makes the loader allocate ≈ 160 GB first. So ``validate`` and ``ve
    is refused with a one-line reason. Fields of ``policy.json`` that size other allocations of
    the loader (replay buffer, critics, demonstrations) are bounded too.
 
-``residual-ppo`` policies are not accepted as artifacts: their prior is a folder (``prior/``),
-which a submission's plain files cannot carry.
+A ``residual-ppo`` policy is two networks: the residual actor (``policy.json`` +
+``policy.safetensors``: rsl_rl's ``MLPModel`` of ``config.hidden_dims`` from ``obs_dim`` to
+``act_dim``) and its BC prior in the artifact's one sub-folder (``prior/policy.json`` +
+``prior/policy.safetensors``, checked by the ``bc`` rule). Both are checked, the parameter cap
+counts both, and the two must compose (the same ``obs_dim`` and ``act_dim``; one
+``residual_scale`` per action; each ``policy.json``'s ``tensors_sha256`` is its weight file's, as
+the loaders require).
 """
 
 from __future__ import annotations
@@ -268,10 +273,37 @@ def _bc_shapes(meta: dict) -> dict[str, tuple[int, ...]]:
     return out
 
 
-def _refuse_ppo(meta: dict) -> dict[str, tuple[int, ...]]:
-    raise ArchitectureError("residual-ppo policies are not accepted as leaderboard artifacts: "
-                            "their BC prior is a folder (prior/), which a submission's plain "
-                            "files cannot carry")
+def _dim(meta: dict, name: str) -> int:
+    v = meta.get(name)
+    if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 100_000:
+        raise ArchitectureError(f"policy.json's {name} must be an integer in [1, 100000], got "
+                                f"{safe_text(repr(v), 30)}")
+    return v
+
+
+def _ppo_shapes(meta: dict) -> dict[str, tuple[int, ...]]:
+    """The residual actor of ``resbench.baselines.ppo.checkpoint.load_policy``: rsl_rl's
+    ``MLPModel`` (``mlp``: Linear, activation per ``config.hidden_dims`` width, from ``obs_dim``
+    to ``act_dim``), its scalar Gaussian std and, with ``obs_normalization``, its empirical
+    normaliser."""
+    obs, act = _dim(meta, "obs_dim"), _dim(meta, "act_dim")
+    cfg = meta.get("config")
+    if not isinstance(cfg, dict):
+        raise ArchitectureError("policy.json has no config (a residual-ppo policy needs one)")
+    hidden = cfg.get("hidden_dims")
+    _bound_widths([obs, *hidden, act] if isinstance(hidden, list) else None, "hidden_dims")
+    scale = meta.get("residual_scale")
+    if not isinstance(scale, list) or len(scale) != act:
+        raise ArchitectureError(f"policy.json's residual_scale must list one number per action "
+                                f"(act_dim {act})")
+    from resbench.baselines.ppo.config import ResidualPpoConfig
+    c = _config(ResidualPpoConfig, cfg, "policy.json config")
+    out = _mlp("mlp.", [obs, *c.hidden_dims, act])
+    out["distribution.std_param"] = (act,)
+    if c.obs_normalization:
+        out.update({"obs_normalizer._mean": (1, obs), "obs_normalizer._var": (1, obs),
+                    "obs_normalizer._std": (1, obs), "obs_normalizer.count": ()})
+    return out
 
 
 RULES: dict[str, Rule] = {
@@ -281,29 +313,102 @@ RULES: dict[str, Rule] = {
                "hidden_sizes "
                f"{safe_text(repr((m.get('config') or {}).get('hidden_sizes')), 60)}, "
                f"act_dim {safe_text(repr(m.get('act_dim')), 20)}"),
-    "residual-ppo": Rule(_refuse_ppo, lambda m: "residual-ppo"),
+    "residual-ppo": Rule(_ppo_shapes, lambda m: f"obs_dim {safe_text(repr(m.get('obs_dim')), 20)}"
+                         ", hidden_dims "
+                         f"{safe_text(repr((m.get('config') or {}).get('hidden_dims')), 60)}, "
+                         f"act_dim {safe_text(repr(m.get('act_dim')), 20)}"),
 }
 """Policy class → how its ``policy.json`` determines its tensors (a test keeps every class of
 ``POLICY_LOADERS`` here and checks each rule against the real network's ``state_dict``)."""
 
 
-def check_architecture(policy_class: str, meta: dict,
-                       tensors: dict[str, TensorInfo]) -> None:
+PRIOR_CLASS = "bc"
+"""The class of a residual-PPO policy's prior (``prior/policy.json``)."""
+
+
+@dataclass(frozen=True)
+class _Part:
+    """One network of a policy: its class, ``policy.json`` and weights, and how messages name
+    them."""
+
+    policy_class: str
+    meta: dict
+    tensors: dict[str, TensorInfo]
+    weights: str = "the weights"
+    sidecar: str = "policy.json"
+
+
+def _shapes_of(part: _Part) -> dict[str, tuple[int, ...]]:
+    try:
+        return RULES[part.policy_class].shapes(part.meta)
+    except ArchitectureError as e:
+        if part.sidecar == "policy.json":
+            raise
+        msg = str(e)
+        raise ArchitectureError(msg.replace("policy.json", part.sidecar, 1)
+                                if "policy.json" in msg else f"{part.sidecar}: {msg}") from None
+
+
+def check_architecture(policy_class: str, meta: dict, tensors: dict[str, TensorInfo],
+                       prior: tuple[dict, dict[str, TensorInfo]] | None = None,
+                       digests: dict[str, str] | None = None) -> None:
     """Refuse (``ArchitectureError``, one line) weights over the cap or not of the network
-    ``meta`` (``policy.json``) describes (module docstring, steps 2–3)."""
-    params = parameter_count(tensors)
-    if params > MAX_POLICY_PARAMETERS:
-        raise ArchitectureError(f"the weights hold {_fmt(params)} parameters; at most "
-                                f"{_fmt(MAX_POLICY_PARAMETERS)} are accepted")
+    ``meta`` (``policy.json``) describes (module docstring, steps 2–3). A ``residual-ppo``
+    policy needs ``prior``: its BC prior's ``(prior/policy.json, prior/policy.safetensors
+    header)``, checked as a ``bc`` policy, the cap counting both networks; ``digests`` (artifact
+    file name → SHA-256), where given, must match each ``policy.json``'s ``tensors_sha256``."""
+    from resbench.leaderboard.schema import PRIOR_CLASSES
     rule = RULES.get(policy_class)
     if rule is None:
         raise ArchitectureError(f"no architecture rule for policy class {policy_class!r}")
-    want = rule.shapes(meta)
-    described = parameter_count(want)
+    parts = [_Part(policy_class, meta, tensors)]
+    if policy_class in PRIOR_CLASSES:
+        if prior is None:
+            raise ArchitectureError(f"a {policy_class} policy needs its BC prior "
+                                    f"(prior/policy.json and prior/policy.safetensors)")
+        pmeta, ptensors = prior
+        if pmeta.get("policy_class") != PRIOR_CLASS:
+            raise ArchitectureError(f"prior/policy.json names policy class "
+                                    f"{safe_text(repr(pmeta.get('policy_class')), 40)}; a "
+                                    f"{policy_class} policy's prior is a {PRIOR_CLASS!r} policy")
+        parts.append(_Part(PRIOR_CLASS, pmeta, ptensors, "the prior's weights",
+                           "prior/policy.json"))
+    elif prior is not None:
+        raise ArchitectureError(f"a {policy_class} policy has no prior/ folder")
+    params = sum(parameter_count(p.tensors) for p in parts)
+    if params > MAX_POLICY_PARAMETERS:
+        both = " (policy and prior)" if len(parts) > 1 else ""
+        raise ArchitectureError(f"the weights{both} hold {_fmt(params)} parameters; at most "
+                                f"{_fmt(MAX_POLICY_PARAMETERS)} are accepted")
+    wants = [_shapes_of(p) for p in parts]
+    described = sum(parameter_count(w) for w in wants)
     if described > MAX_POLICY_PARAMETERS:
-        raise ArchitectureError(f"policy.json ({rule.describe(meta)}) describes a network of "
+        what = "; ".join(f"{p.sidecar} ({RULES[p.policy_class].describe(p.meta)})"
+                         for p in parts)
+        raise ArchitectureError(f"{what} describe{'s' * (len(parts) == 1)} a network of "
                                 f"{_fmt(described)} parameters; at most "
                                 f"{_fmt(MAX_POLICY_PARAMETERS)} are accepted")
+    for part, want in zip(parts, wants):
+        _compare(part, want)
+    if len(parts) > 1:
+        for name in ("obs_dim", "act_dim"):
+            if meta.get(name) != parts[1].meta.get(name):
+                raise ArchitectureError(f"policy.json's {name} "
+                                        f"{safe_text(repr(meta.get(name)), 20)} differs from "
+                                        f"its prior's "
+                                        f"{safe_text(repr(parts[1].meta.get(name)), 20)}: the "
+                                        f"residual and the prior act on one observation and "
+                                        f"one action")
+    if digests is not None and policy_class in PRIOR_CLASSES:
+        for part, weights in zip(parts, ("policy.safetensors", "prior/policy.safetensors")):
+            if part.meta.get("tensors_sha256") != digests.get(weights):
+                raise ArchitectureError(f"{part.sidecar}'s tensors_sha256 is not the SHA-256 of "
+                                        f"{weights} (its loader refuses it)")
+
+
+def _compare(part: _Part, want: dict[str, tuple[int, ...]]) -> None:
+    """Refuse ``part``'s tensors unless they are exactly ``want``'s names and shapes."""
+    rule, meta, tensors = RULES[part.policy_class], part.meta, part.tensors
     missing = sorted(set(want) - set(tensors))
     extra = sorted(set(tensors) - set(want))
     if missing or extra:
@@ -312,10 +417,10 @@ def check_architecture(policy_class: str, meta: dict,
             parts.append(f"lack {', '.join(safe_text(k, 40) for k in missing[:3])}")
         if extra:
             parts.append(f"hold unknown {', '.join(safe_text(k, 40) for k in extra[:3])}")
-        raise ArchitectureError(f"the weights {' and '.join(parts)}: they are not the network "
-                                f"policy.json describes ({rule.describe(meta)})")
+        raise ArchitectureError(f"{part.weights} {' and '.join(parts)}: they are not the "
+                                f"network {part.sidecar} describes ({rule.describe(meta)})")
     for k in sorted(want):
         if tensors[k].shape != want[k]:
-            raise ArchitectureError(f"the weights' {safe_text(k, 40)} has shape "
-                                    f"{list(tensors[k].shape)}, the network policy.json "
+            raise ArchitectureError(f"{part.weights}' {safe_text(k, 40)} has shape "
+                                    f"{list(tensors[k].shape)}, the network {part.sidecar} "
                                     f"describes ({rule.describe(meta)}) needs {list(want[k])}")

@@ -4,8 +4,10 @@ A submission is data — what a researcher claims, in a form anyone can check: t
 resolved spec (hashed), the protocol, per seed the per-episode outcomes on the protocol's held-out
 evaluation set and the learning curve, the code and package versions that produced them, and
 optionally, per seed, that seed's policy (safetensors weights + JSON files naming one of the
-suite's policy classes) stored in the folder ``seed-<seed>/`` beside the submission JSON, so that
-``leaderboard verify`` can re-measure every seed it claims. Nothing in it is ever executed or
+suite's policy classes) stored in the folder ``seed-<seed>/`` beside the submission JSON (a
+residual-PPO policy with its BC prior in ``seed-<seed>/prior/``: ``PRIOR_FILES``, the one
+sub-folder an artifact may hold), so that ``leaderboard verify`` can re-measure every seed it
+claims. Nothing in it is ever executed or
 unpickled.
 
 Layout (``schema_version = "resbench.submission/2"``)::
@@ -89,13 +91,17 @@ MAX_FILES = 32
 MAX_FILE_NAME = 100
 MAX_POLICY_PARAMETERS = 4_000_000
 """Most parameters (tensor elements) of a policy's weights, and of the network its
-``policy.json`` describes (``resbench.leaderboard.architecture``). The suite's policies hold
-≈ 77 600 (residual SAC's actor, ``net_arch [256, 256]``) and ≈ 5 000–80 000 (BC priors): the cap
-is ≈ 50× the largest, room for a [1024, 1024, 1024] MLP (≈ 2.2 M), and a loader's allocation
-stays below ≈ 0.2 GB even with the critics a residual-SAC loader builds beside the actor."""
+``policy.json`` describes (``resbench.leaderboard.architecture``; a residual-PPO policy's actor
+and BC prior counted together). The suite's policies hold ≈ 77 600 (residual SAC's actor,
+``net_arch [256, 256]``), ≈ 5 000–88 000 (BC priors) and 205 671 (residual PPO on the hand tasks
+at its default architecture: actor 117 863, ``hidden_dims [256, 256, 128]``, obs 62, act 22 on
+write-on-paper, + prior 87 808): the cap is ≈ 19× the largest, room for a [1024, 1024, 1024]
+MLP (≈ 2.2 M), and a loader's allocation stays below ≈ 0.2 GB even with the critics a
+residual-SAC loader builds beside the actor."""
 MAX_WEIGHTS_BYTES = 32 * 2 ** 20
 """Largest artifact file (bytes): ``MAX_POLICY_PARAMETERS`` float64 values and their header fit
-(the suite's residual-SAC policy file has 310 952 bytes)."""
+(the suite's residual-SAC policy file has 310 952 bytes, residual PPO's 472 472 and its prior's
+352 272)."""
 MAX_ARTIFACT_BYTES = MAX_WEIGHTS_BYTES
 """Largest artifact file (bytes), JSON or weights."""
 MAX_ABS_RETURN = 1e15
@@ -120,6 +126,17 @@ METHOD_ID_PATTERN = r"^[a-z0-9][a-z0-9@._+-]{0,79}$"
 """A registered method's name, or ``benchmark eval``'s ``<method>@<engine>``."""
 FILE_NAME_PATTERN = r"^[A-Za-z0-9_-][A-Za-z0-9._-]{0,88}\.(json|safetensors)$"
 """A plain file name beside the submission: no separator, no leading dot, ``..`` refused too."""
+PRIOR_DIR = "prior"
+"""The one sub-folder an artifact may hold: a residual-PPO policy's BC prior
+(``resbench.baselines.ppo.checkpoint.save_policy``)."""
+PRIOR_FILES = (f"{PRIOR_DIR}/{POLICY_SIDECAR}", f"{PRIOR_DIR}/{POLICY_WEIGHTS}")
+"""The prior's files, the only artifact file names with a folder in them."""
+PRIOR_CLASSES = ("residual-ppo",)
+"""Policy classes whose artifact holds ``PRIOR_FILES`` (and no other class's may)."""
+ARTIFACT_FILE_PATTERN = (r"^(?:[A-Za-z0-9_-][A-Za-z0-9._-]{0,88}\.(json|safetensors)"
+                         r"|prior/policy\.(json|safetensors))$")
+"""An artifact file's name: a plain file name (``FILE_NAME_PATTERN``) or one of
+``PRIOR_FILES``; no other separator, no absolute path, ``..`` refused too."""
 
 
 _BIDI = set("\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069")
@@ -222,7 +239,7 @@ MethodId = _pattern(METHOD_ID_PATTERN, MAX_NAME)
 ProtocolName = _pattern(r"^[a-z][a-z0-9-]{0,39}/[0-9]{1,6}$", 50)
 SourceHash = _pattern(r"^[0-9a-f]{8,64}$", 64)
 GitCommit = _pattern(r"^[0-9a-f]{7,64}$", 64)
-FileName = Annotated[_pattern(FILE_NAME_PATTERN, MAX_FILE_NAME), AfterValidator(_no_dotdot)]
+FileName = Annotated[_pattern(ARTIFACT_FILE_PATTERN, MAX_FILE_NAME), AfterValidator(_no_dotdot)]
 PolicyClass = _pattern(r"^[a-z][a-z0-9_-]{0,39}$", 40)
 PositiveVersion = Annotated[StrictInt, Field(ge=1, le=10 ** 6)]
 EpisodeCount = Annotated[StrictInt, Field(ge=1, le=MAX_EPISODES)]
@@ -323,7 +340,8 @@ class ArtifactFile(_Model):
 
     name: FileName
     """Plain file name: ``[A-Za-z0-9._-]``, no leading dot, no ``..``, ending in ``.json`` or
-    ``.safetensors``."""
+    ``.safetensors``; or, for a residual-PPO policy, ``prior/policy.json`` /
+    ``prior/policy.safetensors`` (its BC prior, the one sub-folder an artifact may hold)."""
     sha256: Sha256
     """SHA-256 of the file's bytes, lowercase hex."""
     bytes: Annotated[StrictInt, Field(ge=0, le=MAX_ARTIFACT_BYTES)]
@@ -339,7 +357,8 @@ class Artifact(_Model):
     policy_class: PolicyClass
     """A key of ``resbench.baselines.methods.POLICY_LOADERS`` (``validate`` checks it)."""
     files: Annotated[list[ArtifactFile], Field(min_length=1, max_length=MAX_FILES)]
-    """The files: ``policy.json``, other ``*.json`` configs, ``*.safetensors`` weights."""
+    """The files: ``policy.json``, other ``*.json`` configs, ``*.safetensors`` weights (and a
+    residual-PPO policy's ``prior/policy.json``, ``prior/policy.safetensors``)."""
 
     @model_validator(mode="after")
     def _files(self) -> "Artifact":
@@ -349,6 +368,15 @@ class Artifact(_Model):
         if POLICY_SIDECAR not in names or POLICY_WEIGHTS not in names:
             raise PydanticCustomError("artifact", "an artifact holds policy.json and "
                                                   "policy.safetensors")
+        prior = [n for n in names if n in PRIOR_FILES]
+        if self.policy_class in PRIOR_CLASSES and len(prior) != len(PRIOR_FILES):
+            raise PydanticCustomError("artifact", "a {cls} artifact holds its BC prior: "
+                                                  "prior/policy.json and prior/policy.safetensors",
+                                      {"cls": self.policy_class})
+        if self.policy_class not in PRIOR_CLASSES and prior:
+            raise PydanticCustomError("artifact", "only a residual-PPO policy's artifact holds a "
+                                                  "prior/ folder; a {cls} policy's files are plain "
+                                                  "files", {"cls": self.policy_class})
         return self
 
 

@@ -11,8 +11,10 @@ Optionally every seed's policy (``policies``: seed → a learner's checkpoint di
 record's ``extra.checkpoint``): each ``policy.json`` must name a registered policy class, the
 seed it is given for, and come from the same spec as the records (or, for records of ``benchmark
 eval``, the spec the evaluated policy was trained under). Only its plain ``*.json`` and
-``*.safetensors`` files are taken (never pickles or other files); the weights must be the network
-``policy.json`` describes (``architecture``). Policies for some seeds only are refused: ``verify``
+``*.safetensors`` files are taken (never pickles or other files) — for a residual-PPO policy also
+its BC prior, ``prior/policy.json`` and ``prior/policy.safetensors`` (``policy.json`` lists the
+folder as ``prior/``); the weights must be the network ``policy.json`` describes
+(``architecture``). Policies for some seeds only are refused: ``verify``
 re-measures every seed a submission claims.
 
 ``write_submission`` writes seed ``s``'s files into ``seed-<s>/`` beside the submission (each via
@@ -37,8 +39,9 @@ from pydantic import ValidationError
 from resbench.args import UsageError
 from resbench.leaderboard.problems import error_problems
 from resbench.leaderboard.schema import (ARTIFACT_SUFFIXES, FILE_NAME_PATTERN, MAX_ARTIFACT_BYTES,
-                                         MAX_FILES, MIN_SEEDS, POLICY_SIDECAR, SCHEMA_VERSION,
-                                         Submission, seed_folder)
+                                         MAX_FILES, MIN_SEEDS, POLICY_SIDECAR, PRIOR_CLASSES,
+                                         PRIOR_DIR, PRIOR_FILES, SCHEMA_VERSION, Submission,
+                                         seed_folder)
 from resbench.leaderboard.validate import (MAX_SIDECAR_BYTES, accepted_policy_specs,
                                            read_json_file, safetensors_problem)
 from resbench.results.records import RecordError, spec_difference, validate_record
@@ -208,18 +211,35 @@ def policies_of_records(records: Iterable[dict]) -> dict[int, Path]:
     return out
 
 
-def artifact_files(folder: Path, listed: object) -> list[Path]:
+def artifact_files(folder: Path, listed: object, policy_class: str | None = None) -> list[Path]:
     """The files an artifact takes from a checkpoint directory: ``policy.json`` and the files
     it lists (``files``: the saved policy, not the training state), each a plain regular file
-    (no symlink) named like ``FILE_NAME_PATTERN`` with a suffix in ``ARTIFACT_SUFFIXES``."""
+    (no symlink) named like ``FILE_NAME_PATTERN`` with a suffix in ``ARTIFACT_SUFFIXES``; for a
+    policy class of ``PRIOR_CLASSES`` (residual PPO), whose ``files`` list ``prior/``, also
+    ``PRIOR_FILES`` from the real folder ``prior/`` (nothing else of it)."""
     if not isinstance(listed, list) or not all(isinstance(n, str) for n in listed):
         raise SubmissionError(f"--artifact {folder}: {POLICY_SIDECAR} lists no policy files "
                               f"(\"files\"); rerun the training with this version")
+    names = sorted(set(listed) - {POLICY_SIDECAR})
+    prior: list[str] = []
+    if policy_class in PRIOR_CLASSES:
+        if f"{PRIOR_DIR}/" not in names:
+            raise SubmissionError(f"--artifact {folder}: a {policy_class} policy's "
+                                  f"{POLICY_SIDECAR} lists its prior folder ({PRIOR_DIR}/)")
+        names.remove(f"{PRIOR_DIR}/")
+        try:
+            real_dir = stat.S_ISDIR(os.lstat(folder / PRIOR_DIR).st_mode)
+        except OSError:
+            real_dir = False
+        if not real_dir:
+            raise SubmissionError(f"--artifact {folder}: {PRIOR_DIR}/ is not a folder of the "
+                                  f"checkpoint directory (a symbolic link or missing)")
+        prior = list(PRIOR_FILES)
     out = []
-    for name in [POLICY_SIDECAR, *sorted(set(listed) - {POLICY_SIDECAR})]:
+    for name in [POLICY_SIDECAR, *names, *prior]:
         p = folder / name
-        ok = _FILE_NAME_RE.fullmatch(name) and ".." not in name and p.suffix in \
-            ARTIFACT_SUFFIXES
+        ok = (_FILE_NAME_RE.fullmatch(name) or name in prior) and ".." not in name and \
+            p.suffix in ARTIFACT_SUFFIXES
         try:
             regular = stat.S_ISREG(os.lstat(p).st_mode)
         except OSError:
@@ -259,23 +279,25 @@ def _artifact(folder: Path, sub: Submission, seed: int) -> dict:
     if meta.get("seed") != seed:
         raise SubmissionError(f"{where}: the policy of seed {meta.get('seed')!r}, given for seed "
                               f"{seed}")
-    files = artifact_files(folder, meta.get("files"))
+    files = artifact_files(folder, meta.get("files"), cls)
     if len(files) > MAX_FILES:
         raise SubmissionError(f"{where}: {len(files)} files; an artifact holds at most "
                               f"{MAX_FILES}")
     entries = []
     for p in files:
+        name = p.relative_to(folder).as_posix()
         size = p.stat().st_size
         if size > MAX_ARTIFACT_BYTES:
-            raise SubmissionError(f"{where}: {p.name} has {size} bytes; at most "
+            raise SubmissionError(f"{where}: {name} has {size} bytes; at most "
                                   f"{MAX_ARTIFACT_BYTES}")
         if p.suffix == ".safetensors":
             why = safetensors_problem(p)
             if why:
-                raise SubmissionError(f"{where}: {p.name}: {why}")
-        entries.append({"name": p.name, "sha256": _sha256_file(p), "bytes": size})
+                raise SubmissionError(f"{where}: {name}: {why}")
+        entries.append({"name": name, "sha256": _sha256_file(p), "bytes": size})
     from resbench.leaderboard.validate import architecture_problems
-    for _, msg in architecture_problems(cls, folder, where):
+    for _, msg in architecture_problems(cls, folder, where,
+                                        {e["name"]: e["sha256"] for e in entries}):
         raise SubmissionError(f"{where}: {msg}")
     return {"policy_class": cls, "files": entries}
 
@@ -298,9 +320,11 @@ def write_submission(sub: Submission, out_path: Path | str,
                                   "directories it was built from")
         for s in sub.seeds:
             src_dir, dest_dir = Path(policies[s.seed]), out.parent / seed_folder(s.seed)
-            if dest_dir.is_symlink() or (dest_dir.exists() and not dest_dir.is_dir()):
-                raise SubmissionError(f"{dest_dir} exists and is not a folder; write each "
-                                      f"submission into its own folder")
+            for d in {dest_dir, *(dest_dir / f.name.rsplit("/", 1)[0]
+                                  for f in s.artifact.files if "/" in f.name)}:
+                if d.is_symlink() or (d.exists() and not d.is_dir()):
+                    raise SubmissionError(f"{d} exists and is not a folder; write each "
+                                          f"submission into its own folder")
             for f in s.artifact.files:
                 src, dest = src_dir / f.name, dest_dir / f.name
                 if os.path.lexists(dest):

@@ -14,15 +14,18 @@ with a ``(json_path, message)`` problem instead of raising:
 4. the seeds' policies (only for a schema-valid submission): the policy class is a key of
    ``POLICY_LOADERS``; seed ``s``'s files are in ``seed-<s>/`` beside the submission, a real
    folder (not a symlink) holding exactly the listed files, each a regular file (not a symlink)
-   of the stated size and SHA-256; ``.safetensors`` files have a well-formed header
+   of the stated size and SHA-256 (a residual-PPO policy's BC prior in its one sub-folder
+   ``prior/``: a real folder holding exactly ``policy.json`` and ``policy.safetensors``; no other
+   artifact has a folder); ``.safetensors`` files have a well-formed header
    whose tensors tile the file (``architecture.read_header``: only the header is read — no tensor
    is loaded, nothing is unpickled or imported); ``.json`` files are JSON objects read as in
    step 2; ``policy.json`` names the same class, the seed it is filed under and, where it says,
    the same task and spec hash; no two seeds share one weight file;
 5. the architecture: the tensor shapes of ``policy.safetensors`` are exactly the network that
-   ``policy.json`` describes, within the schema's parameter cap
-   (``architecture.check_architecture``) — so a loader never allocates more than the weights
-   hold.
+   ``policy.json`` describes (for a residual-PPO policy, also those of
+   ``prior/policy.safetensors`` the prior ``prior/policy.json`` describes), within the schema's
+   parameter cap (``architecture.check_architecture``) — so a loader never allocates more than
+   the weights hold.
 
 At most ``MAX_PROBLEMS`` problems are listed (then one saying how many more there were).
 ``validate_file`` never writes anything.
@@ -42,7 +45,8 @@ import numpy as np
 from pydantic import ValidationError
 
 from resbench.leaderboard.problems import error_problems, json_path, safe_text
-from resbench.leaderboard.schema import POLICY_SIDECAR, POLICY_WEIGHTS, Submission, seed_folder
+from resbench.leaderboard.schema import (POLICY_SIDECAR, POLICY_WEIGHTS, PRIOR_DIR, PRIOR_FILES,
+                                         Submission, seed_folder)
 
 MAX_SUBMISSION_BYTES = 20 * 2 ** 20
 """Largest submission file (20 MiB: 100 seeds × 1,000 episodes fit comfortably)."""
@@ -279,22 +283,47 @@ def _seed_folder_problems(sub: Submission, s, folder: Path, where: str) -> list[
         return [(where, f"{name} is a symbolic link or not a folder; a seed's policy files are "
                         f"plain files in a plain folder beside the submission")]
     listed = {f.name for f in art.files}
-    try:
-        present = set(os.listdir(d))
-    except OSError as e:
-        return [(where, f"cannot list {name}/: {e.strerror}")]
-    if present != listed:
-        extra, missing = sorted(present - listed), sorted(listed - present)
-        what = "; ".join(x for x in (
-            f"unlisted {', '.join(safe_text(n, 40) for n in extra[:3])}" if extra else "",
-            f"missing {', '.join(missing[:3])}" if missing else "") if x)
-        return [(where, f"{name}/ must hold exactly the files listed ({what})")]
+    # the schema allows one sub-folder (a residual-PPO policy's prior/) and only its two files
+    top = {n.split("/", 1)[0] for n in listed}
+    problem = _listing_problem(d, name, top)
+    if problem:
+        return [(where, problem)]
+    if PRIOR_DIR in top:
+        p = d / PRIOR_DIR
+        try:
+            pst = os.lstat(p)
+        except OSError as e:
+            return [(where, f"cannot read {name}/{PRIOR_DIR}/: {e.strerror}")]
+        if stat.S_ISLNK(pst.st_mode) or not stat.S_ISDIR(pst.st_mode) \
+                or p.resolve().parent != d.resolve():
+            return [(where, f"{name}/{PRIOR_DIR} is a symbolic link or not a folder; a policy's "
+                            f"prior is plain files in a plain folder")]
+        problem = _listing_problem(p, f"{name}/{PRIOR_DIR}",
+                                   {n.split("/", 1)[1] for n in listed if n in PRIOR_FILES})
+        if problem:
+            return [(where, problem)]
     out: list[Problem] = []
     for j, f in enumerate(art.files):
         out.extend(_file_problems(sub, s, d, f, f"{where}.files[{j}]"))
     if not out:
-        out.extend(architecture_problems(art.policy_class, d, where))
+        out.extend(architecture_problems(art.policy_class, d, where,
+                                         {f.name: f.sha256 for f in art.files}))
     return out
+
+
+def _listing_problem(d: Path, name: str, listed: set[str]) -> str | None:
+    """Why the folder ``d`` (shown as ``name``) does not hold exactly ``listed``, or ``None``."""
+    try:
+        present = set(os.listdir(d))
+    except OSError as e:
+        return f"cannot list {name}/: {e.strerror}"
+    if present == listed:
+        return None
+    extra, missing = sorted(present - listed), sorted(listed - present)
+    what = "; ".join(x for x in (
+        f"unlisted {', '.join(safe_text(n, 40) for n in extra[:3])}" if extra else "",
+        f"missing {', '.join(missing[:3])}" if missing else "") if x)
+    return f"{name}/ must hold exactly the files listed ({what})"
 
 
 def _file_problems(sub: Submission, s, d: Path, f, where: str) -> list[Problem]:
@@ -321,19 +350,29 @@ def _file_problems(sub: Submission, s, d: Path, f, where: str) -> list[Problem]:
     if f.name.endswith(".safetensors"):
         why = safetensors_problem(p)
         return [(f"{where}.name", f"{f.name}: {why}")] if why else []
-    return _sidecar_problems(sub, s, p, where)
+    return _sidecar_problems(sub, s, p, where, f.name)
 
 
-def architecture_problems(policy_class: str, folder: Path, where: str) -> list[Problem]:
-    """Step 5 of the module docstring for the checked files in ``folder``: ``[]`` or one
-    problem naming what differs."""
+def architecture_problems(policy_class: str, folder: Path, where: str,
+                          digests: dict[str, str] | None = None) -> list[Problem]:
+    """Step 5 of the module docstring for the checked files in ``folder`` (a residual-PPO
+    policy's with its ``prior/``; ``digests``: the files' SHA-256, checked against the
+    ``tensors_sha256`` its loaders check): ``[]`` or one problem naming what differs."""
     from resbench.leaderboard.architecture import (ArchitectureError, check_architecture,
                                                    read_header)
+    from resbench.leaderboard.schema import PRIOR_CLASSES
     meta, problems = read_json_file(folder / POLICY_SIDECAR, MAX_SIDECAR_BYTES)
     if problems or not isinstance(meta, dict):
         return [(where, f"{POLICY_SIDECAR}: unreadable")]
+    prior = None
     try:
-        check_architecture(policy_class, meta, read_header(folder / POLICY_WEIGHTS))
+        if policy_class in PRIOR_CLASSES:
+            pmeta, problems = read_json_file(folder / PRIOR_FILES[0], MAX_SIDECAR_BYTES)
+            if problems or not isinstance(pmeta, dict):
+                return [(where, f"{PRIOR_FILES[0]}: unreadable")]
+            prior = (pmeta, read_header(folder / PRIOR_FILES[1]))
+        check_architecture(policy_class, meta, read_header(folder / POLICY_WEIGHTS), prior,
+                           digests)
     except ArchitectureError as e:
         return [(where, str(e))]
     return []
@@ -351,13 +390,16 @@ def accepted_policy_specs(sub: Submission) -> set[str]:
     return out
 
 
-def _sidecar_problems(sub: Submission, s, path: Path, where: str) -> list[Problem]:
+def _sidecar_problems(sub: Submission, s, path: Path, where: str,
+                      name: str) -> list[Problem]:
+    """Problems of the artifact's JSON file ``name`` at ``path`` (its ``policy.json``: the
+    class, seed, task and spec it names; a prior's ``policy.json`` is checked in step 5)."""
     obj, problems = read_json_file(path, MAX_SIDECAR_BYTES)
     if problems:
-        return [(f"{where}.name", f"{path.name}: {m}") for _, m in problems]
+        return [(f"{where}.name", f"{name}: {m}") for _, m in problems]
     if not isinstance(obj, dict):
-        return [(f"{where}.name", f"{path.name} must hold a JSON object")]
-    if path.name != POLICY_SIDECAR:
+        return [(f"{where}.name", f"{name} must hold a JSON object")]
+    if name != POLICY_SIDECAR:
         return []
     out = []
     art = s.artifact

@@ -7,7 +7,8 @@ carries each seed's policy (``seed-<s>/``, ``resbench.leaderboard.schema``). ``v
 
 1. validates the file and its policies (``validate.validate_file``: nothing in it is executed or
    unpickled; the policy class must be one of ``POLICY_LOADERS``; the weights must be the network
-   ``policy.json`` describes, within the schema's caps — ``architecture``);
+   ``policy.json`` describes, within the schema's caps — ``architecture``; a residual-PPO
+   policy's BC prior, in ``seed-<s>/prior/``, the network ``prior/policy.json`` describes);
 2. requires the submission's task spec to be the benchmark's own (the registered task with its
    default config, resolved now) — a policy scored on a modified task is not on this board;
 3. per seed ``s``, loads that seed's policy with its registered loader and runs it, on the

@@ -116,3 +116,87 @@ def verification(sub_path: Path, rates: Sequence[float], hidden: int = 200,
     counts = {s.seed: (round(r * hidden), hidden) for s, r in zip(sub.seeds, rates)}
     replay = {s.seed: replay_mismatches for s in sub.seeds}
     return VerificationEntry.model_validate(entry_of(sub, sha256(sub_path), counts, replay))
+
+
+PPO_HIDDEN = [8, 8]
+"""``hidden_dims`` of the fake residual-PPO checkpoints (obs 4, act 2: the toy task's)."""
+PRIOR_HIDDEN = [6]
+
+
+def ppo_actor_tensors(hidden=PPO_HIDDEN, obs: int = 4, act: int = 2, fill: float = 0.0,
+                      normalization: bool = True) -> dict[str, np.ndarray]:
+    """Tensors of rsl_rl's ``MLPModel`` actor as ``resbench.baselines.ppo`` saves it."""
+    out, prev = {}, obs
+    for i, w in enumerate([*hidden, act]):
+        out[f"mlp.{2 * i}.weight"] = np.full((w, prev), fill, dtype=np.float32)
+        out[f"mlp.{2 * i}.bias"] = np.full(w, fill, dtype=np.float32)
+        prev = w
+    out["distribution.std_param"] = np.full(act, 0.1, dtype=np.float32)
+    if normalization:
+        out.update({"obs_normalizer._mean": np.zeros((1, obs), np.float32),
+                    "obs_normalizer._var": np.ones((1, obs), np.float32),
+                    "obs_normalizer._std": np.ones((1, obs), np.float32),
+                    "obs_normalizer.count": np.array(1, np.int64)})
+    return out
+
+
+def bc_tensors(hidden=PRIOR_HIDDEN, obs: int = 4, act: int = 2,
+               fill: float = 0.0) -> dict[str, np.ndarray]:
+    """Tensors of ``BcPolicy`` (``resbench.baselines.priors.bc_policy``) as ``save_bc`` saves
+    them: the MLP, the normaliser and the bounds."""
+    out, prev = {}, obs
+    for i, w in enumerate([*hidden, act]):
+        out[f"net.{2 * i}.weight"] = np.full((w, prev), fill, dtype=np.float32)
+        out[f"net.{2 * i}.bias"] = np.full(w, fill, dtype=np.float32)
+        prev = w
+    out.update({"obs_mean": np.zeros(obs, np.float32), "obs_std": np.ones(obs, np.float32),
+                "action_low": np.full(act, -1.0, np.float32),
+                "action_high": np.full(act, 1.0, np.float32),
+                "hold_index": np.zeros(act, np.int64), "target_mean": np.zeros(act, np.float32),
+                "target_std": np.ones(act, np.float32)})
+    return out
+
+
+def write_bc(folder: Path, tensors: dict[str, np.ndarray], hidden=PRIOR_HIDDEN, obs: int = 4,
+             act: int = 2) -> None:
+    """``folder/policy.safetensors`` + ``policy.json`` as ``save_bc`` writes them."""
+    from safetensors.numpy import save
+    folder.mkdir(parents=True, exist_ok=True)
+    blob = save(tensors)
+    (folder / "policy.safetensors").write_bytes(blob)
+    (folder / "policy.json").write_text(json.dumps({
+        "format": 1, "policy_class": "bc", "config": {"hidden_sizes": list(hidden)},
+        "obs_dim": obs, "act_dim": act, "epoch": 1, "dataset_id": None, "episodes": None,
+        "files": ["policy.safetensors"], "tensors_sha256": hashlib.sha256(blob).hexdigest()}))
+
+
+def fake_ppo_checkpoint(folder: Path, rec: dict, hidden=PPO_HIDDEN, fill: float = 0.0,
+                        obs: int = 4, act: int = 2) -> Path:
+    """A residual-PPO checkpoint folder as ``save_policy`` writes it (``policy.json`` listing
+    ``policy.safetensors`` and ``prior/``, the BC prior in ``prior/``), plus training state and
+    a stray file the artifact must not take."""
+    from safetensors.numpy import save
+    folder.mkdir(parents=True, exist_ok=True)
+    write_bc(folder / "prior", bc_tensors(obs=obs, act=act, fill=fill), obs=obs, act=act)
+    (folder / "prior" / "notes.pkl").write_bytes(b"\x80\x04N.")       # not taken
+    blob = save(ppo_actor_tensors(hidden, obs, act, fill))
+    (folder / "policy.safetensors").write_bytes(blob)
+    (folder / "resume").mkdir(exist_ok=True)
+    (folder / "resume" / "ppo_state.json").write_text("{}")
+    (folder / "policy.json").write_text(json.dumps({
+        "format": 1, "policy_class": "residual-ppo", "method": rec["cell"]["method"],
+        "task": rec["cell"]["task"], "trained_on": rec["cell"]["backend"],
+        "seed": rec["cell"]["seed"], "train_episodes": rec["cell"]["train_episodes"],
+        "spec_hash": rec["spec_hash"], "task_config": {},
+        "config": {"hidden_dims": list(hidden), "residual_scale": [0.1]},
+        "obs_dim": obs, "act_dim": act, "residual_scale": [0.1] * act,
+        "max_episode_steps": 20, "files": ["policy.safetensors", "prior/"],
+        "tensors_sha256": hashlib.sha256(blob).hexdigest()}))
+    return folder
+
+
+def ppo_checkpoints(folder: Path, recs: list[dict], **kw) -> dict[int, Path]:
+    """A fake residual-PPO checkpoint per record, each seed's weights its own values."""
+    return {r["cell"]["seed"]: fake_ppo_checkpoint(Path(folder) / f"seed{r['cell']['seed']}",
+                                                   r, fill=0.01 * (r["cell"]["seed"] + 1), **kw)
+            for r in recs}

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import struct
 import subprocess
 import sys
@@ -27,6 +28,12 @@ REAL = Path(__file__).resolve().parent / "data" / "residual-sac-seed0"
 """A real policy: seed 0 of a residual-variance-gate run on block insertion (PyBullet, 50
 training episodes; formerly on the committed board)."""
 WIDE = [200_000, 200_000]
+PPO_REAL = Path(__file__).resolve().parent / "data" / "residual-ppo-write-on-paper"
+"""The ``policy.json`` files (policy and prior) of a real residual-PPO policy at its default
+architecture: seed 0 of ``benchmark run write-on-paper residual-ppo --train-episodes 12 --set
+method.workers=0`` (PyBullet): obs 62, act 22, hidden_dims [256, 256, 128], prior hidden_sizes
+[256, 256]. Its weight files (472,472 and 352,272 bytes) are not committed: the weights must be
+exactly the networks these describe, so the described count is theirs."""
 
 
 @pytest.fixture
@@ -150,9 +157,101 @@ def test_caps_hold_the_suite_s_policies_with_room():
     assert f.stat().st_size == 310_952 and MAX_WEIGHTS_BYTES >= 100 * f.stat().st_size
 
 
-def test_residual_ppo_is_refused_with_its_reason():
-    with pytest.raises(ArchitectureError, match="prior/"):
-        check_architecture("residual-ppo", {}, {"w": arch.TensorInfo("F32", (1,))})
+@pytest.mark.parametrize("config", [{"hidden_dims": [8, 4]},
+                                    {"hidden_dims": [5], "obs_normalization": False,
+                                     "activation": "tanh"}])
+def test_ppo_rule_is_the_real_actor(config):
+    """The loader's actor (``resbench.baselines.ppo.checkpoint.load_policy``: rsl_rl's
+    ``MLPModel`` of the config as the loader parses it)."""
+    import torch
+    from rsl_rl.models import MLPModel
+    from tensordict import TensorDict
+    from resbench.baselines.ppo.config import ResidualPpoConfig
+    from resbench.baselines.ppo.runner import actor_cfg
+    from resbench.core.config import apply_overrides
+    cfg = apply_overrides(ResidualPpoConfig(), config, "test")
+    obs = TensorDict({"policy": torch.zeros(1, 9)}, batch_size=[1])
+    actor = MLPModel(obs, {"actor": ["policy"]}, "actor", 3,
+                     **{k: v for k, v in actor_cfg(cfg).items() if k != "class_name"})
+    real = {k: tuple(v.shape) for k, v in actor.state_dict().items()}
+    meta = {"obs_dim": 9, "act_dim": 3, "config": config, "residual_scale": [0.1] * 3}
+    assert arch.RULES["residual-ppo"].shapes(meta) == real
+
+
+def _infos(tensors) -> dict:
+    return {k: arch.TensorInfo("F32", tuple(v.shape)) for k, v in tensors.items()}
+
+
+def _ppo_meta(hidden=lh.PPO_HIDDEN, obs=4, act=2) -> dict:
+    return {"policy_class": "residual-ppo", "obs_dim": obs, "act_dim": act,
+            "residual_scale": [0.1] * act, "config": {"hidden_dims": list(hidden)}}
+
+
+def _bc_meta(hidden=lh.PRIOR_HIDDEN, obs=4, act=2) -> dict:
+    return {"policy_class": "bc", "obs_dim": obs, "act_dim": act,
+            "config": {"hidden_sizes": list(hidden)}}
+
+
+def test_residual_ppo_is_checked_with_its_prior():
+    actor, prior = _infos(lh.ppo_actor_tensors()), _infos(lh.bc_tensors())
+    check_architecture("residual-ppo", _ppo_meta(), actor, (_bc_meta(), prior))
+    for args, words in [
+            ((), "needs its BC prior"),
+            (((dict(_bc_meta(), policy_class="residual-sac"), prior),),
+             "prior/policy.json names policy class 'residual-sac'"),
+            (((_bc_meta([7]), prior),), "the prior's weights' net.0.bias has shape [6], the "
+             "network prior/policy.json describes (obs_dim 4, hidden_sizes [7], act_dim 2) "
+             "needs [7]"),
+            (((_bc_meta(obs=5), prior),), "the prior's weights' net.0.weight has shape"),
+            (((dict(_bc_meta(), obs_dim=0), prior),),
+             "prior/policy.json's obs_dim must be an integer")]:
+        with pytest.raises(ArchitectureError, match=re.escape(words)):
+            check_architecture("residual-ppo", _ppo_meta(), actor, *args)
+    with pytest.raises(ArchitectureError, match="the weights' mlp.2.bias has shape"):
+        check_architecture("residual-ppo", _ppo_meta([8, 9]), actor, (_bc_meta(), prior))
+    with pytest.raises(ArchitectureError, match="obs_dim 5 differs from its prior's 4"):
+        check_architecture("residual-ppo", _ppo_meta(obs=5),
+                           _infos(lh.ppo_actor_tensors(obs=5)), (_bc_meta(), prior))
+    with pytest.raises(ArchitectureError, match="residual_scale must list one number"):
+        check_architecture("residual-ppo", dict(_ppo_meta(), residual_scale=[0.1]), actor,
+                           (_bc_meta(), prior))
+    with pytest.raises(ArchitectureError, match="has no prior/ folder"):
+        check_architecture("residual-sac", {"config": {"net_arch": lh.TINY_NET}},
+                           _infos(lh.sac_actor_tensors()), (_bc_meta(), prior))
+    digests = {"policy.safetensors": "a" * 64, "prior/policy.safetensors": "b" * 64}
+    with pytest.raises(ArchitectureError, match="policy.json's tensors_sha256 is not"):
+        check_architecture("residual-ppo", _ppo_meta(), actor, (_bc_meta(), prior), digests)
+
+
+def test_the_cap_counts_the_policy_and_its_prior():
+    """Each network under the cap, both together over it: refused, from the widths alone."""
+    big = [1500, 1400]                               # ≈ 2.1 M parameters each
+    with pytest.raises(ArchitectureError, match="policy.json .* prior/policy.json .* describe a "
+                                                "network of 4,2"):
+        check_architecture("residual-ppo", _ppo_meta(big), {}, (_bc_meta(big), {}))
+    over = {"w": arch.TensorInfo("U8", (2_000_001,))}
+    with pytest.raises(ArchitectureError, match=r"the weights \(policy and prior\) hold "
+                                                "4,000,002 parameters"):
+        check_architecture("residual-ppo", _ppo_meta(), over, (_bc_meta(), over))
+    with pytest.raises(ArchitectureError, match="hidden_dims .* at most 4,000,000"):
+        check_architecture("residual-ppo", _ppo_meta(WIDE), {}, (_bc_meta(), {}))
+    with pytest.raises(ArchitectureError, match="prior/policy.json's hidden_sizes .* at most"):
+        check_architecture("residual-ppo", _ppo_meta(), {}, (_bc_meta(WIDE), {}))
+
+
+def test_a_real_residual_ppo_policy_fits_the_caps():
+    """The hand tasks' residual-PPO policy at its default architecture (``PPO_REAL``): actor
+    117,863 parameters (472,472 bytes), prior 87,808 (352,272 bytes), together 205,671 — the
+    suite's largest policy, ≈ 19× under the parameter cap; each file ≈ 70× under the byte
+    cap."""
+    meta = json.loads((PPO_REAL / "policy.json").read_text())
+    prior = json.loads((PPO_REAL / "prior" / "policy.json").read_text())
+    actor_n = arch.parameter_count(arch.RULES["residual-ppo"].shapes(meta))
+    prior_n = arch.parameter_count(arch.RULES["bc"].shapes(prior))
+    assert (actor_n, prior_n) == (117_863, 87_808)
+    assert MAX_POLICY_PARAMETERS >= 19 * (actor_n + prior_n)
+    # float32 weights (the normaliser's count an int64) plus a header under 2 kB
+    assert MAX_WEIGHTS_BYTES >= 70 * (4 * actor_n + 4 + 2_000)
 
 
 # ------------------------------------------------------------------------ hostile policies

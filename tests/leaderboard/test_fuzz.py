@@ -33,11 +33,15 @@ from resbench.leaderboard.board import build_board
 from resbench.leaderboard.cli import add_leaderboard_parsers
 from resbench.leaderboard.validate import validate_file
 
-MIN_EXAMPLES = 300
-EXAMPLES = 340
+MIN_EXAMPLES = 350
+EXAMPLES = 400
 KINDS = ("type", "nonfinite", "huge_number", "huge_string", "deep", "duplicate_key", "unknown",
          "hash", "traversal", "symlink", "pickle", "truncated", "bytes", "consistency", "root",
-         "wide", "mismatch")
+         "wide", "mismatch", "prior_folder", "prior_swap", "prior_name")
+PRIOR_KINDS = ("prior_folder", "prior_swap", "prior_name")
+"""Changes to a residual-PPO submission's ``prior/`` (its BC prior, the one sub-folder an
+artifact may hold): its listing and links, its files' contents, its names."""
+PPO_FILES = ("policy.json", "policy.safetensors", "prior/policy.json", "prior/policy.safetensors")
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -60,6 +64,89 @@ def base(tmp_path_factory) -> tuple[Path, dict, list[tuple]]:
     assert validate_file(path)[1] == []
     data = json.loads(path.read_text())
     return path.parent, data, _leaves(data)
+
+
+@pytest.fixture(scope="module")
+def ppo_base(tmp_path_factory) -> tuple[Path, dict]:
+    """(folder with a valid residual-PPO submission, each seed's prior in prior/, its JSON)."""
+    folder = tmp_path_factory.mktemp("fuzz-ppo")
+    recs = lh.records("residual-ppo", [(1, 1, 0), (0, 1, 1), (1, 1, 1)])
+    path = lh.write_sub(folder / "sub", recs, policies=lh.ppo_checkpoints(folder / "ckpt", recs))
+    assert validate_file(path)[1] == []
+    return path.parent, json.loads(path.read_text())
+
+
+@st.composite
+def hostile_prior(draw, ppo_base, kind):
+    """``(kind, files)`` of a residual-PPO submission whose seed 0's prior/ is changed."""
+    folder, data = ppo_base
+    d = copy.deepcopy(data)
+    files: dict[str, object] = {f"seed-{s}/{n}": (folder / f"seed-{s}" / n).read_bytes()
+                                for s in range(3) for n in PPO_FILES}
+    art = d["seeds"][0]["artifact"]
+    if kind == "prior_folder":
+        what = draw(st.sampled_from(["extra", "dir_link", "file_link", "missing", "nested"]))
+        if what == "extra":
+            files[f"seed-0/prior/{draw(st.sampled_from(['x.json', 'policy.pkl', '.hidden']))}"] \
+                = b"{}"
+        elif what == "dir_link":
+            target = draw(st.sampled_from(["../seed-1/prior", str(folder / "seed-0" / "prior"),
+                                           "/etc", "."]))
+            files = {k: v for k, v in files.items() if not k.startswith("seed-0/prior/")}
+            files["seed-0/prior"] = ("symlink", target)
+        elif what == "file_link":
+            n = draw(st.sampled_from(["policy.json", "policy.safetensors"]))
+            files[f"seed-0/prior/{n}"] = ("symlink", str(folder / "seed-0" / "prior" / n))
+        elif what == "missing":
+            n = draw(st.sampled_from(["policy.json", "policy.safetensors"]))
+            del files[f"seed-0/prior/{n}"]
+        else:
+            files["seed-0/prior/prior/policy.json"] = files["seed-0/prior/policy.json"]
+    elif kind == "prior_swap":
+        # the prior's files changed, the submission's hashes and sizes restated (as a cheater
+        # can): other values, another shape, another class or dims in its policy.json
+        from safetensors.numpy import load, save
+        what = draw(st.sampled_from(["values", "shape", "class", "hidden", "dims", "pickle"]))
+        if what == "values":
+            t = load(files["seed-0/prior/policy.safetensors"])
+            t["net.0.bias"] = t["net.0.bias"] + draw(st.floats(0.1, 10.0))
+            files["seed-0/prior/policy.safetensors"] = save(t)
+        elif what == "shape":
+            files["seed-0/prior/policy.safetensors"] = save(lh.bc_tensors(hidden=draw(
+                st.lists(st.integers(1, 12), min_size=1, max_size=3)
+                .filter(lambda h: h != lh.PRIOR_HIDDEN))))
+        elif what == "pickle":
+            files["seed-0/prior/policy.safetensors"] = pickle.dumps({"w": [1.0]})
+        else:
+            meta = json.loads(files["seed-0/prior/policy.json"])
+            if what == "class":
+                meta["policy_class"] = draw(st.sampled_from(["residual-ppo", "residual-sac",
+                                                             None, 1]))
+            elif what == "hidden":
+                meta["config"]["hidden_sizes"] = draw(st.sampled_from(
+                    [[200_000, 200_000], [7], [6, 6], [10 ** 9]]))
+            else:
+                meta[draw(st.sampled_from(["obs_dim", "act_dim"]))] = draw(st.sampled_from(
+                    [0, 3, 5, 10 ** 9, True, "4"]))
+            files["seed-0/prior/policy.json"] = json.dumps(meta).encode()
+        for f in art["files"]:
+            f["sha256"] = hashlib.sha256(files[f"seed-0/{f['name']}"]).hexdigest()
+            f["bytes"] = len(files[f"seed-0/{f['name']}"])
+    else:
+        i = draw(st.sampled_from([2, 3]))
+        what = draw(st.sampled_from(["name", "drop", "class"]))
+        if what == "name":
+            art["files"][i]["name"] = draw(st.sampled_from([
+                "prior/other.json", "prior/../policy.json", "prior//policy.json",
+                "/prior/policy.json", "prior/prior/policy.json", "Prior/policy.json",
+                "prior\\policy.json", "./prior/policy.json", "prior/", "prior"]))
+        elif what == "drop":
+            del art["files"][i]
+        else:                    # a prior/ in a class that has none
+            for a in (s["artifact"] for s in d["seeds"]):
+                a["policy_class"] = "residual-sac"
+    files["sub.json"] = json.dumps(d).encode()
+    return kind, files
 
 
 def _leaves(x, loc=()) -> list[tuple]:
@@ -118,7 +205,7 @@ _VALUES = {
 
 
 @st.composite
-def hostile(draw, base):
+def hostile(draw, base, ppo_base):
     """``(kind, files)``: files to write into an empty folder (name -> bytes, or
     ``("symlink", target)``), the submission being ``sub.json``."""
     folder, data, leaves = base
@@ -128,6 +215,8 @@ def hostile(draw, base):
     art = d["seeds"][0]["artifact"]             # the hostile changes go to seed 0's policy
     arts = [s["artifact"] for s in data["seeds"]]
     kind = draw(st.sampled_from(KINDS))
+    if kind in PRIOR_KINDS:
+        return draw(hostile_prior(ppo_base, kind))
     text = None
     if kind == "type":
         loc = draw(st.sampled_from([p for p in leaves if _get(d, p) is not None]))
@@ -262,7 +351,7 @@ def hostile(draw, base):
 def _materialize(folder: Path, files: dict) -> None:
     folder.mkdir()
     for name, content in files.items():
-        (folder / name).parent.mkdir(exist_ok=True)
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
         if isinstance(content, tuple):
             os.symlink(content[1], folder / name)
         else:
@@ -274,7 +363,7 @@ def _state(root: Path) -> list:
                    os.lstat(p).st_mtime_ns) for p in root.rglob("*"))
 
 
-def test_hostile_submissions(base, tmp_path):
+def test_hostile_submissions(base, ppo_base, tmp_path):
     parser = OneLineParser(prog="benchmark")
     add_leaderboard_parsers(parser.add_subparsers(dest="command", required=True,
                                                   parser_class=OneLineParser))
@@ -282,10 +371,11 @@ def test_hostile_submissions(base, tmp_path):
     work = Path(tempfile.mkdtemp(dir=tmp_path))
     top_before = sorted(os.listdir(tmp_path))
     base_before = _state(base[0].parent)
+    ppo_before = _state(ppo_base[0].parent)
 
     @settings(max_examples=EXAMPLES, deadline=None, database=None, derandomize=True,
               suppress_health_check=list(HealthCheck))
-    @given(case=hostile(base))
+    @given(case=hostile(base, ppo_base))
     def check(case):
         kind, files = case
         folder = work / f"case{sum(seen.values())}"
@@ -298,6 +388,9 @@ def test_hostile_submissions(base, tmp_path):
         if kind in ("wide", "mismatch"):            # refused for its architecture, one line
             [(where, msg)] = problems
             assert where == "seeds[0].artifact" and ("policy.json" in msg or "weights" in msg), msg
+        if kind in PRIOR_KINDS:                     # refused for seed 0's artifact
+            assert all(p.startswith("seeds[")
+                       for p, _ in problems), (kind, problems)
         args = parser.parse_args(["leaderboard", "validate", str(folder / "sub.json")])
         err = io.StringIO()
         with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
@@ -318,6 +411,7 @@ def test_hostile_submissions(base, tmp_path):
     assert os.listdir(work) == []
     assert sorted(os.listdir(tmp_path)) == top_before
     assert _state(base[0].parent) == base_before
+    assert _state(ppo_base[0].parent) == ppo_before
 
 
 def test_hostile_folder_builds_a_board_of_skipped_files(base, tmp_path):

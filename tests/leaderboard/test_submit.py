@@ -4,6 +4,7 @@ SHA-256, atomic writes. One test runs a real (short) ``benchmark run`` end to en
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 from safetensors.numpy import save_file
@@ -207,3 +208,38 @@ def test_a_package_that_is_not_installed_is_recorded_as_null(promp_records):
     recs = [dict(r, code=dict(r["code"], versions=dict(r["code"]["versions"], ray=None)))
             for r in promp_records]
     assert build_submission(recs, "M").versions["ray"] is None
+
+
+def test_a_residual_ppo_policy_is_copied_with_its_prior(tmp_path):
+    """``save_policy``'s layout (policy.json listing ``prior/``): the policy and the prior's two
+    files are taken, not the resume state or a stray file in prior/; a prior that is a symbolic
+    link, a policy.json that does not list prior/, or a prior/ link on the way out are
+    refused."""
+    recs = lh.records("residual-ppo", [(1, 1, 0), (0, 1, 1), (1, 0, 1)])
+    ck = lh.ppo_checkpoints(tmp_path / "ck", recs)
+    out = lh.write_sub(tmp_path / "site", recs, policies=ck)
+    sub, problems = validate_file(out)
+    assert problems == [] and sub.policy_class == "residual-ppo"
+    for s in sub.seeds:
+        folder = out.parent / f"seed-{s.seed}"
+        assert lh.listing(folder) == sorted(
+            [("prior", -1)] + [(f.name, f.bytes) for f in s.artifact.files])
+        for f in s.artifact.files:
+            assert f.sha256 == lh.sha256(ck[s.seed] / f.name) == lh.sha256(folder / f.name)
+    # a prior that is a link to another folder
+    bad = lh.fake_ppo_checkpoint(tmp_path / "bad", recs[0])
+    os.rename(bad / "prior", tmp_path / "real-prior")
+    os.symlink(tmp_path / "real-prior", bad / "prior")
+    with pytest.raises(SubmissionError, match="prior/ is not a folder"):
+        build_submission(recs, "M", policies={**ck, 0: bad})
+    meta = json.loads((ck[1] / "policy.json").read_text())
+    (ck[1] / "policy.json").write_text(json.dumps({**meta, "files": ["policy.safetensors"]}))
+    with pytest.raises(SubmissionError, match="lists its prior folder"):
+        build_submission(recs, "M", policies=ck)
+    (ck[1] / "policy.json").write_text(json.dumps(meta))
+    other = tmp_path / "other"
+    (other / "seed-0").mkdir(parents=True)
+    os.symlink(tmp_path, other / "seed-0" / "prior")
+    with pytest.raises(SubmissionError, match="prior exists and is not a folder"):
+        write_submission(build_submission(recs, "M", policies=ck), other / "sub.json", ck)
+    assert not (tmp_path / "policy.json").exists()

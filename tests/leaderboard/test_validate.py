@@ -217,3 +217,77 @@ def test_json_artifact_files_are_read_as_hostile_json(with_artifact):
     sub, problems = validate_file(path)
     assert sub is None and "NaN" in problems[0][1]
     assert problems[0][0] == "seeds[0].artifact.files[0].name"
+
+
+# ------------------------------------------------------------- residual PPO: prior/ sub-folder
+@pytest.fixture
+def ppo_sub(tmp_path):
+    """A valid submission of residual-PPO policies, each with its BC prior in prior/."""
+    recs = lh.records("residual-ppo", [(1, 1, 0), (0, 1, 1), (1, 0, 1)])
+    return lh.write_sub(tmp_path / "ppo", recs, policies=lh.ppo_checkpoints(tmp_path / "ppo-ck",
+                                                                            recs))
+
+
+def _one(path) -> str:
+    sub, problems = validate_file(path)
+    assert sub is None and len(problems) == 1, problems
+    return problems[0][1]
+
+
+def test_a_residual_ppo_policy_carries_its_prior(ppo_sub):
+    sub, problems = validate_file(ppo_sub)
+    assert problems == [] and sub.policy_class == "residual-ppo"
+    names = [f.name for f in sub.seeds[0].artifact.files]
+    assert names == ["policy.json", "policy.safetensors", "prior/policy.json",
+                     "prior/policy.safetensors"]
+    assert sorted(os.listdir(ppo_sub.parent / "seed-0" / "prior")) == names[:2]   # no stray file
+
+
+def test_the_prior_folder_is_exactly_its_two_plain_files(ppo_sub, tmp_path):
+    prior = ppo_sub.parent / "seed-0" / "prior"
+    (prior / "extra.json").write_text("{}")
+    assert "seed-0/prior/ must hold exactly the files listed (unlisted extra.json)" in _one(ppo_sub)
+    (prior / "extra.json").unlink()
+    os.rename(prior, tmp_path / "elsewhere")
+    os.symlink(tmp_path / "elsewhere", prior)
+    assert "seed-0/prior is a symbolic link or not a folder" in _one(ppo_sub)
+    os.unlink(prior)
+    os.mkdir(prior)
+    for n in ("policy.json", "policy.safetensors"):
+        os.symlink(tmp_path / "elsewhere" / n, prior / n)
+    sub, problems = validate_file(ppo_sub)
+    assert sub is None and all("symbolic link" in m for _, m in problems) and len(problems) == 2
+
+
+def test_a_swapped_prior_is_refused(ppo_sub, tmp_path):
+    """Another prior's weights (hash and size restated in the submission): its policy.json's
+    tensors_sha256 no longer names them (load_bc would refuse it); another shape: refused by the
+    architecture."""
+    from safetensors.numpy import save
+    lh.replace_artifact_file(ppo_sub, "prior/policy.safetensors",
+                             save(lh.bc_tensors(fill=0.5)))
+    assert _one(ppo_sub) == ("prior/policy.json's tensors_sha256 is not the SHA-256 of "
+                             "prior/policy.safetensors (its loader refuses it)")
+    lh.replace_artifact_file(ppo_sub, "prior/policy.safetensors",
+                             save(lh.bc_tensors(hidden=[9])))
+    assert "the prior's weights' net.0.bias has shape [9], the network prior/policy.json " \
+        "describes (obs_dim 4, hidden_sizes [6], act_dim 2) needs [6]" in _one(ppo_sub)
+
+
+def test_prior_names_are_only_residual_ppo_s_and_only_those_two(ppo_sub, with_artifact):
+    data = json.loads(ppo_sub.read_text())
+    for bad in ("prior/other.json", "prior/../policy.json", "prior/prior/policy.json",
+                "/prior/policy.json", "prior\\policy.json", "prior//policy.json"):
+        d = json.loads(json.dumps(data))
+        d["seeds"][0]["artifact"]["files"][2]["name"] = bad
+        rewrite(ppo_sub, d)
+        assert "seeds[0].artifact.files[2].name" in only_paths(ppo_sub), bad
+    d = json.loads(json.dumps(data))
+    del d["seeds"][0]["artifact"]["files"][3]
+    rewrite(ppo_sub, d)
+    assert "holds its BC prior" in _one(ppo_sub)
+    path, sac = with_artifact
+    sac["seeds"][0]["artifact"]["files"].append(dict(sac["seeds"][0]["artifact"]["files"][0],
+                                                     name="prior/policy.json"))
+    rewrite(path, sac)
+    assert "only a residual-PPO policy's artifact holds a prior/ folder" in _one(path)

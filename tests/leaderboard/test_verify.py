@@ -338,3 +338,92 @@ def test_submit_validate_verify_build(tmp_path, monkeypatch, capsys):
     assert main(["leaderboard", "verify", str(sub), "--secret-file", str(secret),
                  "--out", str(tmp_path / "v3.json")]) == 2
     assert "not the benchmark's" in capsys.readouterr().err
+
+
+# ---------------------------------------------------- residual PPO end to end (the toy task)
+TOY_PPO = ["--set", "method.prior.demos=6", "--set", "method.prior.relative=false",
+           "--set", "method.prior.bc.hidden_sizes=[32,32]", "--set", "method.prior.bc.epochs=30",
+           "--set", "method.prior.bc.batch_size=64", "--set", "method.prior.bc.val_fraction=0.2",
+           "--set", "method.residual_scale=[0.1]", "--set", "method.workers=0",
+           "--set", "method.envs_per_worker=4", "--set", "method.num_steps_per_env=10",
+           "--set", "method.hidden_dims=[32,32]", "--set", "method.checkpoint_interval_steps=40",
+           "--set", "protocol.eval_episodes=3", "--set", "protocol.curve_episodes=2",
+           "--set", "protocol.curve_every=2"]
+"""tests/baselines/test_residual_ppo.py's end-to-end settings (its ``PPO``, ``PROTOCOL``) in
+the training process."""
+
+
+@pytest.fixture(scope="module")
+def toy_ppo_runs(tmp_path_factory):
+    """Three seeds of ``residual-ppo`` on the toy task (``toy-reach-v1`` registered for the
+    module), records and saved policies under ``runs``."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tasks"))
+    import toy_reach
+    mp = pytest.MonkeyPatch()
+    mp.setenv("RESBENCH_CACHE", str(tmp_path_factory.mktemp("cache")))
+    runs = tmp_path_factory.mktemp("ppo-runs")
+    with toy_reach.toy_reach_registered():
+        assert main(["run", "toy-reach", "residual-ppo", "--train-episodes", "6", "--seeds",
+                     "0-2", "--out", str(runs)] + TOY_PPO) == 0
+        yield runs
+    mp.undo()
+
+
+def test_a_residual_ppo_submission_verifies_and_a_tampered_prior_is_refused(
+        toy_ppo_runs, tmp_path, standard_task, capsys):
+    """``benchmark submit --policies`` copies each seed's policy with its prior/; it validates,
+    and ``verify`` loads it with ``POLICY_LOADERS["residual-ppo"]`` from the seed folder: the
+    public episodes replay exactly as claimed. A swapped prior file (hash restated), an extra
+    file in prior/ or a prior/ symlink: exit 2."""
+    import os
+    import shutil
+    from safetensors.numpy import save
+    recs = sorted(p for p, _ in iter_records(toy_ppo_runs))
+    sub = tmp_path / "board" / "ppo.json"
+    assert main(["submit", str(recs[0].parent), "--method-name", "toy residual PPO",
+                 "--policies", "--out", str(sub)]) == 0
+    for s in range(3):
+        assert sorted(os.listdir(sub.parent / f"seed-{s}" / "prior")) == \
+            ["policy.json", "policy.safetensors"]
+    assert main(["leaderboard", "validate", str(sub)]) == 0
+    entry = verify.verify_submission(sub, SECRET, hidden_sets=2)
+    assert [c["replay_mismatches"] for c in entry["seeds"]] == [0, 0, 0]
+    claimed = [round(json.loads(p.read_text())["success_rate"] * 3) for p in recs]
+    assert [c["claimed_successes"] for c in entry["seeds"]] == claimed
+    assert all(c["hidden_episodes"] == 6 for c in entry["seeds"])
+    secret = tmp_path / "secret"
+    secret.write_bytes(SECRET)
+    ver = tmp_path / "v.json"
+    args = ["--secret-file", str(secret), "--hidden-sets", "1", "--out", str(ver)]
+    rc = main(["leaderboard", "verify", str(sub)] + args)
+    assert rc in (0, 1) and json.loads(ver.read_text())["ppo.json"]["seeds"][0][
+        "replay_mismatches"] == 0
+
+    def tampered(name, change):
+        folder = tmp_path / name
+        shutil.copytree(sub.parent, folder, symlinks=True)
+        change(folder / "ppo.json", folder / "seed-1" / "prior")
+        capsys.readouterr()
+        assert main(["leaderboard", "verify", str(folder / "ppo.json")] + args) == 2, name
+        return capsys.readouterr().err
+
+    def swap(path, prior):
+        from safetensors.numpy import load
+        t = load((prior / "policy.safetensors").read_bytes())
+        t["net.0.bias"] = t["net.0.bias"] + 1.0
+        lh.replace_artifact_file(path, "prior/policy.safetensors", save(t), seed=1)
+
+    def extra(path, prior):
+        (prior / "notes.json").write_text("{}")
+
+    def link(path, prior):
+        shutil.move(prior, path.parent / "elsewhere")
+        os.symlink(path.parent / "elsewhere", prior)
+
+    assert "tensors_sha256 is not the SHA-256 of prior/policy.safetensors" in \
+        tampered("swap", swap)
+    assert "unlisted notes.json" in tampered("extra", extra)
+    assert "seed-1/prior is a symbolic link" in tampered("link", link)
+    assert sorted(json.loads(ver.read_text())) == ["ppo.json"]
