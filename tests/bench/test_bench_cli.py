@@ -35,8 +35,9 @@ BAD_INPUTS = [
     (["bench", "hand-task", "trigger-lever", "--backend", "sapien", "--skip-teacher",
       "--out", "nothing_here"], "--skip-teacher keeps rows of an existing result file"),
     (["bench", "ppo-cost", "--steps", "0"], "0 must be >= 1"),
-    (["bench", "solver-iterations", "block-insertion", "--backend", "pybullet"],
-     "has no scripted teacher"),
+    (["bench", "solver-iterations", "trigger-lever", "--backend", "sapien", "--learner",
+      "--iterations", "4", "--seeds", "100"], "pairs at least 3 seeds"),
+    (["bench", "ppo-cost", "--set", "task.sapien_solver_iterations=4"], "--set is for --split"),
     (["bench", "solver-iterations", "trigger-lever", "--backend", "sapien", "--iterations", "20",
       "4", "20"], "each count once"),
     (["bench", "solver-iterations", "trigger-lever", "--backend", "sapien", "--iterations", "0"],
@@ -87,3 +88,14 @@ def test_bench_is_on_the_real_command_and_its_help_imports_no_engine_or_torch():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert "benchmark bench hand-task" in out.stdout and "IMPORTED []" in out.stdout
+
+
+def test_a_task_without_a_teacher_or_reference_controller_is_refused(monkeypatch):
+    """Block insertion runs its reference controller; without one it would be refused, in one
+    line, before anything is built."""
+    from resbench.bench import solver_iterations
+    monkeypatch.setattr(solver_iterations, "REFERENCE_TEACHERS", {})
+    code, out, err = _main(["bench", "solver-iterations", "block-insertion", "--backend",
+                            "pybullet"])
+    assert code == 2 and out == "" and "no scripted teacher or reference controller" in err
+    assert len(err.strip().splitlines()) == 1
