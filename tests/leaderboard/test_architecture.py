@@ -277,10 +277,9 @@ def test_wide_net_arch_is_refused_without_allocating(submission):
     print(f"200000-wide policy refused by validate: peak traced allocation {peak} bytes")
 
 
-def test_wide_net_arch_exits_2_with_one_line_and_small_rss(submission, tmp_path):
-    """`benchmark leaderboard verify` of the 200000-wide policy in its own process: exit 2, one
-    line on stderr, and the process's peak RSS stays that of its imports."""
-    _with_policy_json(submission, net_arch=WIDE)
+def _verify_in_a_process(submission, tmp_path, name):
+    """`benchmark leaderboard verify` of ``submission`` in a process of its own: the completed
+    process and its peak RSS in bytes."""
     secret = tmp_path / "secret"
     secret.write_bytes(b"0123456789abcdef-operator")
     code = ("import resource, sys\n"
@@ -289,15 +288,28 @@ def test_wide_net_arch_exits_2_with_one_line_and_small_rss(submission, tmp_path)
             "print('maxrss_kib', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
             "sys.exit(rc)\n")
     r = subprocess.run([sys.executable, "-c", code, "leaderboard", "verify", str(submission),
-                        "--secret-file", str(secret), "--out", str(tmp_path / "v.json")],
+                        "--secret-file", str(secret), "--out", str(tmp_path / f"{name}.json")],
                        capture_output=True, text=True, timeout=300,
                        env={**os.environ, "RESBENCH_DEBUG": ""})
+    return r, int(r.stdout.split("maxrss_kib")[1]) * 1024
+
+
+def test_wide_net_arch_exits_2_with_one_line_and_small_rss(submission, tmp_path):
+    """`benchmark leaderboard verify` of the 200000-wide policy in its own process: exit 2, one
+    line on stderr, and a peak RSS within 256 MiB of the same command on the policy as it was
+    (run first, refused for its synthetic task after the same validation: the imports, and any
+    cache a fresh checkout builds on first use, are in both) — nothing of the 160 GB network is
+    allocated."""
+    base, base_rss = _verify_in_a_process(submission, tmp_path, "base")
+    assert base.returncode == 2 and "not the benchmark's" in base.stderr, base.stderr
+    _with_policy_json(submission, net_arch=WIDE)
+    r, rss = _verify_in_a_process(submission, tmp_path, "wide")
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert len(r.stderr.strip().splitlines()) == 1 and "200000" in r.stderr
-    rss = int(r.stdout.split("maxrss_kib")[1]) * 1024
-    assert rss < 1 * 2 ** 30, f"verify's peak RSS {rss} bytes"
-    print(f"200000-wide policy: verify exit 2, peak RSS {rss / 2 ** 20:.0f} MiB")
-    assert not (tmp_path / "v.json").exists()
+    assert rss < base_rss + 256 * 2 ** 20, f"verify's peak RSS {rss} bytes, {base_rss} before"
+    print(f"200000-wide policy: verify exit 2, peak RSS {rss / 2 ** 20:.0f} MiB "
+          f"({base_rss / 2 ** 20:.0f} MiB for the policy as it was)")
+    assert not (tmp_path / "wide.json").exists()
 
 
 def test_shape_mismatch_is_refused_with_the_tensor_named(submission):
