@@ -181,8 +181,9 @@ def test_no_import_circle_among_resbench_modules():
     assert not found, "\n".join(describe(c, graph, modules) for c in found)
 
 
-ENGINE_MODULES = ("pybullet", "sapien")
-"""The physics engines' packages: only ``resbench.tasks.sim`` may import them."""
+ENGINE_MODULES = ("pybullet", "sapien", "mani_skill")
+"""The physics engines' packages (and ManiSkill, which imports SAPIEN): only
+``resbench.tasks.sim`` may import them."""
 
 
 def test_no_module_outside_the_engine_boundary_imports_an_engine():

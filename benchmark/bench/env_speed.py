@@ -194,25 +194,11 @@ def bench_env(backend: str, seconds: float, repeats: int, motion: str = "demo") 
 
 
 def bench_maniskill(seconds: float) -> dict:
-    import gymnasium as gym
-    import mani_skill.envs  # noqa: F401  (registers the envs)
-    # No render device on a headless CPU machine: ManiSkill's rendering is disabled outright.
-    env = gym.make("PegInsertionSide-v1", obs_mode="state", sim_backend="physx_cpu",
-                   render_backend="none", render_mode=None, num_envs=1)
-    env.reset(seed=0)
-    base = env.unwrapped
-    dt = 1.0 / base.control_freq
-    n = int(round(seconds / dt))
-    zero = np.zeros(env.action_space.shape, dtype=np.float32)
-    t = time.perf_counter()
-    for _ in range(n):
-        env.step(zero)
-    wall = time.perf_counter() - t
-    out = {"engine": "maniskill3 PegInsertionSide-v1 (physx_cpu)", "sim_s": n * dt,
-           "env_sim_per_wall": n * dt / wall, "sim_freq": base.sim_freq,
-           "control_freq": base.control_freq}
-    env.close()
-    return out
+    """ManiSkill3's PegInsertionSide-v1 stepped with zero actions for ``seconds`` of simulated
+    time (``resbench.tasks.sim.maniskill_reference``: ManiSkill runs on SAPIEN, so it is imported
+    behind the engine boundary)."""
+    from resbench.tasks.sim.maniskill_reference import time_peg_insertion
+    return time_peg_insertion(seconds)
 
 
 def table(rows: list[dict], motion: str, seconds: float, repeats: int) -> list[str]:
